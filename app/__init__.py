@@ -1,0 +1,1 @@
+"""The faces of dualstage: the command line and (for ``dualstage gui``) the Qt desktop application."""

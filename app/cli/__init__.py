@@ -1,0 +1,1 @@
+"""The ``dualstage`` command line. Headless commands never import Qt."""

@@ -1,0 +1,67 @@
+"""The ``dualstage`` command: parses arguments, runs one command, turns bad input into one line on stderr.
+
+Each command lives in its own module with ``register(subparsers)``, which adds its parser and sets
+``func`` (a callable taking the parsed ``argparse.Namespace`` and returning an exit status).
+Only commands that are built are registered: the list in ``--help`` is what works.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from importlib.metadata import PackageNotFoundError, version
+
+from . import demo_command, envmap_command
+
+COMMANDS = (envmap_command, demo_command)
+
+#: Exit status for bad input (file unreadable, field invalid): the message says which and why.
+EXIT_BAD_INPUT = 2
+
+
+def _version() -> str:
+    try:
+        return version("dualstage")
+    except PackageNotFoundError:  # running from a source tree that was never installed
+        return "unknown"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser, one sub-command per module in ``COMMANDS``."""
+    parser = argparse.ArgumentParser(
+        prog="dualstage",
+        description="Run a dual light stage and relight what it captures.",
+        epilog="Every command has --help. Conventions and file layouts: docs/ in the source tree.",
+    )
+    parser.add_argument("--version", action="version", version=f"dualstage {_version()}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for module in COMMANDS:
+        module.register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit status (also used as the console-script entry point)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "func", None) is None:
+        parser.print_help()
+        return 0
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, OSError) as exc:
+        # Bad input or an unreadable/unwritable file: one line, no traceback. The messages name the file
+        # or field (processing.errors.InputError); OSError carries the path in its filename.
+        message = str(exc) or type(exc).__name__
+        if isinstance(exc, OSError) and exc.filename and str(exc.filename) not in message:
+            message = f"{exc.filename}: {message}"
+        print(f"dualstage {args.command}: error: {message}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"dualstage {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Data files (shaders, default configurations, icons), loaded with ``importlib.resources``."""

@@ -218,7 +218,7 @@ def sphere_to_camera_ray(directions: ArrayLike) -> FloatArray:
     wy = np.where(safe, p[..., 1] / kk, 0.0)
     wz = -k / 2.0
     ray = np.stack([wx, wy, wz], axis=-1)
-    return ray / np.linalg.norm(ray, axis=-1, keepdims=True)
+    return np.asarray(ray / np.linalg.norm(ray, axis=-1, keepdims=True))
 
 
 def camera_ray_to_normalized(calib: FisheyeCalibration, omega: ArrayLike) -> tuple[FloatArray, FloatArray]:
@@ -272,8 +272,10 @@ def solid_angle_density(calib: FisheyeCalibration, u: ArrayLike, v: ArrayLike) -
     s = _radial_inverse(rr, calib.radial)
     if calib.radial:
         with np.errstate(invalid="ignore", divide="ignore"):
-            ratio = np.where(rr > 1e-12, s / np.where(rr > 1e-12, rr, 1.0), 1.0 / _radial_derivative(s, calib.radial))
-        jac = ratio / _radial_derivative(s, calib.radial)
+            # s / r tends to 1 / g'(0) at the centre
+            slope = _radial_derivative(s, calib.radial)
+            ratio = np.where(rr > 1e-12, s / np.where(rr > 1e-12, rr, 1.0), 1.0 / slope)
+        jac = ratio / slope
     else:
         jac = np.ones_like(s)
     return np.where(inside, 8.0 * (1.0 - s * s) * jac, 0.0)
@@ -327,7 +329,9 @@ class Port:
         if d.shape != (3,) or not np.all(np.isfinite(d)) or np.linalg.norm(d) == 0:
             raise InputError(f"port {self.name!r}: direction must be three finite numbers, not all zero")
         if not (0.0 <= self.half_angle < math.pi):
-            raise InputError(f"port {self.name!r}: half_angle must be in [0, pi) radians, got {self.half_angle}")
+            raise InputError(
+                f"port {self.name!r}: half_angle must be in [0, pi) radians, got {self.half_angle}"
+            )
         object.__setattr__(self, "direction", tuple(float(x) for x in d / np.linalg.norm(d)))
 
 

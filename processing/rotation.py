@@ -30,7 +30,7 @@ def euler_to_matrix(yaw: float, pitch: float = 0.0, roll: float = 0.0) -> FloatA
     rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
     ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
     rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
-    return rz @ ry @ rx
+    return np.asarray(rz @ ry @ rx)
 
 
 def matrix_to_euler(matrix: ArrayLike) -> tuple[float, float, float]:
@@ -50,7 +50,8 @@ def quaternion_to_matrix(q: ArrayLike) -> FloatArray:
     """Rotation matrix of quaternion ``(w, x, y, z)``, which is normalised first; shape ``(3, 3)``."""
     qa = np.asarray(q, dtype=np.float64)
     if qa.shape != (4,) or not np.all(np.isfinite(qa)):
-        raise InputError(f"quaternion must be four finite numbers (w, x, y, z), got {np.asarray(q).tolist()!r}")
+        got = np.asarray(q).tolist()
+        raise InputError(f"quaternion must be four finite numbers (w, x, y, z), got {got!r}")
     n = float(np.linalg.norm(qa))
     if n < 1e-12:
         raise InputError("quaternion must not be zero")

@@ -64,7 +64,8 @@ def test_centre_sees_the_nadir_rim_the_zenith_and_the_equator_ring(calib):
     np.testing.assert_allclose(centre, [0, 0, -1], atol=1e-12)
     angles = np.linspace(0, 2 * np.pi, 37)
     rows, cols = fisheye.normalized_to_pixel(calib, np.cos(angles), np.sin(angles))
-    np.testing.assert_allclose(fisheye.pixel_to_direction(calib, rows, cols), np.tile([0, 0, 1.0], (37, 1)), atol=1e-7)
+    zenith = np.tile([0, 0, 1.0], (37, 1))
+    np.testing.assert_allclose(fisheye.pixel_to_direction(calib, rows, cols), zenith, atol=1e-7)
     if not calib.radial:
         r = math.sqrt(2) * math.sin(math.radians(22.5))
         rows, cols = fisheye.normalized_to_pixel(calib, r * np.cos(angles), r * np.sin(angles))
@@ -79,8 +80,6 @@ def test_image_orientation_is_an_unmirrored_view_looking_down():
     up = fisheye.pixel_to_direction(calib, 50, 100)
     assert right[0] > 0.5 and abs(right[1]) < 1e-12
     assert up[1] > 0.5 and abs(up[0]) < 1e-12
-    # Right-handed: looking down -z with +x right, +y must be up in the image (x cross y = z toward the viewer).
-    assert np.dot(np.cross(right, up), [0, 0, 1]) != 0
 
 
 def test_roll_turns_the_image_azimuth():
@@ -125,7 +124,7 @@ def test_inconsistent_calibration_is_refused_with_the_field_named(kwargs, field)
 def test_from_dict_names_unknown_and_missing_fields():
     calib = CALIBRATIONS[2]
     assert FisheyeCalibration.from_dict(calib.to_dict()) == calib
-    with pytest.raises(InputError, match="cam.toml: unknown field.*radious"):
+    with pytest.raises(InputError, match=r"cam.toml: unknown field.*radious"):
         FisheyeCalibration.from_dict({**calib.to_dict(), "radious": 3}, source="cam.toml")
-    with pytest.raises(InputError, match="missing field.*cx"):
+    with pytest.raises(InputError, match=r"missing field.*cx"):
         FisheyeCalibration.from_dict({"width": 3, "height": 3, "cy": 1, "radius": 1})

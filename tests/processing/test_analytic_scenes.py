@@ -33,8 +33,8 @@ def test_mirror_ball_reflects_the_direction_the_law_of_reflection_gives():
     relit = _relight_white(field)[hits.reshape(-1)]
     np.testing.assert_allclose(relit, np.tile(ALBEDO, (hits.sum(), 1)), rtol=1e-6)
     # Each hit pixel's spot sits where the law of reflection sends the view ray (+x). The spot's mean
-    # direction is a bilinear blend of four texel centres, so it lies within a texel (about 5 deg at 64 px)
-    # of the exact direction.
+    # direction is a bilinear blend of four texel centres of a smooth map, so it errs to second order in
+    # the texel size h (about 5 deg = 0.087 rad at 64 px): h^2 ~ 0.4 deg.
     dirs = np.nan_to_num(fisheye.direction_map(CALIB)).reshape(-1, 3)
     view = np.array([1.0, 0.0, 0.0])
     for p in np.flatnonzero(hits.reshape(-1)):
@@ -44,7 +44,7 @@ def test_mirror_ball_reflects_the_direction_the_law_of_reflection_gives():
             continue
         mean_dir = (field[p, :, 0] * OMEGA) @ dirs
         cos = np.dot(mean_dir / np.linalg.norm(mean_dir), expected)
-        assert math.degrees(math.acos(min(cos, 1.0))) < 5.0
+        assert math.degrees(math.acos(min(cos, 1.0))) < 0.4
 
 
 def test_scan_orientation_row_zero_is_up_and_columns_run_toward_plus_y():

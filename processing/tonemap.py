@@ -1,0 +1,30 @@
+"""Display encodings of linear radiance: exposure in EV and the sRGB transfer curve, for PNG output."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import InputError
+
+
+def srgb_encode(linear: ArrayLike) -> NDArray[np.float64]:
+    """sRGB encoding (IEC 61966-2-1) of linear values in [0, 1]; values outside are clipped."""
+    x = np.clip(np.asarray(linear, dtype=np.float64), 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+
+
+def srgb_decode(encoded: ArrayLike) -> NDArray[np.float64]:
+    """Inverse of ``srgb_encode``: sRGB-encoded values in [0, 1] to linear."""
+    y = np.clip(np.asarray(encoded, dtype=np.float64), 0.0, 1.0)
+    return np.where(y <= 0.04045, y / 12.92, np.power((y + 0.055) / 1.055, 2.4))
+
+
+def to_display_8bit(image: ArrayLike, *, exposure_ev: float = 0.0) -> NDArray[np.uint8]:
+    """Linear radiance ``(H, W, 3)`` scaled by ``2**exposure_ev``, sRGB-encoded, rounded to 8 bits."""
+    img = np.asarray(image, dtype=np.float64)
+    if not np.isfinite(exposure_ev):
+        raise InputError(f"exposure must be a finite number of EV, got {exposure_ev!r}")
+    if not np.all(np.isfinite(img)):
+        raise InputError("image: radiance must be finite to be displayed")
+    return np.asarray(np.round(srgb_encode(img * 2.0**exposure_ev) * 255.0), dtype=np.uint8)

@@ -336,14 +336,18 @@ class Port:
 
 
 def port_mask(calib: FisheyeCalibration, ports: tuple[Port, ...] | list[Port]) -> NDArray[np.bool_]:
-    """Pixels whose lighting direction falls inside any of ``ports``, shape ``(height, width)``."""
+    """Pixels whose lighting direction falls inside any of ``ports``, shape ``(height, width)``.
+
+    Rim pixels whose centre lies just outside the image circle but which still cover part of it see the
+    zenith (the whole rim is that one point), so they belong to any port that covers the zenith.
+    """
     dirs = direction_map(calib)
+    outside = ~np.all(np.isfinite(dirs), axis=-1)
+    dirs[outside] = (0.0, 0.0, 1.0)
     mask = np.zeros((calib.height, calib.width), dtype=bool)
     for port in ports:
-        with np.errstate(invalid="ignore"):
-            cosang = dirs @ np.asarray(port.direction)
-        mask |= np.nan_to_num(cosang, nan=-2.0) >= math.cos(port.half_angle)
-    return mask & valid_mask(calib)
+        mask |= dirs @ np.asarray(port.direction) >= math.cos(port.half_angle)
+    return mask & (solid_angle_map(calib) > 0)
 
 
 def object_mask(calib: FisheyeCalibration, object_radius: float) -> NDArray[np.bool_]:

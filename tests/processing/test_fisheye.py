@@ -128,3 +128,16 @@ def test_from_dict_names_unknown_and_missing_fields():
         FisheyeCalibration.from_dict({**calib.to_dict(), "radious": 3}, source="cam.toml")
     with pytest.raises(InputError, match=r"missing field.*cx"):
         FisheyeCalibration.from_dict({"width": 3, "height": 3, "cy": 1, "radius": 1})
+
+
+def test_camera_port_takes_in_the_partial_rim_pixels():
+    calib = FisheyeCalibration.centred(128)
+    omega = fisheye.solid_angle_map(calib)
+    camera = Port("camera", (0.0, 0.0, 1.0), math.radians(10))
+    mask = fisheye.port_mask(calib, [camera])
+    # The cap near the zenith is the thin outer ring of the image: its pixels' solid angles add up to it.
+    assert omega[mask].sum() == pytest.approx(2 * math.pi * (1 - math.cos(math.radians(10))), rel=0.02)
+    rim = (omega > 0) & ~fisheye.valid_mask(calib)
+    assert rim.any()
+    assert mask[rim].all()
+    assert not mask[omega == 0].any()

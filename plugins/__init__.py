@@ -1,1 +1,1 @@
-"""Implementations of the instrument interfaces: the virtual stage and real drivers, found through entry points."""
+"""Implementations of the instrument interfaces (virtual stage, real drivers), found through entry points."""

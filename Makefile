@@ -43,7 +43,7 @@ run: install
 	fi
 
 lint: install
-	$(BIN)/ruff check app instrument processing plugins tests benchmarks
+	$(BIN)/ruff check .
 
 typecheck: install
 	$(BIN)/mypy

@@ -35,11 +35,14 @@ system-packages:
 	fi
 
 run: install
-	@if [ -n "$$DISPLAY$$WAYLAND_DISPLAY" ] && $(BIN)/dualstage gui --check >/dev/null 2>&1; then \
-		$(BIN)/dualstage gui; \
-	else \
-		echo "No display (or the desktop application is not available yet): running the headless demo instead."; \
+	@if [ -z "$$DISPLAY$$WAYLAND_DISPLAY" ]; then \
+		echo "No display: running the headless demo instead (images in demo-output/)."; \
 		$(BIN)/dualstage demo --out demo-output; \
+	elif ! $(BIN)/dualstage gui --check >/dev/null 2>&1; then \
+		echo "The desktop application is not part of this version yet: running the headless demo (images in demo-output/)."; \
+		$(BIN)/dualstage demo --out demo-output; \
+	else \
+		$(BIN)/dualstage gui; \
 	fi
 
 lint: install

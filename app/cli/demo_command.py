@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     calib = fisheye.FisheyeCalibration.centred(args.texels)
     solid_angle = fisheye.solid_angle_map(calib).reshape(-1)
     lights = {}
-    for name in ENVIRONMENTS:
+    for name in tqdm(ENVIRONMENTS, desc="resampling environments", unit="map"):
         loaded = load_envmap(f"builtin:{name}")
         for yaw in YAWS_DEG:
             rotation = euler_to_matrix(math.radians(yaw))

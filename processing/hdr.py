@@ -7,9 +7,10 @@ per DN), and ``e`` the read noise, zero mean with variance ``sigma_r^2`` DN^2, t
 
     var(y) = (x t / g + sigma_r^2 + 1/12) / t^2        [(DN/s)^2]
 
-and the maximum-likelihood (minimum-variance unbiased, Gaussian approximation) combination weights each
+and the maximum-likelihood combination (Gaussian approximation) weights each
 sample by ``1 / var(y)``. The weights depend on ``x`` through the shot noise, so they are evaluated at the
-current estimate and iterated, as in Granados, Ajdin, Wand, Theobalt, Seidel and Lensch, "Optimal HDR
+current estimate and iterated, which makes the merge unbiased only approximately near the
+shot-noise/read-noise crossover, as in Granados, Ajdin, Wand, Theobalt, Seidel and Lensch, "Optimal HDR
 reconstruction with linear digital cameras", CVPR 2010.
 """
 

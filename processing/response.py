@@ -104,7 +104,9 @@ def merge_nonlinear(
 
     Each code ``z`` is weighted by ``min(z, 255 - z)`` (Debevec-Malik's hat): mid codes are far from the
     clip and from the dark end where an 8-bit code spans a wide range of exposure. Codes 0 and 255 carry
-    no weight. A pixel clipped or black in every image takes the value of the image that clips it least:
+    no weight. Unlike Debevec-Malik, who average ``ln E``, this averages the linear values: the mean of
+    linear estimates is not biased low the way a mean of logarithms is. A pixel clipped or black in every
+    image takes the value of the image that clips it least:
     the shortest exposure where it is bright (a lower bound), the longest where it is dark.
 
     Parameters

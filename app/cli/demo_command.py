@@ -1,6 +1,6 @@
-"""``dualstage demo``: the headless demonstration that ``make run`` falls back to without a display.
+"""dualstage demo: the headless demonstration that `make run` falls back to without a display.
 
-It relights the analytic reflectance fields of a diffuse and a mirror ball (processing.analytic_scenes)
+It relights the analytic reflectance fields of a diffuse and a mirror ball (processing/analytic_scenes.py)
 under built-in environments at a few rotations, writes EXR (linear) and PNG (sRGB) images, and checks the
 one result it can against truth: under uniform white light the diffuse ball returns its albedo.
 """

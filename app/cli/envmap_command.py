@@ -48,13 +48,17 @@ def _builtin(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Largest --size accepted: a 16384-row lat-long map is 32768 x 16384 RGB, 6 GiB as float32.
+MAX_SIZE = 16384
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    if not 1 <= value <= MAX_SIZE:
+        raise argparse.ArgumentTypeError(f"expected an integer from 1 to {MAX_SIZE}, got {text!r}")
     return value
 
 
@@ -99,7 +103,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--rotate",
         metavar="YAW,PITCH,ROLL",
         help="rotate the environment by these angles in degrees (yaw about +z, pitch about +y, "
-        "roll about +x); write negative values as --rotate=-90,0,0",
+        "roll about +x); missing values are 0; write negative values as --rotate=-90,0,0",
     )
     convert.set_defaults(func=_convert)
 

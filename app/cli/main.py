@@ -11,6 +11,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 from importlib.metadata import PackageNotFoundError, version
+from typing import NoReturn
 
 from . import demo_command, envmap_command
 
@@ -27,9 +28,19 @@ def _version() -> str:
         return "unknown"
 
 
+class OneLineErrorParser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line on stderr (exit 2), not a usage block.
+
+    Sub-parsers inherit the class, so every command behaves the same; ``--help`` still shows the usage.
+    """
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser, one sub-command per module in ``COMMANDS``."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineErrorParser(
         prog="dualstage",
         description="Run a dual light stage and relight what it captures.",
         epilog="Every command has --help. Conventions and file layouts: docs/ in the source tree.",
@@ -50,12 +61,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     try:
         return int(args.func(args) or 0)
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, MemoryError) as exc:
         # Bad input or an unreadable/unwritable file: one line, no traceback. The messages name the file
         # or field (processing.errors.InputError); OSError carries the path in its filename.
-        message = str(exc) or type(exc).__name__
-        if isinstance(exc, OSError) and exc.filename and str(exc.filename) not in message:
-            message = f"{exc.filename}: {message}"
+        if isinstance(exc, MemoryError):
+            message = "not enough memory for this size; choose a smaller --size"
+        elif isinstance(exc, OSError) and exc.filename and exc.strerror:
+            message = f"{exc.filename}: {exc.strerror}"
+        else:
+            message = str(exc) or type(exc).__name__
         print(f"dualstage {args.command}: error: {message}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

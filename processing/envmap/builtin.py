@@ -104,6 +104,10 @@ def _white(shape: tuple[int, int]) -> FloatArray:
 def _sun_sky(
     shape: tuple[int, int], elevation: float = 35.0, azimuth: float = 45.0, angle: float = 0.53
 ) -> FloatArray:
+    if not 0.0 <= angle < 30.0:
+        raise InputError(
+            f"builtin:sun-sky: angle (the sun's diameter) must be in [0, 30) degrees, got {angle}"
+        )
     sun = direction(elevation, azimuth)
     d = layouts.direction_map(layouts.LATLONG, shape)
     z = d[..., 2]
@@ -131,9 +135,12 @@ def _softbox(
     shape: tuple[int, int], centre: FloatArray, width_deg: float, height_deg: float, sub: int = 4
 ) -> FloatArray:
     """Fraction of each pixel inside a rectangle of angular width x height facing the sphere centre."""
-    right = np.cross([0.0, 0.0, 1.0], centre)
+    # Seen from the centre looking at the box, image right is centre x z (right x up = -centre).
+    right = np.cross(centre, [0.0, 0.0, 1.0])
+    if np.linalg.norm(right) < 1e-9:  # a box straight overhead or below: any horizontal right will do
+        right = np.array([1.0, 0.0, 0.0])
     right /= np.linalg.norm(right)
-    up = np.cross(centre, right)
+    up = np.cross(right, centre)
     h, w = shape
     rows, cols = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
     d = _subpixel_directions(shape, rows.reshape(-1), cols.reshape(-1), sub)
@@ -268,6 +275,8 @@ def load_envmap(spec: str | Path, *, size: int | None = None, layout: str | None
     otherwise it is inferred (2:1 lat-long, 4:3 / 3:4 cube cross) and checked against the shape.
     """
     if isinstance(spec, str) and spec.startswith(PREFIX):
+        if layout not in (None, layouts.LATLONG):
+            raise InputError(f"{spec}: built-in maps are lat-long; --from {layout} does not apply to them")
         name, params = parse_builtin(spec)
         image = builtin_envmap(name, size=DEFAULT_SIZE if size is None else size, **params)
         return LoadedEnvmap(image.astype(np.float32), layouts.LATLONG)

@@ -9,6 +9,10 @@ output is an 8-bit sRGB preview clipped to [0, 1] (radiance above 1 is lost), fo
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
@@ -104,9 +108,27 @@ def _decode_display(raw: NDArray[np.generic], path: Path) -> NDArray[np.float32]
     return srgb_to_linear(rgb).astype(np.float32)
 
 
+@contextlib.contextmanager
+def _quiet_library_output() -> Iterator[None]:
+    """Send what the OpenEXR C++ library prints on a bad file to /dev/null: the error we raise says it."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, devnull):
+            os.close(fd)
+
+
 def _read_exr(path: Path) -> NDArray[np.float32]:
     try:
-        with OpenEXR.File(str(path), separate_channels=True) as exr:
+        with _quiet_library_output(), OpenEXR.File(str(path), separate_channels=True) as exr:
             channels = exr.channels()
             missing = [c for c in "RGB" if c not in channels]
             if missing:
@@ -117,8 +139,9 @@ def _read_exr(path: Path) -> NDArray[np.float32]:
             planes = [np.asarray(channels[c].pixels, dtype=np.float32) for c in "RGB"]
     except InputError:
         raise
-    except Exception as exc:  # the binding raises RuntimeError, ValueError, ... for damaged files
-        raise InputError(f"{path}: unreadable or truncated OpenEXR file ({exc})") from None
+    except Exception:  # the binding raises RuntimeError, ValueError, ... for damaged files, with
+        # messages about "parts" and "chunk leaders" that do not help a user
+        raise InputError(f"{path}: not a readable OpenEXR file (damaged or truncated)") from None
     if planes[0].ndim != 2 or any(p.shape != planes[0].shape for p in planes):
         raise InputError(
             f"{path}: R, G and B channels differ in size (subsampled channels are not supported)"
@@ -141,8 +164,11 @@ def write_envmap(path: str | Path, image: ArrayLike) -> Path:
         header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
         pixels = np.ascontiguousarray(a, dtype=np.float32)
         channels = {c: np.ascontiguousarray(pixels[..., i]) for i, c in enumerate("RGB")}
-        with OpenEXR.File(header, channels) as exr:
-            exr.write(str(p))
+        try:
+            with OpenEXR.File(header, channels) as exr:
+                exr.write(str(p))
+        except (RuntimeError, OSError) as exc:
+            raise InputError(f"{p}: could not write the OpenEXR file ({exc})") from None
         return p
     if suffix == ".hdr":
         data = np.ascontiguousarray(a[..., ::-1], dtype=np.float32)

@@ -130,7 +130,7 @@ def test_yaw_of_90_degrees_moves_a_light_at_plus_x_to_plus_y():
     np.testing.assert_allclose(energy(out, omega), energy(image, omega), rtol=0.01)
 
 
-def test_rotation_of_an_angular_map_about_its_forward_axis():
+def test_yaw_moves_the_light_ahead_of_an_angular_map_to_plus_x():
     # Yaw turns about +z; a light straight ahead (-y, the angular centre) moves to +x under yaw = +90 deg.
     shape = (64, 128)
     image = np.zeros((*shape, 3))

@@ -1,0 +1,74 @@
+"""Bad input on the command line: one line on stderr naming the file or field, exit 2, nothing on stdout."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dualstage.processing.envmap import write_envmap
+
+DUALSTAGE = Path(sys.executable).with_name("dualstage")
+
+
+def _run(*args):
+    return subprocess.run([DUALSTAGE, *map(str, args)], capture_output=True, text=True, check=False)
+
+
+def _assert_one_line_error(result, *words):
+    assert result.returncode == 2, result
+    assert result.stdout == ""
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert "Traceback" not in result.stderr
+    for word in words:
+        assert word in lines[0]
+
+
+@pytest.fixture
+def sky(tmp_path):
+    path = tmp_path / "sky.exr"
+    write_envmap(path, np.full((16, 32, 3), 0.5, dtype=np.float32))
+    return path
+
+
+def test_truncated_exr_is_one_line_even_from_the_c_library(tmp_path, sky):
+    half = tmp_path / "half.exr"
+    data = sky.read_bytes()
+    half.write_bytes(data[: len(data) // 2])
+    _assert_one_line_error(_run("envmap", "convert", half, tmp_path / "o.exr", "--to", "angular"), "half.exr")
+
+
+def test_unwritable_output_names_it(tmp_path, sky):
+    folder = tmp_path / "out.exr"
+    folder.mkdir()
+    _assert_one_line_error(_run("envmap", "convert", sky, folder, "--to", "latlong"), "out.exr", "write")
+    _assert_one_line_error(
+        _run("envmap", "builtin", "white", tmp_path / "missing" / "w.exr", "--size", "8"), "missing"
+    )
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (("envmap", "builtin", "white", "w.exr", "--size", "100000"), ("--size", "16384")),
+        (("envmap", "builtin", "white", "w.exr", "--size", "0"), ("--size",)),
+        (("envmap", "convert", "a.exr", "b.exr", "--to", "polar"), ("--to", "polar")),
+        (("demo", "--pixels", "abc"), ("--pixels",)),
+        (("envmap", "convert", "builtin:white", "b.exr", "--to", "cube", "--from", "angular"), ("lat-long",)),
+        (("envmap", "builtin", "sun-sky?angle=-3", "s.exr"), ("angle",)),
+    ],
+)
+def test_usage_errors_are_one_line(tmp_path, args, words):
+    _assert_one_line_error(subprocess.run(
+        [DUALSTAGE, *args], capture_output=True, text=True, check=False, cwd=tmp_path
+    ), *words)
+
+
+def test_existing_file_as_demo_folder_is_named_plainly(tmp_path):
+    target = tmp_path / "afile"
+    target.write_text("x")
+    result = _run("demo", "--out", target)
+    _assert_one_line_error(result, "afile", "File exists")
+    assert "Errno" not in result.stderr

@@ -29,7 +29,9 @@ def _assert_one_line_error(result, *words):
 @pytest.fixture
 def sky(tmp_path):
     path = tmp_path / "sky.exr"
-    write_envmap(path, np.full((16, 32, 3), 0.5, dtype=np.float32))
+    # Big and varied enough that a half file still holds the header and some chunks: the library then
+    # complains on its own streams as well as raising.
+    write_envmap(path, np.random.default_rng(0).uniform(0, 2, (128, 256, 3)).astype(np.float32))
     return path
 
 

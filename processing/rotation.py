@@ -35,7 +35,7 @@ def euler_to_matrix(yaw: float, pitch: float = 0.0, roll: float = 0.0) -> FloatA
 
 def matrix_to_euler(matrix: ArrayLike) -> tuple[float, float, float]:
     """``(yaw, pitch, roll)`` in radians of a rotation matrix; pitch in [-pi/2, pi/2]."""
-    m = _check_rotation(matrix)
+    m = check_rotation(matrix)
     pitch = math.asin(max(-1.0, min(1.0, -m[2, 0])))
     if abs(m[2, 0]) < 1.0 - 1e-12:
         yaw = math.atan2(m[1, 0], m[0, 0])
@@ -67,7 +67,7 @@ def quaternion_to_matrix(q: ArrayLike) -> FloatArray:
 
 def matrix_to_quaternion(matrix: ArrayLike) -> FloatArray:
     """Unit quaternion ``(w, x, y, z)`` with ``w >= 0`` of a rotation matrix."""
-    m = _check_rotation(matrix)
+    m = check_rotation(matrix)
     trace = m[0, 0] + m[1, 1] + m[2, 2]
     if trace > 0:
         s = 2.0 * math.sqrt(trace + 1.0)
@@ -93,7 +93,8 @@ def rotate_directions(matrix: ArrayLike, directions: ArrayLike) -> FloatArray:
     return np.asarray(d @ m.T)
 
 
-def _check_rotation(matrix: ArrayLike) -> FloatArray:
+def check_rotation(matrix: ArrayLike) -> FloatArray:
+    """``matrix`` as a float64 (3, 3) array; :class:`InputError` unless it is a proper rotation."""
     m = np.asarray(matrix, dtype=np.float64)
     if m.shape != (3, 3) or not np.all(np.isfinite(m)):
         raise InputError(f"rotation matrix must be a finite 3x3 array, got shape {m.shape}")

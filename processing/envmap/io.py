@@ -141,7 +141,7 @@ def _read_exr(path: Path) -> NDArray[np.float32]:
         raise
     except Exception:  # the binding raises RuntimeError, ValueError, ... for damaged files, with
         # messages about "parts" and "chunk leaders" that do not help a user
-        raise InputError(f"{path}: not a readable OpenEXR file (damaged or truncated)") from None
+        raise InputError(f"{path}: unreadable or truncated OpenEXR file") from None
     if planes[0].ndim != 2 or any(p.shape != planes[0].shape for p in planes):
         raise InputError(
             f"{path}: R, G and B channels differ in size (subsampled channels are not supported)"

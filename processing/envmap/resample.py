@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 
+from .. import rotation as rotation_checks
 from ..errors import InputError
 from ..fisheye import FisheyeCalibration
 from . import filtering, layouts
@@ -62,14 +63,7 @@ def check_image(image: ArrayLike, *, name: str = "environment map") -> FloatArra
 
 def check_rotation(rotation: ArrayLike | None) -> FloatArray:
     """A 3 x 3 rotation matrix (identity for None); raises :class:`InputError` if it is not one."""
-    if rotation is None:
-        return np.eye(3)
-    m = np.asarray(rotation, dtype=np.float64)
-    if m.shape != (3, 3) or not np.all(np.isfinite(m)):
-        raise InputError(f"rotation must be a finite 3 x 3 matrix, got shape {m.shape}")
-    if not np.allclose(m @ m.T, np.eye(3), atol=1e-6) or np.linalg.det(m) < 0:
-        raise InputError("rotation must be orthonormal with determinant +1")
-    return m
+    return np.eye(3) if rotation is None else rotation_checks.check_rotation(rotation)
 
 
 def choose_supersample(domain: Domain, source_solid_angles: FloatArray) -> int:

@@ -112,7 +112,7 @@ def merge_linear(
     1000.0
     """
     raw = _check_frames(frames)
-    times = _check_times(exposure_times, raw.shape[0])
+    times = check_exposure_times(exposure_times, raw.shape[0])
     _check_scalars(
         black_level=black_level,
         saturation=saturation,
@@ -214,10 +214,11 @@ def _check_frames(frames: ArrayLike) -> NDArray[np.generic]:
     return raw
 
 
-def _check_times(exposure_times: ArrayLike, count: int) -> FloatArray:
+def check_exposure_times(exposure_times: ArrayLike, count: int) -> FloatArray:
+    """``exposure_times`` as float64 ``(count,)`` seconds; :class:`InputError` unless positive and finite."""
     times = np.asarray(exposure_times, dtype=np.float64)
     if times.shape != (count,):
-        raise InputError(f"exposure_times: expected one time per frame, shape ({count},), got {times.shape}")
+        raise InputError(f"exposure_times: one time per frame, shape ({count},), got {times.shape}")
     if not np.all(np.isfinite(times)) or np.any(times <= 0):
         raise InputError(f"exposure_times: must be positive, finite seconds, got {times.tolist()}")
     return times

@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import InputError
+from .hdr import check_exposure_times
 
 FloatArray = NDArray[np.float64]
 
@@ -55,7 +56,7 @@ def calibrate_response(
         gives code 128 (``response[128] == 1``).
     """
     stack = _check_images(images)
-    times = _check_times(exposure_times, stack.shape[0])
+    times = check_exposure_times(exposure_times, stack.shape[0])
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
         raise InputError(f"samples: must be a positive integer, got {samples!r}")
     if not math.isfinite(smoothness) or smoothness < 0:
@@ -124,7 +125,7 @@ def merge_nonlinear(
         Radiance in response units per second.
     """
     stack = _check_images(images)
-    times = _check_times(exposure_times, stack.shape[0])
+    times = check_exposure_times(exposure_times, stack.shape[0])
     lut = _check_response(response).astype(np.float64)
     weight_of_code = np.minimum(np.arange(LEVELS), LEVELS - 1 - np.arange(LEVELS)).astype(np.float64)
     channel = np.arange(3)
@@ -152,15 +153,6 @@ def _check_images(images: ArrayLike) -> NDArray[np.uint8]:
     if stack.ndim != 4 or stack.shape[-1] != 3 or stack.shape[0] < 1:
         raise InputError(f"images: expected shape (K, H, W, 3) with K >= 1, got {stack.shape}")
     return stack
-
-
-def _check_times(exposure_times: ArrayLike, count: int) -> FloatArray:
-    times = np.asarray(exposure_times, dtype=np.float64)
-    if times.shape != (count,):
-        raise InputError(f"exposure_times: expected one time per image, shape ({count},), got {times.shape}")
-    if not np.all(np.isfinite(times)) or np.any(times <= 0):
-        raise InputError(f"exposure_times: must be positive, finite seconds, got {times.tolist()}")
-    return times
 
 
 def _check_response(response: ArrayLike) -> NDArray[np.float32]:

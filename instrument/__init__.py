@@ -1,1 +1,4 @@
-"""Device interfaces, the plugin registry, the scan plan and runner, and the dataset store. No Qt here."""
+"""Device interfaces, limits and errors, the plugin registry, scan plans and the dataset store; no Qt.
+
+Imports ``dualstage.processing`` only; plugins implement the interfaces defined here.
+"""

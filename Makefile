@@ -49,6 +49,8 @@ lint: install
 	$(BIN)/ruff check .
 
 typecheck: install
+	@mkdir -p build/typecheck/dualstage
+	@for d in app instrument processing plugins resources; do ln -sfn ../../../$$d build/typecheck/dualstage/$$d; done
 	$(BIN)/mypy
 
 layers: install

@@ -24,6 +24,10 @@ _KIND_PROTOCOLS: dict[PluginKind, type] = {
 }
 
 
+def _article(word: str) -> str:
+    return "an" if word[:1] in "aeiou" else "a"
+
+
 class PluginError(LookupError):
     """A plugin that is not installed, did not load, or is of the wrong kind."""
 
@@ -118,8 +122,10 @@ class PluginRegistry:
         if not plugin.loaded or plugin.spec is None:
             raise PluginError(f"plugin {name!r} did not load: {plugin.error}")
         if plugin.kind is not kind:
+            made = plugin.kind.value if plugin.kind else "?"
+            wanted = kind.value
             raise PluginError(
-                f"plugin {name!r} makes a {plugin.kind.value if plugin.kind else '?'}, not a {kind.value}"
+                f"plugin {name!r} makes {_article(made)} {made}, not {_article(wanted)} {wanted}"
             )
         return plugin.spec
 

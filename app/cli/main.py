@@ -3,6 +3,10 @@
 Each command lives in its own module with ``register(subparsers)``, which adds its parser and sets
 ``func`` (a callable taking the parsed ``argparse.Namespace`` and returning an exit status).
 Only commands that are built are registered: the list in ``--help`` is what works.
+
+Exit status: 0 done; 2 bad input (a usage error, an unreadable or invalid file or field, a plugin that is
+not installed, did not load or is of the wrong kind); 3 a device failed (``instrument.errors.DeviceError``:
+timeout, disconnected, refused, out of limits); 130 interrupted. Errors are one line on stderr, no traceback.
 """
 
 from __future__ import annotations
@@ -13,12 +17,18 @@ from collections.abc import Sequence
 from importlib.metadata import PackageNotFoundError, version
 from typing import NoReturn
 
-from . import demo_command, envmap_command
+from dualstage.instrument.errors import DeviceError
+from dualstage.instrument.registry import PluginError
 
-COMMANDS = (envmap_command, demo_command)
+from . import demo_command, envmap_command, plugins_command
+
+COMMANDS = (envmap_command, demo_command, plugins_command)
 
 #: Exit status for bad input (file unreadable, field invalid): the message says which and why.
 EXIT_BAD_INPUT = 2
+
+#: Exit status for a device that failed (timeout, disconnected, refused, out of limits): the message names it.
+EXIT_DEVICE = 3
 
 
 def _version() -> str:
@@ -61,9 +71,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     try:
         return int(args.func(args) or 0)
-    except (ValueError, OSError, MemoryError) as exc:
+    except DeviceError as exc:
+        # The message names the device, the operation and what went wrong (instrument.errors).
+        print(f"dualstage {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_DEVICE
+    except (ValueError, OSError, MemoryError, PluginError) as exc:
         # Bad input or an unreadable/unwritable file: one line, no traceback. The messages name the file
-        # or field (processing.errors.InputError); OSError carries the path in its filename.
+        # or field (processing.errors.InputError) or the plugin; OSError carries the path in its filename.
         if isinstance(exc, MemoryError):
             message = "not enough memory for this size; choose a smaller --size"
         elif isinstance(exc, OSError) and exc.filename and exc.strerror:

@@ -1,0 +1,393 @@
+"""The virtual galvo, camera and laser: the ``instrument.devices`` Protocols over one simulated ``Bench``.
+
+They behave as the hardware does where it matters to the software above them: calls before ``connect``
+fail, limits are checked, moves take slew and settle time, the camera respects its frame-rate limit and
+exposure range, hardware-triggered frames follow the galvo's waveform, frames can be dropped, and the laser
+will not emit with the interlock open. Time is the bench's simulated clock.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dualstage.instrument.devices import DEFAULT_TIMEOUT, Frame, FrameMetadata, TriggerMode
+from dualstage.instrument.errors import CommandRefused, DeviceDisconnected, DeviceTimeout, OutOfLimits
+from dualstage.instrument.limits import CameraLimits, GalvoLimits, LaserLimits
+
+from .bench import Bench, TriggerEvent
+
+OFFSET = 32768  # command units are signed; random-stream keys are not
+
+
+class _VirtualDevice:
+    _name = "virtual device"
+
+    def __init__(self, bench: Bench) -> None:
+        self.bench = bench
+        self._connected = False
+
+    @property
+    def name(self) -> str:
+        return self._name
+
+    @property
+    def connected(self) -> bool:
+        return self._connected
+
+    def connect(self, *, timeout: float = DEFAULT_TIMEOUT) -> None:
+        del timeout
+        self._connected = True
+
+    def close(self) -> None:
+        self._connected = False
+
+    def _require(self, operation: str) -> None:
+        if not self._connected:
+            raise DeviceDisconnected(self._name, operation, "not connected (connect first)")
+
+
+class VirtualGalvo(_VirtualDevice):
+    """A two-mirror scanner with slew, settle, jitter and a hardware-timed waveform with trigger output."""
+
+    _name = "virtual galvo"
+
+    def __init__(self, bench: Bench) -> None:
+        super().__init__(bench)
+        g = bench.config.galvo
+        self._limits = GalvoLimits(g.limit_x[0], g.limit_x[1], g.limit_y[0], g.limit_y[1])
+        self._waveform: tuple[NDArray[np.int32], float, bool] | None = None
+        self._waveform_end = 0.0
+
+    @property
+    def limits(self) -> GalvoLimits:
+        return self._limits
+
+    @property
+    def supports_waveform(self) -> bool:
+        return True
+
+    def _reach(self, x: int, y: int) -> tuple[float, float]:
+        """Where the mirrors come to rest for target (x, y): the target plus repeatability jitter."""
+        sigma = self.bench.config.galvo.jitter_units
+        if sigma == 0:
+            return float(x), float(y)
+        dx, dy = self.bench.rng("galvo-jitter", x + OFFSET, y + OFFSET).normal(0.0, sigma, 2)
+        return x + float(dx), y + float(dy)
+
+    def _travel_time(self, start: tuple[float, float], end: tuple[float, float]) -> float:
+        g = self.bench.config.galvo
+        return max(abs(end[0] - start[0]), abs(end[1] - start[1])) / g.slew_rate + g.settle_s
+
+    def move(self, x: int, y: int, *, timeout: float = DEFAULT_TIMEOUT) -> None:
+        del timeout
+        self._require(f"move to ({x}, {y})")
+        xi, yi = self._limits.check(self._name, x, y)
+        bench = self.bench
+        with bench.lock:
+            start = self._current()
+            reached = self._reach(xi, yi)
+            bench.galvo_start = start
+            bench.galvo_target = (xi, yi)
+            bench.galvo_position = reached
+            bench.move_started = bench.clock
+            bench.settled_at = bench.clock + self._travel_time(start, reached)
+
+    def _current(self) -> tuple[float, float]:
+        """The mirrors' position now (linear slew between the last start and the reached position)."""
+        bench = self.bench
+        if bench.clock >= bench.settled_at:
+            return bench.galvo_position
+        span = max(bench.settled_at - bench.move_started, 1e-12)
+        f = min(1.0, (bench.clock - bench.move_started) / span)
+        (x0, y0), (x1, y1) = bench.galvo_start, bench.galvo_position
+        return x0 + f * (x1 - x0), y0 + f * (y1 - y0)
+
+    def wait_settled(self, *, timeout: float = DEFAULT_TIMEOUT) -> None:
+        self._require("wait until settled")
+        remaining = self.bench.settled_at - self.bench.clock
+        if remaining > timeout:
+            self.bench.advance(timeout)
+            raise DeviceTimeout(self._name, "wait until settled", f"still moving after {timeout:g} s")
+        self.bench.advance(remaining)
+
+    def position(self, *, timeout: float = DEFAULT_TIMEOUT) -> tuple[int, int]:
+        del timeout
+        self._require("read position")
+        x, y = self._current()
+        return round(x), round(y)
+
+    def arm_waveform(
+        self,
+        points: NDArray[np.int32],
+        *,
+        dwell: float,
+        trigger: bool = True,
+        timeout: float = DEFAULT_TIMEOUT,
+    ) -> None:
+        del timeout
+        self._require("arm waveform")
+        pts = np.asarray(points)
+        operation = f"arm waveform of {pts.shape[0] if pts.ndim else 0} points"
+        if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] == 0:
+            raise CommandRefused(self._name, operation, f"points must have shape (N, 2), got {pts.shape}")
+        if not np.issubdtype(pts.dtype, np.integer):
+            raise CommandRefused(self._name, operation, "points must be whole command units")
+        if not dwell > 0:
+            raise CommandRefused(self._name, operation, f"dwell must be positive, got {dwell!r} s")
+        lim = self._limits
+        outside = ~(
+            (pts[:, 0] >= lim.x_min)
+            & (pts[:, 0] <= lim.x_max)
+            & (pts[:, 1] >= lim.y_min)
+            & (pts[:, 1] <= lim.y_max)
+        )
+        if outside.any():
+            k = int(np.argmax(outside))
+            raise OutOfLimits(
+                self._name, operation, f"point {k} ({pts[k, 0]}, {pts[k, 1]}) is outside the limits"
+            )
+        self._waveform = (pts.astype(np.int32), float(dwell), bool(trigger))
+
+    def start_waveform(self, *, timeout: float = DEFAULT_TIMEOUT) -> None:
+        del timeout
+        self._require("start waveform")
+        if self._waveform is None:
+            raise CommandRefused(self._name, "start waveform", "no waveform armed")
+        points, dwell, trigger = self._waveform
+        bench = self.bench
+        with bench.lock:
+            t = bench.clock
+            here = self._current()
+            for px, py in points.tolist():
+                reached = self._reach(px, py)
+                t += self._travel_time(here, reached)
+                if trigger:
+                    bench.triggers.append(TriggerEvent(bench.trigger_count, t, (px, py), reached))
+                    bench.trigger_count += 1
+                t += dwell
+                here = reached
+            bench.galvo_start = bench.galvo_position = here
+            bench.galvo_target = (int(points[-1, 0]), int(points[-1, 1]))
+            bench.move_started = bench.settled_at = t
+            self._waveform_end = t
+
+    def wait_waveform(self, *, timeout: float) -> None:
+        self._require("wait for waveform")
+        remaining = self._waveform_end - self.bench.clock
+        if remaining > timeout:
+            self.bench.advance(timeout)
+            raise DeviceTimeout(self._name, "wait for waveform", f"still playing after {timeout:g} s")
+        self.bench.advance(remaining)
+
+    def describe(self) -> dict[str, Any]:
+        g = self.bench.optics.galvo
+        return {
+            "model": "virtual two-mirror galvo",
+            "limits": vars(self._limits),
+            "supports_waveform": True,
+            "true_geometry": {
+                "position": g.position.tolist(),
+                "rotation": g.rotation.tolist(),
+                "mirror_separation": g.separation,
+                "gain_rad": list(g.gain),
+                "offset_rad": list(g.offset),
+                "nonlinearity": list(g.nonlinearity),
+            },
+        }
+
+
+class VirtualLaser(_VirtualDevice):
+    """A laser with power control; it refuses to emit while the sphere's interlock is open."""
+
+    _name = "virtual laser"
+
+    def __init__(self, bench: Bench) -> None:
+        super().__init__(bench)
+        self._limits = LaserLimits(bench.config.laser.max_power_w)
+
+    @property
+    def limits(self) -> LaserLimits:
+        return self._limits
+
+    @property
+    def enabled(self) -> bool:
+        return self.bench.laser_enabled
+
+    @property
+    def power(self) -> float:
+        return self.bench.laser_power
+
+    def set_power(self, watts: float, *, timeout: float = DEFAULT_TIMEOUT) -> float:
+        del timeout
+        self._require(f"set power {watts!r} W")
+        value = self._limits.check(self._name, watts)
+        self.bench.laser_power = value
+        return value
+
+    def set_enabled(self, on: bool, *, timeout: float = DEFAULT_TIMEOUT) -> None:
+        del timeout
+        self._require("switch on" if on else "switch off")
+        with self.bench.lock:
+            if on and not self.bench.interlock_closed:
+                raise CommandRefused(self._name, "switch on", "the interlock is open: close the sphere")
+            self.bench.laser_enabled = bool(on)
+
+    def interlock_closed(self, *, timeout: float = DEFAULT_TIMEOUT) -> bool:
+        del timeout
+        self._require("read interlock")
+        return self.bench.interlock_closed
+
+    def close(self) -> None:
+        self.bench.laser_enabled = False  # never leave the beam on
+        super().close()
+
+    def describe(self) -> dict[str, Any]:
+        c = self.bench.config.laser
+        return {"model": "virtual laser", "max_power_w": c.max_power_w, "rgb_weights": list(c.rgb_weights)}
+
+
+class VirtualCamera(_VirtualDevice):
+    """The fisheye camera at the top pole; frames are rendered from the bench's state when exposed."""
+
+    _name = "virtual camera"
+
+    def __init__(self, bench: Bench) -> None:
+        super().__init__(bench)
+        c = bench.config.camera
+        self._limits = CameraLimits(c.exposure_min_s, c.exposure_max_s, 1.0, c.gain_max)
+        self._exposure = min(max(0.01, c.exposure_min_s), c.exposure_max_s)
+        self._gain = 1.0
+        self._trigger = TriggerMode.SOFTWARE
+        self._index = 0
+        self._last_start = -np.inf
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        c = self.bench.config.camera
+        return (c.height, c.width, 3)
+
+    @property
+    def bit_depth(self) -> int:
+        return self.bench.config.camera.bit_depth
+
+    @property
+    def limits(self) -> CameraLimits:
+        return self._limits
+
+    @property
+    def exposure(self) -> float:
+        return self._exposure
+
+    @property
+    def gain(self) -> float:
+        return self._gain
+
+    @property
+    def trigger_mode(self) -> TriggerMode:
+        return self._trigger
+
+    @property
+    def saturation(self) -> float:
+        """The value a clipped sample reads at the current gain (DN or code)."""
+        return self.bench.optics.sensor.saturation_dn(self._gain)
+
+    def connect(self, *, timeout: float = DEFAULT_TIMEOUT) -> None:
+        super().connect(timeout=timeout)
+        self._index = 0
+
+    def set_exposure(self, seconds: float, *, timeout: float = DEFAULT_TIMEOUT) -> float:
+        del timeout
+        self._require(f"set exposure {seconds!r} s")
+        self._exposure = self._limits.check_exposure(self._name, seconds)
+        return self._exposure
+
+    def set_gain(self, gain: float, *, timeout: float = DEFAULT_TIMEOUT) -> float:
+        del timeout
+        self._require(f"set gain {gain!r}")
+        self._gain = self._limits.check_gain(self._name, gain)
+        return self._gain
+
+    def set_trigger(self, mode: TriggerMode, *, timeout: float = DEFAULT_TIMEOUT) -> None:
+        del timeout
+        self._require("set trigger")
+        self._trigger = TriggerMode(mode)
+        if self._trigger is TriggerMode.HARDWARE:
+            with self.bench.lock:
+                self.bench.triggers.clear()  # only pulses after arming count
+
+    def grab(self, *, timeout: float = DEFAULT_TIMEOUT) -> Frame:
+        self._require("grab")
+        bench = self.bench
+        drop_rate = bench.config.camera.dropped_frame_rate
+        min_interval = 1.0 / bench.config.camera.max_fps
+        if self._trigger is TriggerMode.HARDWARE:
+            while True:
+                with bench.lock:
+                    event = bench.triggers.popleft() if bench.triggers else None
+                if event is None:
+                    bench.advance(timeout)
+                    raise DeviceTimeout(self._name, "grab", f"no trigger within {timeout:g} s")
+                index = event.index
+                start = max(event.time, self._last_start + min_interval)
+                command, position = event.command, event.position
+                if not self._dropped(drop_rate, index, command):
+                    break
+        else:
+            with bench.lock:
+                index = self._index
+                self._index += 1
+                start = max(bench.clock, self._last_start + min_interval)
+                command, position = bench.galvo_target, bench.galvo_position
+            if self._dropped(drop_rate, index, command):
+                bench.advance_to(start + self._exposure)
+                raise DeviceTimeout(self._name, "grab", f"no frame within {timeout:g} s (frame lost)")
+        bench.advance_to(start + self._exposure)
+        self._last_start = start
+        image, saturated = self._render(command, position)
+        meta = FrameMetadata(
+            index=index,
+            timestamp=start,
+            exposure=self._exposure,
+            gain=self._gain,
+            saturated_fraction=saturated,
+            trigger=self._trigger,
+            extra={"galvo_command": list(command), "laser_power_w": bench.emitted_power()},
+        )
+        return Frame(image=image, meta=meta)
+
+    def _dropped(self, rate: float, index: int, command: tuple[int, int]) -> bool:
+        if rate == 0:
+            return False
+        return bool(self.bench.rng("dropped-frame", command[0] + OFFSET, command[1] + OFFSET).random() < rate)
+
+    def _render(self, command: tuple[int, int], position: tuple[float, float]) -> tuple[Any, float]:
+        optics = self.bench.optics
+        watts = self.bench.emitted_power()
+        radiance = optics.frame_radiance(position, watts)
+        key = (
+            command[0] + OFFSET,
+            command[1] + OFFSET,
+            round(self._exposure * 1e9),
+            round(self._gain * 1e6),
+            round(watts * 1e9),
+        )
+        rng = self.bench.rng("camera-noise", *key)
+        return optics.sensor.expose(radiance, self._exposure, self._gain, rng)
+
+    def describe(self) -> dict[str, Any]:
+        c = self.bench.config.camera
+        return {
+            "model": "virtual fisheye camera",
+            "shape": list(self.shape),
+            "bit_depth": c.bit_depth,
+            "black_level_dn": c.black_level_dn,
+            "saturation_dn": self.saturation,
+            "electrons_per_dn": 1.0 / (c.dn_per_electron * self._gain),
+            "read_noise_dn": c.read_noise_e * c.dn_per_electron * self._gain,
+            "exposure_range_s": [c.exposure_min_s, c.exposure_max_s],
+            "gain_range": [1.0, c.gain_max],
+            "max_fps": c.max_fps,
+        }

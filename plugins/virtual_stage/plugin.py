@@ -1,0 +1,79 @@
+"""The ``virtual-stage`` instrument plugin: galvo, camera and laser on one simulated bench.
+
+Options (all optional): ``config`` (a TOML file with the keys to change, see
+resources/config/virtual_stage.toml), ``scene``, ``seed``, ``realtime``, and ``overrides`` (nested mapping of
+keys, as in the TOML file; applied last).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from importlib.metadata import PackageNotFoundError, version
+from typing import Any
+
+from dualstage.instrument.instrument_bundle import Instrument
+from dualstage.instrument.plugin import PluginKind, PluginSpec, check_options
+
+from .bench import Bench
+from .config import StageConfig, load_stage_config
+from .devices import VirtualCamera, VirtualGalvo, VirtualLaser
+
+OPTIONS = {
+    "config": "TOML file of virtual-stage keys to change (defaults: resources/config/virtual_stage.toml)",
+    "scene": "empty, diffuse-sphere, mirror-sphere, glossy-sphere, glass-sphere, sphere-on-plane, still-life",
+    "seed": "integer seed of all simulated noise",
+    "realtime": "true: wait in wall-clock time for moves and exposures",
+    "overrides": "nested mapping of keys to change, applied last",
+}
+
+
+def _version() -> str:
+    try:
+        return version("dualstage")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+def stage_from_options(options: Mapping[str, Any]) -> StageConfig:
+    """The validated configuration the options describe; ``ValueError`` names a bad option or key."""
+    check_options("virtual-stage", options, OPTIONS)
+    overrides: dict[str, Any] = {}
+    for key in ("scene", "seed", "realtime"):
+        if key in options:
+            overrides[key] = options[key]
+    extra = options.get("overrides", {})
+    if not isinstance(extra, Mapping):
+        raise ValueError("plugin virtual-stage: option overrides must be a mapping of keys")
+    for key, value in extra.items():
+        overrides[key] = value
+    return load_stage_config(options.get("config"), overrides)
+
+
+def build_virtual_stage(config: StageConfig) -> Instrument:
+    """An ``Instrument`` of the three virtual devices on a new bench for ``config``."""
+    bench = Bench(config)
+    return Instrument(
+        galvo=VirtualGalvo(bench),
+        camera=VirtualCamera(bench),
+        laser=VirtualLaser(bench),
+        description={
+            "kind": "virtual stage",
+            "virtual_stage": config.to_dict(),
+            "scene": bench.optics.scene.describe(),
+            "true_calibration": bench.optics.calib.to_dict(),
+        },
+    )
+
+
+def _create(options: Mapping[str, Any]) -> Instrument:
+    return build_virtual_stage(stage_from_options(options))
+
+
+PLUGIN = PluginSpec(
+    name="virtual-stage",
+    kind=PluginKind.INSTRUMENT,
+    version=_version(),
+    summary="simulated dual light stage: ray-traced scenes, integrating sphere, noisy fisheye camera",
+    create=_create,
+    options=OPTIONS,
+)

@@ -1,0 +1,152 @@
+"""Ground truth of the virtual stage, computed without the stage's camera, noise or bounce light.
+
+- ``reflectance_function``: the exact recorded reflectance function (1/sr, per channel) of a galvo command,
+  as an image in the true fisheye geometry: what HDR merging and bounce-light subtraction should recover.
+- ``render``: the scene seen along any rays under an environment map, by tracing each ray: diffuse and glossy
+  hits integrate ``f_r cos`` times the environment over a fine direction grid; mirror and glass paths look the
+  environment up where they leave. ``at="wall"`` (default) puts the environment on the sphere wall, as the
+  stage measures it (the lighting direction of a wall point is its direction from the centre, parallax
+  included); ``at="infinity"`` is the ideal distant environment.
+- ``direct_scale``, ``flat_field``, ``average_radiance``: the constants that turn camera values into
+  reflectance (DESIGN "Units": ``k``), for tests that check the processing chain.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dualstage.processing import fisheye
+from dualstage.processing.fisheye import FisheyeCalibration
+
+from .bench import Optics
+from .config import StageConfig
+from .reflectance import PixelGeometry, ReflectanceRenderer
+from .scenes import Scene
+from .tracer import ScatterEvents, trace
+
+FloatArray = NDArray[np.float64]
+#: ``env(directions (M, 3)) -> radiance (M, 3)``: an environment map as a function of world direction.
+Environment = Callable[[FloatArray], FloatArray]
+
+
+def _quadrature_pixels(size: int) -> PixelGeometry:
+    """An ideal fisheye grid over the whole sphere as a quadrature rule: no ports, nothing hides the wall."""
+    return PixelGeometry.build(FisheyeCalibration.centred(size), (), Scene("quadrature", "", ()))
+
+
+class StageTruth:
+    """The simulator's ground truth for one configuration (scene, calibration, galvo, sphere)."""
+
+    def __init__(self, config: StageConfig, *, optics: Optics | None = None) -> None:
+        self.config = config
+        self.optics = optics or Optics(config)
+
+    @property
+    def calibration(self) -> FisheyeCalibration:
+        """The true fisheye calibration of the camera."""
+        return self.optics.calib
+
+    def rays(self, x: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """World origins and unit directions, shape (..., 3), of galvo commands (x, y) (any floats)."""
+        xs, ys = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+        origins, directions = self.optics.galvo.rays(xs.ravel(), ys.ravel())
+        return origins.reshape(*xs.shape, 3), directions.reshape(*xs.shape, 3)
+
+    def reflectance_function(self, x: float, y: float) -> NDArray[np.float32]:
+        """The recorded reflectance function of command (x, y) as an image (H, W, 3), 1/sr; 0 outside the
+        circle and in ports, and also computed where the object hides the wall from the camera."""
+        values = self.optics.reflectance(x, y)
+        return self.optics.sensor.full_frame(values)
+
+    def wall_visible(self) -> NDArray[np.bool_]:
+        """(H, W): the camera sees the wall there (in the circle, not a port, not hidden by the object)."""
+        out = np.zeros(self.optics.pixels.valid.shape, dtype=bool)
+        out[self.optics.pixels.valid] = self.optics.pixels.wall_visible
+        return out
+
+    def port_mask(self) -> NDArray[np.bool_]:
+        return fisheye.port_mask(self.calibration, self.optics.ports)
+
+    def flat_field(self) -> NDArray[np.float32]:
+        """Relative sensitivity (H, W) of the camera (its vignetting)."""
+        return self.optics.sensor.vignetting
+
+    def direct_scale(
+        self, *, exposure: float = 1.0, gain: float = 1.0, watts: float | None = None
+    ) -> FloatArray:
+        """DN per second above black at the image centre per unit reflectance (1/sr), per channel, (3,):
+        ``responsivity * dn_per_electron * gain * rho * Phi_c / (pi R_s^2)`` (times ``exposure`` seconds)."""
+        c = self.config.camera
+        power = self.config.laser.power_w if watts is None else watts
+        scale = self.optics.sphere.direct_scale(self.optics.channel_power(power))
+        return np.asarray(scale * c.responsivity * c.dn_per_electron * gain * exposure)
+
+    def average_radiance(self, x: float, y: float, *, watts: float | None = None) -> FloatArray:
+        """The exact ``L_avg`` (3,) of the balance, W m^-2 sr^-1."""
+        power = self.config.laser.power_w if watts is None else watts
+        return self.optics.sphere.average_radiance(
+            self.optics.reflectance(x, y), self.optics.channel_power(power)
+        )
+
+    def render(
+        self,
+        origins: ArrayLike,
+        directions: ArrayLike,
+        environment: Environment,
+        *,
+        at: Literal["wall", "infinity"] = "wall",
+        grid: int = 384,
+    ) -> FloatArray:
+        """Radiance (P, 3) seen along each ray (origins, directions of shape (P, 3)) under ``environment``.
+
+        ``grid`` is the side of the ideal fisheye grid used as the quadrature for diffuse and glossy
+        light (384 px: 0.6 degree steps near the equator).
+        """
+        o = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
+        d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+        if at not in ("wall", "infinity"):
+            raise ValueError(f"at: expected 'wall' or 'infinity', got {at!r}")
+        scene = self.optics.scene
+        pixels = _quadrature_pixels(grid)
+        renderer = ReflectanceRenderer(scene, pixels, beam_radius=0.0, divergence=0.0, beam_samples=1)
+        env_grid = np.asarray(environment(pixels.walls), dtype=np.float64)
+        lit = env_grid * pixels.solid_angle[:, None]
+        out = np.zeros((o.shape[0], 3))
+        for p in range(o.shape[0]):
+            events, escapes = trace(scene, o[p : p + 1], d[p : p + 1], np.ones((1, 3)))
+            if escapes.walls.shape[0]:
+                where = escapes.walls if at == "wall" else escapes.directions
+                out[p] += np.sum(escapes.weights * np.asarray(environment(where), dtype=np.float64), axis=0)
+            for k in range(events.positions.shape[0]):
+                if at == "wall":
+                    values = renderer.gather_event(events, k).astype(np.float64)
+                    out[p] += np.einsum("nc,nc->c", values, lit)
+                else:
+                    out[p] += self._gather_at_infinity(renderer, events, k, pixels, env_grid)
+        return out
+
+    @staticmethod
+    def _gather_at_infinity(
+        renderer: ReflectanceRenderer,
+        events: ScatterEvents,
+        k: int,
+        pixels: PixelGeometry,
+        env_grid: FloatArray,
+    ) -> FloatArray:
+        """``sum f_r cos L(w) dw`` over the grid's directions seen from the hit point (not the centre)."""
+        shifted = ScatterEvents(
+            np.zeros((1, 3)), events.normals[k : k + 1], events.w_in[k : k + 1], events.weights[k : k + 1],
+            events.objects[k : k + 1],
+        )  # fmt: skip
+        # From the centre, the formula's cos(theta_P) / |P|^2 is 1: it integrates f_r cos over directions.
+        values = renderer.gather_event(shifted, 0, visibility_origin=events.positions[k]).astype(np.float64)
+        return np.asarray(np.einsum("nc,nc->c", values, env_grid * pixels.solid_angle[:, None]))
+
+
+def spot_integral(image: NDArray[np.floating], solid_angle: NDArray[np.float64]) -> FloatArray:
+    """``sum R dOmega`` per channel of a reflectance-function image (H, W, 3): 1 for a wall spot."""
+    return np.asarray(np.einsum("hwc,hw->c", image.astype(np.float64), solid_angle))

@@ -1,0 +1,106 @@
+"""dualstage bench NAME: benchmarks, each printing one JSON object on stdout (progress goes to stderr).
+
+``simulate``: the virtual stage's frame rate. It scans a GRID x GRID raster with a bracket of exposures at
+every point through the same device interfaces a scan uses (move, wait until settled, set exposure, grab),
+on the virtual-stage plugin from the registry, and reports the median frames per second over the rows,
+and the time a 64 x 64 scan with 3 exposures would take at that rate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from typing import Any
+
+from tqdm import tqdm
+
+from dualstage.instrument.registry import PluginRegistry
+
+SIMULATE_SPAN = 12000  # command units: +-12000 spans the default 0.16-radius ball
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add the ``bench`` command and its benchmarks."""
+    parser = subparsers.add_parser(
+        "bench",
+        help="benchmarks; each prints one JSON object",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    names = parser.add_subparsers(dest="benchmark", metavar="NAME", required=True)
+    simulate = names.add_parser(
+        "simulate",
+        help="frames per second of the virtual stage",
+        description="Frames per second of the virtual stage through the device interfaces.",
+    )
+    simulate.add_argument("--scene", default="glossy-sphere", help="virtual scene (default glossy-sphere)")
+    simulate.add_argument("--grid", type=int, default=16, help="scan points a side (default 16)")
+    simulate.add_argument(
+        "--exposures",
+        default="0.0005,0.004,0.032",
+        help="comma-separated exposure times in seconds, one bracket per point (default 0.0005,0.004,0.032)",
+    )
+    simulate.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    simulate.set_defaults(func=run_simulate)
+
+
+def _exposures(text: str) -> list[float]:
+    try:
+        values = [float(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise ValueError(f"--exposures: expected comma-separated seconds, got {text!r}") from None
+    if not values or any(not v > 0 for v in values):
+        raise ValueError(f"--exposures: expected positive seconds, got {text!r}")
+    return values
+
+
+def run_simulate(args: argparse.Namespace) -> int:
+    """Scan the grid, time each row, print the JSON summary."""
+    if not 2 <= args.grid <= 256:
+        raise ValueError(f"--grid must be between 2 and 256, got {args.grid}")
+    exposures = _exposures(args.exposures)
+    registry = PluginRegistry()
+    started = time.perf_counter()
+    instrument = registry.build_instrument(
+        "virtual-stage", options={"virtual-stage": {"scene": args.scene, "seed": args.seed}}
+    )
+    build_seconds = time.perf_counter() - started
+    instrument.connect()
+    try:
+        instrument.laser.set_enabled(True)
+        step = 2 * SIMULATE_SPAN / (args.grid - 1)
+        row_fps: list[float] = []
+        total_start = time.perf_counter()
+        for row in tqdm(range(args.grid), desc="simulating", unit="row", file=sys.stderr):
+            y = round(SIMULATE_SPAN - row * step)
+            row_start = time.perf_counter()
+            for col in range(args.grid):
+                instrument.galvo.move(round(-SIMULATE_SPAN + col * step), y)
+                instrument.galvo.wait_settled()
+                for t in exposures:
+                    instrument.camera.set_exposure(t)
+                    instrument.camera.grab()
+            row_fps.append(args.grid * len(exposures) / (time.perf_counter() - row_start))
+        total = time.perf_counter() - total_start
+    finally:
+        instrument.close()
+    fps = statistics.median(row_fps)
+    result: dict[str, Any] = {
+        "benchmark": "simulate",
+        "scene": args.scene,
+        "frame_shape": list(instrument.camera.shape),
+        "grid": args.grid,
+        "exposures_s": exposures,
+        "frames": args.grid * args.grid * len(exposures),
+        "build_seconds": round(build_seconds, 3),
+        "total_seconds": round(total, 3),
+        "frames_per_second_median": round(fps, 2),
+        "frames_per_second_min_row": round(min(row_fps), 2),
+        "frames_per_second_max_row": round(max(row_fps), 2),
+        "projected_64x64x3_seconds": round(64 * 64 * 3 / fps, 1),
+    }
+    print(json.dumps(result))
+    return 0

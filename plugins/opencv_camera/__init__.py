@@ -4,6 +4,7 @@ The plugin (``plugin.py``, entry point ``opencv-camera``) builds an ``OpenCVCame
 A video file plays back as a camera, which lets a scan or a monitor be tried on recorded footage.
 """
 
-from .driver import OpenCVCamera, SourceKind
+from .capture import SourceKind
+from .driver import OpenCVCamera
 
 __all__ = ["OpenCVCamera", "SourceKind"]

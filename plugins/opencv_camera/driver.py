@@ -19,9 +19,8 @@ import os
 import threading
 import time
 from collections.abc import Callable
-from enum import StrEnum
 from pathlib import Path
-from typing import Any, Generic, NamedTuple, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 import cv2
 import numpy as np
@@ -30,6 +29,17 @@ from numpy.typing import NDArray
 from dualstage.instrument.devices import DEFAULT_TIMEOUT, Frame, FrameMetadata, TriggerMode
 from dualstage.instrument.errors import CommandRefused, DeviceDisconnected, DeviceError, DeviceTimeout
 from dualstage.instrument.limits import CameraLimits
+
+from .capture import (
+    V4L2_MANUAL_EXPOSURE,
+    BlockingCall,
+    SourceKind,
+    exposure_from_backend,
+    exposure_to_backend,
+    open_capture,
+    source_kind,
+    to_rgb,
+)
 
 T = TypeVar("T")
 
@@ -40,114 +50,11 @@ CLIP_LEVEL = 255
 #: the rest, and the value read back is the one reported.
 LIVE_LIMITS = CameraLimits(exposure_min=1e-6, exposure_max=60.0, gain_min=0.0, gain_max=math.inf)
 
-#: V4L2's absolute exposure control counts in units of 100 microseconds.
-V4L2_EXPOSURE_UNIT = 100e-6
-
-#: ``CAP_PROP_AUTO_EXPOSURE`` value that puts a V4L2 camera in manual exposure (V4L2_EXPOSURE_MANUAL).
-V4L2_MANUAL_EXPOSURE = 1
-
-
-class SourceKind(StrEnum):
-    """What a capture source is, which decides how timestamps and settings behave."""
-
-    DEVICE = "device"  # a camera by index: live, settings through the backend
-    STREAM = "stream"  # a URL: live, settings through the backend where it has any
-    FILE = "file"  # a recorded video or an image sequence: plays back, settings fixed by the recording
-
-
-def source_kind(source: int | str) -> SourceKind:
-    """A device index is a camera, ``scheme://...`` a stream, anything else a file (or ``%d`` sequence)."""
-    if isinstance(source, int):
-        return SourceKind.DEVICE
-    return SourceKind.STREAM if "://" in source else SourceKind.FILE
-
-
-def open_capture(source: int | str) -> cv2.VideoCapture:
-    """Open ``source`` with the backend OpenCV picks; may block (a network stream)."""
-    return cv2.VideoCapture(source)
-
-
-def exposure_to_backend(backend: str, seconds: float) -> float | None:
-    """``seconds`` in the unit of ``backend``'s ``CAP_PROP_EXPOSURE``, or None where the unit is unknown."""
-    if backend == "V4L2":
-        return seconds / V4L2_EXPOSURE_UNIT
-    if backend in ("DSHOW", "MSMF"):
-        return math.log2(seconds)
-    return None
-
-
-def exposure_from_backend(backend: str, value: float) -> float:
-    """A ``CAP_PROP_EXPOSURE`` reading of ``backend`` in seconds; NaN where unknown or not reported."""
-    if backend == "V4L2":
-        return value * V4L2_EXPOSURE_UNIT if value > 0 else math.nan
-    if backend in ("DSHOW", "MSMF"):
-        return math.pow(2.0, value)
-    return math.nan
-
 
 class _Capture(NamedTuple):
     image: NDArray[np.uint8] | None  # RGB; None when the backend returned no frame
     position_ms: float  # a file's position of this frame, ms; NaN for live sources
     started: float  # time.monotonic() when the read began
-
-
-class _Call(Generic[T]):
-    """``fn()`` in a daemon thread, so that a caller can stop waiting for a backend that blocks.
-
-    A result that arrives after the caller gave up goes to the cleanup given to ``abandon``.
-    """
-
-    def __init__(self, fn: Callable[[], T], name: str) -> None:
-        self._fn = fn
-        self._done = threading.Event()
-        self._lock = threading.Lock()
-        self._result: tuple[T] | None = None
-        self._error: Exception | None = None
-        self._cleanup: Callable[[T], None] | None = None
-        threading.Thread(target=self._run, name=name, daemon=True).start()
-
-    def _run(self) -> None:
-        try:
-            value = self._fn()
-        except Exception as exc:  # handed to the caller by result()
-            with self._lock:
-                self._error = exc
-                self._done.set()
-            return
-        with self._lock:
-            self._result = (value,)
-            self._done.set()
-            cleanup = self._cleanup
-        if cleanup is not None:
-            cleanup(value)
-
-    def wait(self, timeout: float) -> bool:
-        return self._done.wait(max(timeout, 0.0))
-
-    def result(self) -> T:
-        if self._error is not None:
-            raise self._error
-        assert self._result is not None, "result() before the call finished"
-        return self._result[0]
-
-    def abandon(self, cleanup: Callable[[T], None]) -> None:
-        with self._lock:
-            if not self._done.is_set():
-                self._cleanup = cleanup
-                return
-        if self._result is not None:
-            cleanup(self._result[0])
-
-
-def to_rgb(image: NDArray[Any], device: str) -> NDArray[np.uint8]:
-    """An OpenCV frame (grey, BGR or BGRA, uint8) as contiguous RGB, shape (H, W, 3)."""
-    if image.dtype != np.uint8:
-        raise DeviceError(device, "grab", f"the backend delivers {image.dtype} samples, not uint8")
-    channels = 1 if image.ndim == 2 else image.shape[2]
-    codes = {1: cv2.COLOR_GRAY2RGB, 3: cv2.COLOR_BGR2RGB, 4: cv2.COLOR_BGRA2RGB}
-    if image.ndim not in (2, 3) or channels not in codes:
-        raise DeviceError(device, "grab", f"the backend delivers frames of shape {image.shape}")
-    return np.ascontiguousarray(cv2.cvtColor(image, codes[channels]), dtype=np.uint8)
 
 
 class OpenCVCamera:
@@ -233,11 +140,14 @@ class OpenCVCamera:
         if self._cap is not None:
             return
         deadline = time.monotonic() + timeout
-        opening = _Call(lambda: open_capture(self._source), f"{self.name}: connect")
+        opening = BlockingCall(lambda: open_capture(self._source), f"{self.name}: connect")
         if not opening.wait(timeout):
             opening.abandon(lambda cap: cap.release())
             raise DeviceTimeout(self.name, "connect", f"{self._source!r} did not open within {timeout:g} s")
-        cap = opening.result()
+        try:
+            cap = opening.result()
+        except Exception as exc:  # OpenCV raises cv2.error on some malformed sources
+            raise DeviceDisconnected(self.name, "connect", f"cannot open {self._source!r}: {exc}") from exc
         if not cap.isOpened():
             cap.release()
             raise DeviceDisconnected(self.name, "connect", self._why_not_opened())
@@ -484,7 +394,12 @@ class OpenCVCamera:
             finally:
                 self._io.release()
 
-        call = _Call(locked, f"{self.name}: {operation}")
+        call = BlockingCall(locked, f"{self.name}: {operation}")
         if not call.wait(timeout - (time.monotonic() - start)):
             raise DeviceTimeout(self.name, operation, f"no answer from the backend within {timeout:g} s")
-        return call.result()
+        try:
+            return call.result()
+        except DeviceError:
+            raise
+        except Exception as exc:  # cv2.error and the like: still a failure of this device
+            raise DeviceError(self.name, operation, f"{type(exc).__name__}: {exc}") from exc

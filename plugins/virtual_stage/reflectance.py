@@ -33,9 +33,11 @@ from .tracer import Escapes, ScatterEvents, trace
 
 FloatArray = NDArray[np.float64]
 
-#: Scatter events closer than this (sphere radii; 0.7 mm at the default size) are merged into one: the
-#: beam's width is far below what the wall 0.7 m away can resolve.
-MERGE_DISTANCE = 1e-3
+#: Scatter events of one specular path on one object within one cell of this size (sphere radii; 14 mm at
+#: the default size) are merged into one at their power-weighted centre. Seen from the wall 0.7 m away,
+#: 14 mm is at most 1.2 degrees, about a fisheye pixel, and a diffuse patch's light barely depends on where
+#: in it the caustic fell; it keeps a glass ball's caustic on the floor from costing one gather per beam ray.
+MERGE_DISTANCE = 2e-2
 CAMERA_POLE = np.array([0.0, 0.0, 1.0])
 
 
@@ -110,10 +112,11 @@ def _blocked(scene: Scene, skip: int, x: FloatArray, w: FloatArray, dist: FloatA
 
 
 def _merge(events: ScatterEvents) -> ScatterEvents:
-    """Merge events on the same object within ``MERGE_DISTANCE`` (power-weighted means)."""
+    """Merge events of the same path on the same object within ``MERGE_DISTANCE`` (power-weighted means)."""
     if events.positions.shape[0] <= 1:
         return events
-    keys = np.column_stack([events.objects, np.floor(events.positions / MERGE_DISTANCE).astype(np.int64)])
+    cells = np.floor(events.positions / MERGE_DISTANCE).astype(np.int64)
+    keys = np.column_stack([events.objects, events.paths, cells])
     _, group = np.unique(keys, axis=0, return_inverse=True)
     group = group.ravel()
     count = int(group.max()) + 1
@@ -131,12 +134,15 @@ def _merge(events: ScatterEvents) -> ScatterEvents:
     w_in = mean(events.w_in)
     objects = np.zeros(count, dtype=np.intp)
     objects[group] = events.objects
+    paths = np.zeros(count, dtype=np.int64)
+    paths[group] = events.paths
     return ScatterEvents(
         mean(events.positions),
         normals / np.linalg.norm(normals, axis=1, keepdims=True),
         w_in / np.linalg.norm(w_in, axis=1, keepdims=True),
         weights,
         objects,
+        paths,
     )
 
 

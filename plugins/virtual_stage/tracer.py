@@ -25,13 +25,15 @@ IntArray = NDArray[np.intp]
 @dataclass(frozen=True)
 class ScatterEvents:
     """Hits on diffuse or glossy surfaces: positions, shading normals (facing the incoming light), the unit
-    direction back toward where the light came from, weights (M, 3), and the index of the object hit."""
+    direction back toward where the light came from, weights (M, 3), the index of the object hit, and a
+    code of the specular path that led there (which interfaces, reflected or refracted)."""
 
     positions: FloatArray
     normals: FloatArray
     w_in: FloatArray
     weights: FloatArray
     objects: IntArray
+    paths: NDArray[np.int64]
 
 
 @dataclass(frozen=True)
@@ -65,7 +67,8 @@ def trace(
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     w = np.array(weights, dtype=np.float64, ndmin=2)
     length = np.zeros(o.shape[0])
-    events: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray, IntArray]] = []
+    path = np.zeros(o.shape[0], dtype=np.int64)
+    events: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray, IntArray, NDArray[np.int64]]] = []
     escapes: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray]] = []
     for _ in range(max_depth + 1):
         if o.shape[0] == 0:
@@ -81,18 +84,22 @@ def trace(
         if miss.any():
             escapes.append((o[miss], d[miss], w[miss], length[miss]))
         hit = ~miss
-        o, d, w, length, t, nearest = o[hit], d[hit], w[hit], length[hit], t[hit], nearest[hit]
+        o, d, w, length, t, nearest, path = o[hit], d[hit], w[hit], length[hit], t[hit], nearest[hit], path[hit]
         points = o + t[:, None] * d
         length = length + t
         next_o: list[FloatArray] = []
         next_d: list[FloatArray] = []
         next_w: list[FloatArray] = []
         next_len: list[FloatArray] = []
+        next_path: list[NDArray[np.int64]] = []
         for index, obj in enumerate(scene.objects):
             mine = nearest == index
             if not mine.any():
                 continue
             p, dir_, wt, ln = points[mine], d[mine], w[mine], length[mine]
+            # Path code: one base-64 digit per interface (object, and reflected or refracted); it wraps
+            # around in int64 after ten interfaces, which only merges paths far too faint to matter.
+            code = path[mine] * 64 + 2 * index + 1
             normal = obj.shape.normal(p)
             cos = np.einsum("ij,ij->i", normal, dir_)
             outside = cos < 0.0  # arriving on the side the normal points to
@@ -105,6 +112,7 @@ def trace(
                 next_d.append(reflected)
                 next_w.append(wt * np.asarray(material.reflectance))
                 next_len.append(ln)
+                next_path.append(code)
             elif isinstance(material, Glass):
                 eta = np.where(outside, material.ior, 1.0 / material.ior)  # n_transmitted / n_incident
                 fresnel = fresnel_dielectric(cos_i, eta)
@@ -113,6 +121,7 @@ def trace(
                 next_d.append(reflected)
                 next_w.append(wt * fresnel[:, None])
                 next_len.append(ln)
+                next_path.append(code)
                 through = fresnel < 1.0
                 if through.any():
                     ratio = 1.0 / eta[through]
@@ -125,8 +134,9 @@ def trace(
                     next_d.append(refracted)
                     next_w.append(wt[through] * (1.0 - fresnel[through])[:, None])
                     next_len.append(ln[through])
+                    next_path.append(code[through] + 1)
             else:
-                events.append((p, facing, -dir_, wt, np.full(p.shape[0], index, dtype=np.intp)))
+                events.append((p, facing, -dir_, wt, np.full(p.shape[0], index, dtype=np.intp), path[mine]))
         if not next_o:
             o = _empty()
             break
@@ -135,8 +145,9 @@ def trace(
         d /= np.linalg.norm(d, axis=1, keepdims=True)
         w = np.concatenate(next_w)
         length = np.concatenate(next_len)
+        path = np.concatenate(next_path)
         keep = w.max(axis=1) >= min_weight
-        o, d, w, length = o[keep], d[keep], w[keep], length[keep]
+        o, d, w, length, path = o[keep], d[keep], w[keep], length[keep], path[keep]
     # Whatever is still bouncing after max_depth interfaces is dropped (its weight is below the tolerance
     # for any realistic glass; the energy-conservation test bounds it).
     if events:
@@ -146,9 +157,12 @@ def trace(
             np.concatenate([e[2] for e in events]),
             np.concatenate([e[3] for e in events]),
             np.concatenate([e[4] for e in events]),
+            np.concatenate([e[5] for e in events]),
         )
     else:
-        ev = ScatterEvents(_empty(), _empty(), _empty(), _empty(), np.zeros(0, dtype=np.intp))
+        ev = ScatterEvents(
+            _empty(), _empty(), _empty(), _empty(), np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.int64)
+        )
     if escapes:
         eo, ed, ew, el = (np.concatenate([e[i] for e in escapes]) for i in range(4))
     else:

@@ -140,7 +140,7 @@ class StageTruth:
         """``sum f_r cos L(w) dw`` over the grid's directions seen from the hit point (not the centre)."""
         shifted = ScatterEvents(
             np.zeros((1, 3)), events.normals[k : k + 1], events.w_in[k : k + 1], events.weights[k : k + 1],
-            events.objects[k : k + 1],
+            events.objects[k : k + 1], events.paths[k : k + 1],
         )  # fmt: skip
         # From the centre, the formula's cos(theta_P) / |P|^2 is 1: it integrates f_r cos over directions.
         values = renderer.gather_event(shifted, 0, visibility_origin=events.positions[k]).astype(np.float64)

@@ -1,4 +1,7 @@
-"""`dualstage plugins` lists every plugin, loaded or not; the command line reports device and plugin errors."""
+"""`dualstage plugins` lists every plugin, loaded or not; the command line reports device and plugin errors.
+
+The plugins listed are real distributions in a folder on sys.path (tests/conftest.py, install_distribution).
+"""
 
 import json
 import os
@@ -43,7 +46,9 @@ def site(install_distribution):
 
 
 def _rows(out):
-    return {line.split()[0]: line.split(maxsplit=5) for line in out.splitlines() if line and line[0] != " "}
+    """The table's rows by plugin name (the header's under NAME), each split into its six columns."""
+    table = out.split("\n\n")[0]
+    return {line.split()[0]: line.split(maxsplit=5) for line in table.splitlines() if line[0] != " "}
 
 
 def test_it_lists_loaded_and_failed_plugins_and_exits_0(site, capsys):
@@ -99,7 +104,8 @@ def test_json_is_a_list_of_every_plugin(site, capsys):
 
 
 def test_the_installed_command_sees_plugins_on_pythonpath(site):
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(site), os.environ.get("PYTHONPATH")]))}
+    path = os.pathsep.join(filter(None, [str(site), os.environ.get("PYTHONPATH")]))
+    env = {**os.environ, "PYTHONPATH": path}
     result = subprocess.run(
         [DUALSTAGE, "plugins", "--json"], capture_output=True, text=True, check=False, env=env
     )

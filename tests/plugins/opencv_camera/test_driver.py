@@ -10,7 +10,13 @@ import numpy as np
 import pytest
 
 from dualstage.instrument.devices import Camera, TriggerMode
-from dualstage.instrument.errors import CommandRefused, DeviceDisconnected, DeviceTimeout, OutOfLimits
+from dualstage.instrument.errors import (
+    CommandRefused,
+    DeviceDisconnected,
+    DeviceError,
+    DeviceTimeout,
+    OutOfLimits,
+)
 from dualstage.plugins.opencv_camera import OpenCVCamera
 
 
@@ -262,3 +268,16 @@ def test_close_while_a_read_blocks_releases_when_it_returns(live):
     assert not capture.released.is_set()  # never under a read in progress
     capture.block.set()
     assert capture.released.wait(2)
+
+
+def test_an_exception_in_the_backend_is_a_device_error(live, camera_on):
+    capture = live()
+    camera = camera_on(0)
+
+    def broken_read():
+        raise cv2.error("backend crashed")
+
+    capture.read = broken_read
+    with pytest.raises(DeviceError, match="backend crashed") as error:
+        camera.grab()
+    assert error.value.device == "opencv camera 0"

@@ -84,7 +84,15 @@ def trace(
         if miss.any():
             escapes.append((o[miss], d[miss], w[miss], length[miss]))
         hit = ~miss
-        o, d, w, length, t, nearest, path = o[hit], d[hit], w[hit], length[hit], t[hit], nearest[hit], path[hit]
+        o, d, w, length, t, nearest, path = (
+            o[hit],
+            d[hit],
+            w[hit],
+            length[hit],
+            t[hit],
+            nearest[hit],
+            path[hit],
+        )
         points = o + t[:, None] * d
         length = length + t
         next_o: list[FloatArray] = []

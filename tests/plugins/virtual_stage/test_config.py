@@ -70,7 +70,7 @@ def test_file_errors_name_the_file(tmp_path: Path) -> None:
     wrong.write_text("[sphere]\nalbedo = [0.3, 1.2, 0.3]\n")
     with pytest.raises(ValueError, match=r"wrong\.toml: sphere\.albedo\.1"):
         load_stage_config(wrong)
-    with pytest.raises(OSError):
+    with pytest.raises(FileNotFoundError, match=r"missing\.toml"):
         load_stage_config(tmp_path / "missing.toml")
 
 

@@ -7,8 +7,8 @@ import pytest
 
 from dualstage.instrument.devices import Camera, Galvo, Laser, TriggerMode
 from dualstage.instrument.errors import CommandRefused, DeviceDisconnected, DeviceTimeout, OutOfLimits
-from dualstage.plugins.virtual_stage.plugin import build_virtual_stage
 from dualstage.plugins.virtual_stage.config import stage_config
+from dualstage.plugins.virtual_stage.plugin import build_virtual_stage
 
 from .conftest import SMALL_CAMERA
 
@@ -58,7 +58,9 @@ def test_moves_take_slew_and_settle_time_and_reach_within_the_jitter(make_stage)
     instrument.galvo.wait_settled()
     expected = 20000 / config.galvo.slew_rate + config.galvo.settle_s
     # The travel ends at the reached position: the target plus jitter (5 sigma of it allowed).
-    assert bench.clock - start == pytest.approx(expected, abs=5 * config.galvo.jitter_units / config.galvo.slew_rate)
+    assert bench.clock - start == pytest.approx(
+        expected, abs=5 * config.galvo.jitter_units / config.galvo.slew_rate
+    )
     x, y = instrument.galvo.position()
     assert abs(x - 20000) <= 2 and abs(y + 10000) <= 2
     instrument.galvo.move(-20000, 0)
@@ -103,10 +105,12 @@ def test_dropped_frames_time_out_in_software_mode(make_stage) -> None:
         instrument.galvo.move(100 * k, 0)
         try:
             instrument.camera.grab(timeout=0.5)
-            outcomes.append(True)
+            outcomes.append("")
         except DeviceTimeout as exc:
-            assert "virtual camera: grab: no frame within 0.5 s" in str(exc)
-            outcomes.append(False)
+            outcomes.append(str(exc))
+    lost = [message for message in outcomes if message]
+    assert all("virtual camera: grab: no frame within 0.5 s" in message for message in lost)
+    outcomes = [not message for message in outcomes]
     assert 3 <= outcomes.count(False) <= 25  # binomial(40, 0.3): 12 expected
 
 

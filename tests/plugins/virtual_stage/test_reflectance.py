@@ -135,3 +135,15 @@ def test_camera_cannot_see_the_wall_behind_the_object() -> None:
     # Rays from the pole graze a ball of radius a at the centre when sin(phi) = a: fisheye.object_mask.
     expected = fisheye.object_mask(optics.calib, 0.16)[pixels.valid]
     assert np.count_nonzero(hidden != expected) <= 0.01 * np.count_nonzero(expected)
+
+
+@pytest.mark.parametrize("scene", ["sphere-on-plane", "still-life"])
+def test_scenes_with_several_objects_lose_light_only_where_they_should(scene: str) -> None:
+    # Diffuse surfaces absorb (1 - albedo) and light between objects is not followed, so the wall gets
+    # at most the beam's power; a ray into the gaps still lights the wall with all of it.
+    r = _renderer(scene)
+    for target in ((0.0, 0.0, 0.0), (-0.08, -0.05, -0.04), (0.06, -0.08, -0.045), (0.2, 0.2, -0.09)):
+        total = _integral(r, r.reflectance(RAY_ORIGIN, _towards(target)))
+        assert np.all(total > 0.05) and np.all(total <= 1.0 + 1e-3), (target, total)
+    total = _integral(r, r.reflectance(RAY_ORIGIN, _towards((0.0, 0.6, 0.6))))
+    np.testing.assert_allclose(total, 1.0, rtol=1e-3)

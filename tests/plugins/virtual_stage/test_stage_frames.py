@@ -12,6 +12,7 @@ import pytest
 from scipy import ndimage
 
 from dualstage.instrument.instrument_bundle import Instrument
+from dualstage.plugins.virtual_stage.sphere_optics import wall_gloss_factor
 from dualstage.plugins.virtual_stage.truth import StageTruth
 from dualstage.processing import bounce_light, fisheye, hdr
 
@@ -98,3 +99,29 @@ def test_processed_frames_match_the_ground_truth(make_stage, scene, times, comma
     assert error < 0.02
     # The error is the sensor noise and nothing else: within 5 % of the noise model's prediction.
     assert abs(error / predicted - 1) < 0.05
+
+
+def test_glossy_wall_changes_only_what_the_camera_sees_of_direct_light(make_stage) -> None:
+    lambertian, _ = make_stage({"scene": "empty", "camera": {"noise": False}})
+    glossy, config = make_stage(
+        {
+            "scene": "empty",
+            "camera": {"noise": False},
+            "sphere": {"wall_gloss": 0.3, "wall_gloss_exponent": 10},
+        }
+    )
+    optics_l = lambertian.camera.bench.optics
+    optics_g = glossy.camera.bench.optics
+    position = (4000.0, -3000.0)
+    power = optics_l.channel_power(1e-3)
+    reflectance = optics_l.reflectance(*position)
+    flat = optics_l.sphere.radiance(reflectance, power)
+    shiny = optics_g.sphere.radiance(reflectance, power)
+    floor = optics_l.sphere.albedo * optics_l.sphere.average_radiance(reflectance, power)
+    factor = wall_gloss_factor(config.sphere, optics_g.pixels)
+    wall = optics_l.pixels.wall_visible
+    # The uniform floor is the same; the direct part is scaled by the lobe, pixel by pixel.
+    np.testing.assert_allclose(
+        (shiny - floor)[wall], ((flat - floor) * factor[:, None])[wall], rtol=1e-5, atol=1e-9
+    )
+    assert factor.min() < 0.75 and factor.max() > 2.0

@@ -28,7 +28,10 @@ def _hit(o: np.ndarray, d: np.ndarray, radius: float) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def truths() -> dict[str, StageTruth]:
-    return {s: StageTruth(stage_config({"scene": s, "camera": SMALL_CAMERA})) for s in ("diffuse-sphere", "mirror-sphere")}
+    return {
+        s: StageTruth(stage_config({"scene": s, "camera": SMALL_CAMERA}))
+        for s in ("diffuse-sphere", "mirror-sphere")
+    }
 
 
 def test_diffuse_ball_under_a_linear_environment_at_infinity(truths) -> None:

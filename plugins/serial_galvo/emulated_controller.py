@@ -1,5 +1,5 @@
-"""What the emulated controller does with each command: mirrors that slew and settle, a waveform played in real
-time, the camera trigger output, the laser and its interlock. No I/O: ``emulator.py`` puts it on a pty.
+"""What the emulated controller does with each command: mirrors that slew and settle, a waveform played in
+real time, the camera trigger output, the laser and its interlock. No I/O: ``emulator.py`` puts it on a pty.
 
 Time comes from ``clock`` (seconds, monotonic), so the model can be tested by setting the clock by hand.
 """
@@ -82,7 +82,9 @@ def _xy(args: Sequence[str]) -> tuple[int, int]:
 class EmulatedController:
     """A galvo controller with a laser output, answering protocol lines (``handle_line``)."""
 
-    def __init__(self, spec: ControllerSpec | None = None, *, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self, spec: ControllerSpec | None = None, *, clock: Callable[[], float] = time.monotonic
+    ) -> None:
         self.spec = spec or ControllerSpec()
         self._clock = clock
         self._lock = threading.RLock()
@@ -95,10 +97,9 @@ class EmulatedController:
     def reset(self) -> bytes:
         """Power-cycle: forget position, waveform, triggers and laser state; return the boot line."""
         with self._lock:
-            now = self._clock()
             self.boot_number = (self.boot_number + 1) % 65536
             self._origin = self._target = (0, 0)
-            self._move_start, self._move_time = now, 0.0
+            self._move_start, self._move_time = -math.inf, 0.0  # at rest since power-up
             self._wave: _Waveform | None = None
             self._triggers = 0
             self.laser_on = False
@@ -113,15 +114,17 @@ class EmulatedController:
         return min(self.spec.settle_time, wave.dwell / 2)
 
     def _finish(self, wave: _Waveform, end: float, *, stopped: bool = False) -> None:
-        """Stop the playing ``wave`` at clock time ``end``: count its triggers, leave the mirrors at its point."""
+        """Stop the playing ``wave`` at clock time ``end``: count its triggers, leave the mirrors there."""
         assert wave.started is not None
         elapsed = end - wave.started
         completed = min(wave.count, math.floor(elapsed / wave.dwell))
         if wave.trigger:
-            self._triggers += min(wave.count, max(0, math.floor((elapsed - self._settle(wave)) / wave.dwell) + 1))
-        last = wave.points[min(wave.count - 1, completed)]
-        self._origin = self._target = last
-        self._move_start, self._move_time = end, 0.0
+            self._triggers += min(
+                wave.count, max(0, math.floor((elapsed - self._settle(wave)) / wave.dwell) + 1)
+            )
+        index = min(wave.count - 1, completed)
+        self._origin = self._target = wave.points[index]
+        self._move_start, self._move_time = wave.started + index * wave.dwell, 0.0  # when it got there
         wave.started, wave.completed = None, completed
         wave.run = RunState.STOPPED if stopped else RunState.DONE
 

@@ -1,4 +1,4 @@
-"""The serial galvo controller emulated on a pseudo-terminal, to try the driver without hardware and to test it.
+"""The serial galvo controller emulated on a pseudo-terminal: try the driver without hardware, and test it.
 
 ``python -m dualstage.plugins.serial_galvo.emulator`` opens a pty, prints the port to give the driver
 (``port=/dev/pts/N``) and serves until Ctrl-C. In tests, ``ControllerEmulator`` runs the same controller in
@@ -67,7 +67,9 @@ class ControllerEmulator:
         re-points it at a fresh pty (a USB adapter re-enumerating).
     """
 
-    def __init__(self, controller: EmulatedController | None = None, *, link: str | os.PathLike[str] | None = None):
+    def __init__(
+        self, controller: EmulatedController | None = None, *, link: str | os.PathLike[str] | None = None
+    ):
         self.controller = controller or EmulatedController()
         self._link = Path(link) if link is not None else None
         self._lock = threading.Lock()
@@ -109,7 +111,7 @@ class ControllerEmulator:
         return self
 
     def stop(self) -> None:
-        """Stop the thread and close the pty; re-raises an exception the thread died of. Safe to call twice."""
+        """Stop the thread and close the pty; re-raises what the thread died of, if it did. Idempotent."""
         thread, self._thread = self._thread, None
         if thread is not None:
             self._stopping = True
@@ -192,7 +194,9 @@ class ControllerEmulator:
             self._on_line(line.rstrip(b"\r"))
         if len(self._rx) >= MAX_LINE:
             self._rx.clear()
-            self._outgoing.append((time.monotonic(), format_error(None, ErrorCode.BAD_ARGUMENT, "line too long")))
+            self._outgoing.append(
+                (time.monotonic(), format_error(None, ErrorCode.BAD_ARGUMENT, "line too long"))
+            )
 
     def _on_line(self, line: bytes) -> None:
         if not line:
@@ -337,7 +341,8 @@ class ControllerEmulator:
         self._call(self._close_pty)
 
     def replug(self) -> None:
-        """Pull the cable and plug it back in: a fresh pty behind the same ``link``; the controller keeps its state."""
+        """Pull the cable and plug it back in: a fresh pty behind the same ``link``; the controller keeps its
+        state."""
         if self._link is None:
             raise ValueError("replug needs an emulator made with link=PATH")
 

@@ -120,7 +120,7 @@ def frame(body: str) -> bytes:
 
 
 def unframe(line: bytes) -> str:
-    """The body of one received line (without its newline); ``ChecksumError``/``ProtocolError`` if malformed."""
+    """The body of one received line (newline optional); ``ChecksumError``/``ProtocolError`` if malformed."""
     line = line.rstrip(b"\r\n")
     star = line.rfind(b"*")
     if star < 0 or len(line) - star != 3:
@@ -244,7 +244,7 @@ def format_power(watts: float) -> str:
 
 
 def parse_int(token: str, *, low: int, high: int, what: str) -> int:
-    """A decimal integer in ``[low, high]``; ``ValueError`` (``RangeError`` when out of range) naming ``what``."""
+    """A decimal integer in ``[low, high]``: else ``ValueError`` (``RangeError`` if out of range)."""
     body = token[1:] if token[:1] in ("-", "+") else token
     if not body.isdigit():
         raise ValueError(f"{what} {token!r} is not an integer")

@@ -1,11 +1,10 @@
-"""One connection to a serial galvo controller, shared by the galvo and the laser it drives.
+"""One connection to a serial galvo controller, shared by the galvo and the laser it drives: its recovery
+from controller resets and lost ports, and the registry of one connection per port.
 
-``ControllerLink.request`` sends one command and returns its reply. The line's failures are handled here,
-once, for both devices (docs/serial-protocol.md, "Driver behaviour"):
+``ControllerLink.request`` sends one command (over a ``line.SerialLine``, which resends a command whose reply
+was malformed and discards late replies) and returns its reply. The controller's and the port's failures are
+handled here, once, for both devices (docs/serial-protocol.md, "Driver behaviour"):
 
-- a malformed reply (bad checksum, noise) or a controller's "bad checksum" is answered by sending the same
-  line once more: the controller repeats its reply without executing the command twice;
-- a reply whose sequence number is not the command's (a late reply to an earlier command) is discarded;
 - a boot line (the controller reset) makes the link identify the controller again and let each device restore
   what the controller forgot (the galvo its last target; the laser nothing: it reports the reset instead), and
   then repeat the interrupted command once; a command that must not run twice raises ``CommandInterrupted``;
@@ -21,29 +20,13 @@ import time
 from dataclasses import dataclass
 from typing import Protocol
 
-import serial  # type: ignore[import-untyped]
-
 from dualstage.instrument.errors import CommandRefused, DeviceDisconnected, DeviceError, DeviceTimeout
 
-from .protocol import (
-    MAX_LINE,
-    SEQ_MODULUS,
-    Boot,
-    Command,
-    ErrorCode,
-    ErrorReply,
-    ProtocolError,
-    Reply,
-    Verb,
-    error_label,
-    parse_float,
-    parse_reply,
-)
+from .line import OPEN_ERRORS, BootSeen, PortLost, SerialLine, is_url
+from .protocol import Boot, ErrorReply, Verb, error_label, parse_float
 
 log = logging.getLogger(__name__)
 
-#: pyserial's read timeout, seconds: how often a wait for a reply looks at its deadline.
-POLL = 0.01
 DEFAULT_BAUDRATE = 115200
 
 
@@ -92,23 +75,6 @@ class ResetListener(Protocol):
         """Commands (verb, arguments...) that put back what the device wants restored after a reset."""
 
 
-class _BootSeen(Exception):
-    def __init__(self, boot: Boot) -> None:
-        super().__init__(f"boot line (boot {boot.boot})")
-        self.boot = boot
-
-
-class _PortLost(Exception):
-    def __init__(self, cause: str, *, sent: bool) -> None:
-        super().__init__(cause)
-        self.cause = cause
-        self.sent = sent  # whether the command may have reached the controller
-
-
-def _remaining(deadline: float) -> float:
-    return max(0.0, deadline - time.monotonic())
-
-
 class ControllerLink:
     """The serial line to one controller. Thread-safe: one command at a time (``lock``, re-entrant)."""
 
@@ -120,16 +86,14 @@ class ControllerLink:
         self.capabilities: Capabilities | None = None
         #: Controller resets noticed since the link was made; devices compare it with what they last saw.
         self.resets = 0
-        self._serial: serial.Serial | None = None
-        self._rx = bytearray()
-        self._seq = 0
+        self._line = SerialLine(port, baudrate)
         self._needs_recovery = False
         self._listeners: list[ResetListener] = []
         self.users: set[int] = set()
 
     @property
     def is_open(self) -> bool:
-        return self._serial is not None
+        return self._line.is_open
 
     def add_listener(self, listener: ResetListener) -> None:
         with self.lock:
@@ -146,51 +110,35 @@ class ControllerLink:
     def open(self, device: str, *, timeout: float) -> None:
         """Open the port and identify the controller (no-op when open); after a loss, as ``request`` does."""
         with self.lock:
-            if self._serial is not None:
+            if self._line.is_open:
                 return
             deadline = time.monotonic() + timeout
             if self.identity is not None:
                 self._reconnect(device, "connect", deadline, timeout, cause="reconnecting")
                 return
             try:
-                self._open_port()
-            except (serial.SerialException, OSError, ValueError) as exc:
+                self._line.open()
+            except OPEN_ERRORS as exc:
                 raise DeviceDisconnected(device, "connect", f"cannot open {self.port}: {exc}") from exc
             try:
                 self.identity = self._identify(device, "connect", deadline, timeout, boot_ok=True)
                 reply = self._answer(device, "connect", Verb.CAP, (), deadline=deadline, timeout=timeout)
                 self.capabilities = _capabilities(device, reply)
-            except _PortLost as lost:
-                self._close_port()
+            except PortLost as lost:
+                self._line.close()
                 raise DeviceDisconnected(
                     device, "connect", f"lost {self.port}: {lost.cause}"
                 ) from lost.__cause__
-            except _BootSeen:
-                self._close_port()
+            except BootSeen:
+                self._line.close()
                 raise DeviceDisconnected(device, "connect", "the controller keeps resetting") from None
             except BaseException:
-                self._close_port()
+                self._line.close()
                 raise
 
     def close(self) -> None:
         with self.lock:
-            self._close_port()
-
-    def _open_port(self) -> None:
-        # A device file is locked (flock) against a second process driving the same mirrors.
-        lock = {} if _is_url(self.port) else {"exclusive": True}
-        self._serial = serial.serial_for_url(
-            self.port, baudrate=self.baudrate, timeout=POLL, write_timeout=1.0, **lock
-        )
-        self._rx.clear()
-
-    def _close_port(self) -> None:
-        port, self._serial = self._serial, None
-        if port is not None:
-            try:
-                port.close()
-            except (serial.SerialException, OSError) as exc:
-                log.debug("closing %s: %s", self.port, exc)
+            self._line.close()
 
     # Requests ------------------------------------------------------------------------------------------
 
@@ -216,12 +164,12 @@ class ControllerLink:
         with self.lock:
             deadline = time.monotonic() + timeout
             reconnected = recovered = False
-            if self._serial is None:
+            if not self._line.is_open:
                 reconnected = True
                 self._reconnect(device, operation, deadline, timeout, cause="the connection was lost earlier")
             while True:
                 try:
-                    boot = self._drain()
+                    boot = self._line.drain()
                     if boot is not None:  # it reset while idle: restore it before this command runs
                         self._notice_reset(boot)
                     if self._needs_recovery:
@@ -235,10 +183,10 @@ class ControllerLink:
                                 operation,
                                 "the controller had reset; the link is restored, the command was not sent",
                             )
-                    message = self._exchange(
+                    message = self._line.exchange(
                         device, operation, verb, args, deadline=deadline, timeout=timeout
                     )
-                except _BootSeen as seen:
+                except BootSeen as seen:
                     self._notice_reset(seen.boot)
                     if recovered:
                         raise self._reset_twice(device, operation) from None
@@ -252,9 +200,9 @@ class ControllerLink:
                             "not sent again (whether it took effect is unknown)",
                         ) from None
                     continue
-                except _PortLost as lost:
+                except PortLost as lost:
                     if reconnected:
-                        self._close_port()
+                        self._line.close()
                         raise DeviceDisconnected(
                             device, operation, f"connection to {self.port} lost again: {lost.cause}"
                         ) from lost.__cause__
@@ -293,18 +241,18 @@ class ControllerLink:
             self.identity = identity
             for listener in list(self._listeners):
                 for verb, *args in listener.restore_commands():
-                    message = self._exchange(
+                    message = self._line.exchange(
                         device, operation, verb, tuple(args), deadline=deadline, timeout=timeout
                     )
                     if isinstance(message, ErrorReply):
                         what = f"{operation} (restoring {verb} {' '.join(args)} after a controller reset)"
                         raise ControllerRefused(device, what, message.code, message.text)
-        except _BootSeen:
+        except BootSeen:
             raise DeviceDisconnected(
                 device, operation, "the controller reset again while being restored; check its power supply"
             ) from None
-        except _PortLost as lost:
-            self._close_port()
+        except PortLost as lost:
+            self._line.close()
             raise DeviceDisconnected(
                 device, operation, f"connection to {self.port} lost after a controller reset: {lost.cause}"
             ) from lost.__cause__
@@ -312,17 +260,17 @@ class ControllerLink:
 
     def _reconnect(self, device: str, operation: str, deadline: float, timeout: float, *, cause: str) -> None:
         """Reopen the port and identify the controller once; ``DeviceDisconnected`` if either fails."""
-        self._close_port()
+        self._line.close()
         try:
-            self._open_port()
-        except (serial.SerialException, OSError, ValueError) as exc:
+            self._line.open()
+        except OPEN_ERRORS as exc:
             raise DeviceDisconnected(
                 device, operation, f"connection to {self.port} lost ({cause}) and reopening it failed: {exc}"
             ) from exc
         try:
             identity = self._identify(device, operation, deadline, timeout, boot_ok=True)
-        except (DeviceTimeout, _PortLost, _BootSeen) as exc:
-            self._close_port()
+        except (DeviceTimeout, PortLost, BootSeen) as exc:
+            self._line.close()
             raise DeviceDisconnected(
                 device,
                 operation,
@@ -343,7 +291,7 @@ class ControllerLink:
             known.model,
             known.serial_number,
         ):
-            self._close_port()
+            self._line.close()
             raise DeviceDisconnected(
                 device,
                 operation,
@@ -356,7 +304,7 @@ class ControllerLink:
     ) -> Identity:
         try:
             fields = self._answer(device, operation, Verb.IDN, (), deadline=deadline, timeout=timeout)
-        except _BootSeen:
+        except BootSeen:
             if not boot_ok:
                 raise
             # It started up as we asked (power-on, or a reopened line): ask once more.
@@ -375,118 +323,10 @@ class ControllerLink:
         deadline: float,
         timeout: float,
     ) -> tuple[str, ...]:
-        message = self._exchange(device, operation, verb, args, deadline=deadline, timeout=timeout)
+        message = self._line.exchange(device, operation, verb, args, deadline=deadline, timeout=timeout)
         if isinstance(message, ErrorReply):
             raise ControllerRefused(device, operation, message.code, message.text)
         return message.fields
-
-    # The line ------------------------------------------------------------------------------------------
-
-    def _exchange(
-        self,
-        device: str,
-        operation: str,
-        verb: str,
-        args: tuple[str, ...],
-        *,
-        deadline: float,
-        timeout: float,
-    ) -> Reply | ErrorReply:
-        """Send one command and wait for the reply carrying its sequence number.
-
-        Raises ``_BootSeen`` on a boot line, ``_PortLost`` when the port fails, ``DeviceTimeout`` at
-        ``deadline``.
-        """
-        self._seq = (self._seq + 1) % SEQ_MODULUS
-        seq = self._seq
-        line = Command(seq, verb, args).encode()
-        self._write(line, sent=False)
-        resent = False
-        malformed = 0
-        while True:
-            raw = self._read_line(deadline)
-            if raw is None:
-                noise = (
-                    f" ({malformed} malformed repl{'ies' if malformed > 1 else 'y'} discarded)"
-                    if malformed
-                    else ""
-                )
-                raise DeviceTimeout(device, operation, f"no valid reply within {timeout:g} s{noise}")
-            try:
-                message = parse_reply(raw)
-            except ProtocolError as exc:
-                malformed += 1
-                log.debug("%s: discarding malformed line %r: %s", self.port, raw, exc)
-                if not resent:  # same line again: the controller repeats its reply, never the action
-                    resent = True
-                    self._write(line, sent=True)
-                continue
-            if isinstance(message, Boot):
-                raise _BootSeen(message)
-            if message.seq != seq:
-                log.debug("%s: discarding reply to command %s (waiting for %d)", self.port, message.seq, seq)
-                continue
-            if isinstance(message, ErrorReply) and message.code == ErrorCode.BAD_CHECKSUM and not resent:
-                resent = True  # the command was damaged on the way: it did not run
-                self._write(line, sent=True)
-                continue
-            return message
-
-    def _write(self, line: bytes, *, sent: bool) -> None:
-        if self._serial is None:
-            raise _PortLost("the port is closed", sent=sent)
-        try:
-            self._serial.write(line)
-        except (serial.SerialException, OSError) as exc:
-            raise _PortLost(str(exc), sent=sent) from exc
-
-    def _read_available(self, *, block: bool) -> None:
-        if self._serial is None:
-            raise _PortLost("the port is closed", sent=True)
-        try:
-            waiting = self._serial.in_waiting
-            if waiting or block:
-                self._rx += self._serial.read(waiting or 1)
-        except (serial.SerialException, OSError) as exc:
-            raise _PortLost(str(exc), sent=True) from exc
-
-    def _next_line(self) -> bytes | None:
-        """The next complete non-empty line from what has been read, else None."""
-        while (end := self._rx.find(b"\n")) >= 0:
-            line = bytes(self._rx[:end]).rstrip(b"\r")
-            del self._rx[: end + 1]
-            if line:
-                return line
-        if len(self._rx) > MAX_LINE:  # noise that never ends a line: hand it on as one malformed line
-            line = bytes(self._rx)
-            self._rx.clear()
-            return line
-        return None
-
-    def _read_line(self, deadline: float) -> bytes | None:
-        while True:
-            line = self._next_line()
-            if line is not None:
-                return line
-            if time.monotonic() >= deadline:
-                return None
-            self._read_available(block=True)
-
-    def _drain(self) -> Boot | None:
-        """Read what arrived unasked: discard stale replies and noise; return the last boot line, if any."""
-        self._read_available(block=False)
-        boot = None
-        while (line := self._next_line()) is not None:
-            try:
-                message = parse_reply(line)
-            except ProtocolError:
-                log.debug("%s: discarding malformed line %r", self.port, line)
-                continue
-            if isinstance(message, Boot):
-                boot = message
-            else:
-                log.debug("%s: discarding late reply to command %s", self.port, message.seq)
-        return boot
 
 
 def _capabilities(device: str, fields: tuple[str, ...]) -> Capabilities:
@@ -505,15 +345,11 @@ _LINKS: dict[str, ControllerLink] = {}
 _LINKS_LOCK = threading.Lock()
 
 
-def _is_url(port: str) -> bool:
-    return "://" in port
-
-
 def _same_port(a: str, b: str) -> bool:
     """Whether two port names are one device (``/dev/ttyUSB0`` and a ``/dev/serial/by-id`` link to it)."""
     if a == b:
         return True
-    return not (_is_url(a) or _is_url(b)) and os.path.realpath(a) == os.path.realpath(b)
+    return not (is_url(a) or is_url(b)) and os.path.realpath(a) == os.path.realpath(b)
 
 
 def acquire_link(port: str, baudrate: int, user: object) -> ControllerLink:

@@ -17,7 +17,8 @@ from dualstage.instrument.limits import COMMAND_MAX, COMMAND_MIN, GalvoLimits
 from dualstage.instrument.plugin import PluginKind, PluginSpec, check_options
 
 from .connection import DEFAULT_BAUDRATE
-from .driver import SerialGalvo, SerialLaser
+from .galvo import SerialGalvo
+from .laser import SerialLaser
 
 _COMMON = {
     "port": "serial device of the controller (/dev/ttyUSB0, /dev/serial/by-id/..., COM3) or a pyserial URL; "

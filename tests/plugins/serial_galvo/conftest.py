@@ -3,9 +3,10 @@
 import pytest
 
 from dualstage.plugins.serial_galvo import connection
-from dualstage.plugins.serial_galvo.driver import SerialGalvo, SerialLaser
 from dualstage.plugins.serial_galvo.emulated_controller import ControllerSpec, EmulatedController
 from dualstage.plugins.serial_galvo.emulator import ControllerEmulator
+from dualstage.plugins.serial_galvo.galvo import SerialGalvo
+from dualstage.plugins.serial_galvo.laser import SerialLaser
 
 #: Reply timeout in tests, seconds: a pty round trip takes well under a millisecond.
 TIMEOUT = 0.3

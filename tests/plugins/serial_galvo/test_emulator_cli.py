@@ -4,7 +4,7 @@ import signal
 import subprocess
 import sys
 
-from dualstage.plugins.serial_galvo.driver import SerialGalvo
+from dualstage.plugins.serial_galvo.galvo import SerialGalvo
 
 
 def test_emulator_serves_until_ctrl_c():

@@ -7,7 +7,7 @@ import pytest
 from dualstage.instrument.devices import Laser
 from dualstage.instrument.errors import CommandRefused, OutOfLimits
 from dualstage.plugins.serial_galvo import ControllerRefused
-from dualstage.plugins.serial_galvo.driver import SerialLaser
+from dualstage.plugins.serial_galvo.laser import SerialLaser
 from dualstage.plugins.serial_galvo.protocol import ErrorCode
 
 

@@ -5,7 +5,7 @@ import time
 import pytest
 
 from dualstage.instrument.errors import DeviceTimeout
-from dualstage.plugins.serial_galvo.driver import SerialGalvo
+from dualstage.plugins.serial_galvo.galvo import SerialGalvo
 from dualstage.plugins.serial_galvo.protocol import ErrorCode
 
 

@@ -1,13 +1,13 @@
-"""``SerialGalvo`` and ``SerialLaser``: the two devices of one serial galvo controller, on one connection.
+"""``SerialGalvo``: a serial controller's 2-axis galvo, with hardware-timed waveforms and a camera trigger.
 
-Both implement the ``instrument.devices`` Protocols; limits are checked here, before anything is sent
-(``instrument.limits``). Every call takes ``timeout`` in seconds; when a call is given none, the device's
-``timeout`` (the plugin option) applies. What the driver does when the line or the controller misbehaves is in
-``connection.py`` and docs/serial-protocol.md.
+It implements ``instrument.devices.Galvo``; positions and waveform points are checked against its limits
+before anything is sent (``instrument.limits``). Every call takes ``timeout`` in seconds; when a call is given
+none, the device's ``timeout`` (the plugin option) applies. What the driver does when the line or the
+controller misbehaves is in ``line.py``, ``connection.py`` and docs/serial-protocol.md.
 
-After a controller reset the galvo is sent back to its last target. The laser is *not* switched back on: a
-beam that turns itself on again is a hazard, and a scan that carried on would record wrong frames unawares.
-Its next ``set_power`` or ``set_enabled(True)`` raises ``CommandRefused`` saying what was lost.
+After a controller reset the galvo is sent back to its last target. A waveform armed but not yet started is
+loaded again by ``start_waveform``; one that was playing is lost, and ``wait_waveform`` says so
+(``CommandInterrupted``).
 """
 
 from __future__ import annotations
@@ -29,35 +29,15 @@ from dualstage.instrument.errors import (
     DeviceTimeout,
     OutOfLimits,
 )
-from dualstage.instrument.limits import GalvoLimits, LaserLimits
+from dualstage.instrument.limits import GalvoLimits
 
-from .connection import (
-    DEFAULT_BAUDRATE,
-    Capabilities,
-    CommandInterrupted,
-    ControllerLink,
-    ControllerRefused,
-    Identity,
-    acquire_link,
-    release_link,
-)
-from .protocol import (
-    POINTS_PER_LINE,
-    PROTOCOL_VERSION,
-    ControllerState,
-    ErrorCode,
-    RunState,
-    Verb,
-    format_power,
-    parse_flag,
-    parse_float,
-)
+from .connection import DEFAULT_BAUDRATE, CommandInterrupted, ControllerRefused
+from .device import CLOSE_TIMEOUT, SerialDevice
+from .protocol import POINTS_PER_LINE, ControllerState, ErrorCode, RunState, Verb
 
 #: How often waits poll the controller, seconds.
 SETTLE_POLL = 0.002
 WAVEFORM_POLL = 0.01
-#: Timeout of the best-effort commands ``close`` sends (laser off, waveform stop), seconds.
-CLOSE_TIMEOUT = 0.5
 
 
 def _remaining(deadline: float) -> float:
@@ -83,116 +63,6 @@ class GalvoStatus:
     triggers: int
 
 
-class _SerialDevice:
-    """What the galvo and the laser share: the port, the link, connect/close and the identity."""
-
-    kind = "device"
-
-    def __init__(self, port: str, *, baudrate: int, timeout: float) -> None:
-        self._port = port
-        self._baudrate = baudrate
-        self._timeout = timeout
-        self._link: ControllerLink | None = None
-        self._identity: Identity | None = None
-        self._capabilities: Capabilities | None = None
-
-    @property
-    def name(self) -> str:
-        return f"serial {self.kind} on {self._port}"
-
-    @property
-    def connected(self) -> bool:
-        return self._link is not None and self._link.is_open
-
-    def _seconds(self, timeout: float | None) -> float:
-        seconds = self._timeout if timeout is None else float(timeout)
-        if not (math.isfinite(seconds) and seconds >= 0):
-            raise ValueError(f"{self.name}: timeout must be a finite number of seconds, not {timeout!r}")
-        return seconds
-
-    def connect(self, *, timeout: float | None = None) -> None:
-        """Open the port (shared with the other device of this controller) and identify the controller."""
-        seconds = self._seconds(timeout)
-        if self._link is not None:  # connected before: reopen a lost port, if it is lost
-            self._link.open(self.name, timeout=seconds)
-            self._after_connect(seconds)
-            return
-        link = acquire_link(self._port, self._baudrate, self)
-        try:
-            link.open(self.name, timeout=seconds)
-            self._identity, self._capabilities = link.identity, link.capabilities
-            self._link = link
-            link.add_listener(self)
-            self._after_connect(seconds)
-        except BaseException:
-            self._link = None
-            link.remove_listener(self)
-            release_link(link, self)
-            raise
-
-    def _after_connect(self, timeout: float) -> None:
-        pass
-
-    def _before_close(self) -> None:
-        pass
-
-    def close(self) -> None:
-        """Release the port (closed when the other device has released it too); safe to call twice."""
-        link = self._link
-        if link is None:
-            return
-        try:
-            if link.is_open:
-                self._before_close()
-        finally:
-            self._link = None
-            link.remove_listener(self)
-            release_link(link, self)
-
-    def on_reset(self) -> None:
-        """The controller reset (``connection.ResetListener``)."""
-
-    def restore_commands(self) -> list[tuple[str, ...]]:
-        return []
-
-    def _require(self, operation: str) -> ControllerLink:
-        if self._link is None:
-            raise DeviceDisconnected(self.name, operation, "not connected (call connect first)")
-        return self._link
-
-    def _request(
-        self,
-        operation: str,
-        verb: Verb,
-        *args: object,
-        timeout: float,
-        repeatable: bool = True,
-        reset_aborts: bool = False,
-    ) -> tuple[str, ...]:
-        link = self._require(operation)
-        return link.request(
-            self.name,
-            operation,
-            verb,
-            *map(str, args),
-            timeout=timeout,
-            repeatable=repeatable,
-            reset_aborts=reset_aborts,
-        )
-
-    def _describe_controller(self) -> dict[str, Any]:
-        ident = self._identity
-        return {
-            "driver": f"serial-{self.kind}",
-            "model": ident.model if ident else None,
-            "firmware": ident.firmware if ident else None,
-            "serial_number": ident.serial_number if ident else None,
-            "port": self._port,
-            "baudrate": self._baudrate,
-            "protocol_version": PROTOCOL_VERSION,
-        }
-
-
 @dataclass(frozen=True)
 class _Armed:
     points: list[tuple[int, int]]
@@ -201,7 +71,7 @@ class _Armed:
     resets: int  # the link's reset count when it was loaded
 
 
-class SerialGalvo(_SerialDevice):
+class SerialGalvo(SerialDevice):
     """The 2-axis galvo of a serial controller (``instrument.devices.Galvo``), with hardware-timed waveforms.
 
     Parameters
@@ -465,142 +335,3 @@ class SerialGalvo(_SerialDevice):
                 raise DeviceTimeout(
                     self.name, operation, f"not finished within {seconds:g} s (point {done} of {count})"
                 )
-
-
-class SerialLaser(_SerialDevice):
-    """The laser output of a serial controller (``instrument.devices.Laser``).
-
-    ``max_power`` (W) caps the power below the controller's maximum; the limit is the smaller of the two once
-    connected, and ``max_power`` (0 W if not given) before. ``enabled`` and ``power`` are what the driver last
-    set or read: the controller switches emission off by itself when the interlock opens, which
-    ``interlock_closed`` notices.
-    """
-
-    kind = "laser"
-
-    def __init__(
-        self,
-        port: str,
-        *,
-        baudrate: int = DEFAULT_BAUDRATE,
-        timeout: float = DEFAULT_TIMEOUT,
-        max_power: float | None = None,
-    ) -> None:
-        super().__init__(port, baudrate=baudrate, timeout=timeout)
-        self._max_power = max_power
-        self._enabled = False
-        self._power = 0.0
-        self._lost: tuple[bool, float] | None = None  # (enabled, power) a reset took away, not yet reported
-
-    @property
-    def limits(self) -> LaserLimits:
-        caps = self._capabilities
-        if caps is None:
-            return LaserLimits(max_power=self._max_power or 0.0)
-        if self._max_power is None:
-            return LaserLimits(max_power=caps.max_power)
-        return LaserLimits(max_power=min(self._max_power, caps.max_power))
-
-    @property
-    def enabled(self) -> bool:
-        return self._enabled
-
-    @property
-    def power(self) -> float:
-        return self._power
-
-    def describe(self) -> dict[str, Any]:
-        caps = self._capabilities
-        return {
-            **self._describe_controller(),
-            "limits": asdict(self.limits),
-            "controller_max_power": caps.max_power if caps else None,
-        }
-
-    def _after_connect(self, timeout: float) -> None:
-        fields = self._request("read laser state", Verb.STA, timeout=timeout)
-        try:
-            self._enabled = parse_flag(fields[3], what="laser")
-            self._power = parse_float(fields[4], what="power")
-        except (ValueError, IndexError):
-            raise DeviceError(
-                self.name, "read laser state", f"unexpected reply {' '.join(fields)!r}"
-            ) from None
-
-    def _before_close(self) -> None:
-        try:
-            self._request("switch the laser off", Verb.LAS, 0, timeout=CLOSE_TIMEOUT)
-            self._enabled = False
-        except DeviceError:
-            pass  # closing must not fail; the controller's own interlock remains
-
-    def on_reset(self) -> None:
-        if self._enabled or self._power > 0:
-            self._lost = (self._enabled, self._power)
-        self._enabled, self._power = False, 0.0
-
-    def _report_reset(self, operation: str, *, interrupted: bool = False) -> None:
-        lost, self._lost = self._lost, None
-        if lost is None and not interrupted:
-            return
-        was = f" (it was {'on' if lost[0] else 'off'} at {lost[1]:g} W)" if lost else ""
-        raise CommandRefused(
-            self.name,
-            operation,
-            f"the controller reset: the laser is off and its power 0 W{was}; the driver does not restore "
-            "them by itself: set the power and switch it on again",
-        )
-
-    def set_power(self, watts: float, *, timeout: float | None = None) -> float:
-        """Set the output power, watts; returns the power the controller set (0.1 mW resolution)."""
-        value = self.limits.check(self.name, watts)
-        operation = f"set power {value:g} W"
-        self._report_reset(operation)
-        try:
-            fields = self._request(
-                operation,
-                Verb.PWR,
-                format_power(value),
-                timeout=self._seconds(timeout),
-                repeatable=False,
-                reset_aborts=True,
-            )
-        except CommandInterrupted:
-            self._report_reset(operation, interrupted=True)
-            raise
-        try:
-            self._power = parse_float(fields[0], what="power")
-        except (ValueError, IndexError):
-            raise DeviceError(self.name, operation, f"unexpected reply {' '.join(fields)!r}") from None
-        return self._power
-
-    def set_enabled(self, on: bool, *, timeout: float | None = None) -> None:
-        """Switch emission; ``CommandRefused`` (code INTERLOCK_OPEN) turning it on with the interlock open."""
-        seconds = self._seconds(timeout)
-        if not on:
-            self._request("switch the laser off", Verb.LAS, 0, timeout=seconds)
-            self._enabled = False
-            return
-        operation = "switch the laser on"
-        self._report_reset(operation)
-        try:
-            self._request(operation, Verb.LAS, 1, timeout=seconds, repeatable=False, reset_aborts=True)
-        except CommandInterrupted:
-            self._report_reset(operation, interrupted=True)
-            raise
-        except ControllerRefused as exc:
-            if exc.code == ErrorCode.INTERLOCK_OPEN:
-                self._enabled = False
-            raise
-        self._enabled = True
-
-    def interlock_closed(self, *, timeout: float | None = None) -> bool:
-        """Whether the interlock (the sphere closed) permits emission."""
-        fields = self._request("read interlock", Verb.ILK, timeout=self._seconds(timeout))
-        try:
-            closed = parse_flag(fields[0], what="interlock")
-        except (ValueError, IndexError):
-            raise DeviceError(self.name, "read interlock", f"unexpected reply {' '.join(fields)!r}") from None
-        if not closed:
-            self._enabled = False  # the controller cuts emission when the interlock opens
-        return closed

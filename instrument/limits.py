@@ -11,6 +11,16 @@ from dataclasses import dataclass
 
 from .errors import OutOfLimits
 
+
+def _number(device: str, operation: str, name: str, value: object) -> float:
+    """``value`` as a float, or ``OutOfLimits`` saying it is not a number (never a bare TypeError)."""
+    if isinstance(value, bool):
+        raise OutOfLimits(device, operation, f"{name} must be a number, got {value!r}")
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise OutOfLimits(device, operation, f"{name} must be a number, got {value!r}") from None
+
 #: The range of a signed 16-bit galvo command.
 COMMAND_MIN = -32768
 COMMAND_MAX = 32767
@@ -44,7 +54,8 @@ class GalvoLimits:
     def check(self, device: str, x: int, y: int) -> tuple[int, int]:
         """Return ``(x, y)`` as ints, or raise ``OutOfLimits`` naming the axis and the limit."""
         for axis, value in (("x", x), ("y", y)):
-            if isinstance(value, bool) or not float(value).is_integer():
+            number = _number(device, f"move to ({x}, {y})", axis, value)
+            if not number.is_integer():
                 raise OutOfLimits(device, f"move to ({x}, {y})", f"{axis} must be a whole command unit")
         xi, yi = int(x), int(y)
         if not self.x_min <= xi <= self.x_max:
@@ -62,7 +73,7 @@ class LaserLimits:
 
     def check(self, device: str, watts: float) -> float:
         """Return ``watts`` as a float, or raise ``OutOfLimits``."""
-        value = float(watts)
+        value = _number(device, f"set power {watts!r} W", "power", watts)
         if not math.isfinite(value) or not 0.0 <= value <= self.max_power:
             raise OutOfLimits(device, f"set power {watts!r} W", f"power must be in [0, {self.max_power}] W")
         return value
@@ -78,7 +89,7 @@ class CameraLimits:
     gain_max: float = 1.0
 
     def check_exposure(self, device: str, seconds: float) -> float:
-        value = float(seconds)
+        value = _number(device, f"set exposure {seconds!r} s", "exposure", seconds)
         if not math.isfinite(value) or not self.exposure_min <= value <= self.exposure_max:
             raise OutOfLimits(
                 device,
@@ -88,7 +99,7 @@ class CameraLimits:
         return value
 
     def check_gain(self, device: str, gain: float) -> float:
-        value = float(gain)
+        value = _number(device, f"set gain {gain!r}", "gain", gain)
         if not math.isfinite(value) or not self.gain_min <= value <= self.gain_max:
             raise OutOfLimits(
                 device, f"set gain {gain!r}", f"gain must be in [{self.gain_min:g}, {self.gain_max:g}]"

@@ -3,9 +3,11 @@
 It owns the simulated clock (seconds since the bench was built; devices advance it by move, settle and
 exposure times, and with ``realtime = true`` wait for the wall clock to catch up), the galvo's reached
 position, the laser's state, the hardware trigger line, and the renderer. Random numbers come from
-``rng(stream, *key)``: a generator seeded by the configuration's seed, the stream and the key, and the
-number of times that same key was drawn before, so that a given seed gives the same frames in the same
-order, and a scan resumed from its middle repeats exactly what an uninterrupted scan records there.
+``rng(stream, *key)``: a generator seeded by the configuration's seed, the stream and the key alone, never
+by how many draws came before. The devices key each draw by what is being done (the galvo target; the
+command, exposure, gain, laser power and how many frames were taken since the mirrors last moved), so a
+given seed gives the same frames, and a scan resumed from its middle in a new process records exactly
+what an uninterrupted scan records there.
 """
 
 from __future__ import annotations
@@ -136,39 +138,55 @@ class Bench:
         self._wall_origin = time.monotonic()
         # galvo
         self.galvo_target = (0, 0)
-        self.galvo_position = (0.0, 0.0)
+        self.galvo_position = (0.0, 0.0)  # where the last move or waveform ends
         self.galvo_start = (0.0, 0.0)
         self.move_started = 0.0
         self.settled_at = 0.0
+        # a playing waveform: arrival times (settled) and reached positions of its points
+        self.waveform_times = np.zeros(0)
+        self.waveform_positions = np.zeros((0, 2))
         self.triggers: deque[TriggerEvent] = deque()
         self.trigger_count = 0
         # laser
         self.laser_enabled = False
         self.laser_power = config.laser.power_w
         self.interlock_closed = config.laser.interlock_closed
-        self._draws: dict[tuple[object, ...], int] = {}
+        self.move_count = 0  # moves since the bench was built: frames count their captures per move
 
     def rng(self, stream: str, *key: int) -> np.random.Generator:
         """A generator for one draw of ``stream`` with integer ``key``; see the module docstring."""
-        with self.lock:
-            full = (stream, *key)
-            count = self._draws.get(full, 0)
-            self._draws[full] = count + 1
-        entropy = [self.config.seed, zlib.crc32(stream.encode()), *(k & 0xFFFFFFFFFFFF for k in key), count]
+        entropy = [self.config.seed, zlib.crc32(stream.encode()), *(k & 0xFFFFFFFFFFFF for k in key)]
         return np.random.Generator(np.random.PCG64(np.random.SeedSequence(entropy)))
 
     def advance(self, seconds: float) -> None:
-        """Move the simulated clock on (and with ``realtime``, wait until the wall clock gets there)."""
+        """Move the simulated clock on by ``seconds`` (and with ``realtime``, wait for the wall clock)."""
         with self.lock:
-            self.clock += max(0.0, seconds)
+            self.advance_to(self.clock + seconds)
+
+    def advance_to(self, when: float) -> None:
+        """Move the simulated clock to ``when`` unless it is already later (safe from several threads)."""
+        with self.lock:
+            self.clock = max(self.clock, when)
             target = self._wall_origin + self.clock
         if self.config.realtime:
             delay = target - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
 
-    def advance_to(self, when: float) -> None:
-        self.advance(when - self.clock)
+    def position_at(self, when: float) -> tuple[float, float]:
+        """Where the mirrors point at simulated time ``when``: slewing linearly during a move, at each
+        waveform point from its arrival until the next one's, at rest otherwise."""
+        with self.lock:
+            times = self.waveform_times
+            if times.size and times[0] - 1e-12 <= when < times[-1]:
+                k = int(np.searchsorted(times, when, side="right")) - 1
+                x, y = self.waveform_positions[k]
+                return float(x), float(y)
+            if when >= self.settled_at or self.settled_at <= self.move_started:
+                return self.galvo_position
+            f = min(1.0, max(0.0, (when - self.move_started) / (self.settled_at - self.move_started)))
+            (x0, y0), (x1, y1) = self.galvo_start, self.galvo_position
+            return x0 + f * (x1 - x0), y0 + f * (y1 - y0)
 
     def set_interlock(self, closed: bool) -> None:
         """Simulation control: close or open the sphere; opening it switches the laser off (an interlock)."""

@@ -45,7 +45,6 @@ class SphereConfig(_Section):
     wall_gloss: Annotated[float, Field(ge=0.0, le=0.5)]
     wall_gloss_exponent: Annotated[float, Field(ge=1.0)]
     camera_port_half_angle_deg: Annotated[float, Field(gt=0.0, lt=30.0)]
-    laser_port_azimuth_deg: float
     laser_port_elevation_deg: Annotated[float, Field(gt=-60.0, lt=60.0)]
     laser_port_half_angle_deg: Annotated[float, Field(gt=0.0, lt=30.0)]
     stand_port_half_angle_deg: Annotated[float, Field(ge=0.0, lt=30.0)]

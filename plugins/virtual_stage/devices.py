@@ -70,7 +70,11 @@ class VirtualGalvo(_VirtualDevice):
         return True
 
     def _reach(self, x: int, y: int) -> tuple[float, float]:
-        """Where the mirrors come to rest for target (x, y): the target plus repeatability jitter."""
+        """Where the mirrors come to rest for target (x, y): the target plus a pointing error.
+
+        The error is Gaussian of ``jitter_units`` rms and drawn per target, so it is the same on every
+        visit of that target (a repeatable error field, not visit-to-visit jitter): that keeps the passes
+        of a scan, and a scan resumed in another process, at exactly the same rays."""
         sigma = self.bench.config.galvo.jitter_units
         if sigma == 0:
             return float(x), float(y)
@@ -87,36 +91,30 @@ class VirtualGalvo(_VirtualDevice):
         xi, yi = self._limits.check(self._name, x, y)
         bench = self.bench
         with bench.lock:
-            start = self._current()
+            start = bench.position_at(bench.clock)
             reached = self._reach(xi, yi)
+            bench.waveform_times = np.zeros(0)  # a move ends any waveform
             bench.galvo_start = start
             bench.galvo_target = (xi, yi)
             bench.galvo_position = reached
             bench.move_started = bench.clock
             bench.settled_at = bench.clock + self._travel_time(start, reached)
-
-    def _current(self) -> tuple[float, float]:
-        """The mirrors' position now (linear slew between the last start and the reached position)."""
-        bench = self.bench
-        if bench.clock >= bench.settled_at:
-            return bench.galvo_position
-        span = max(bench.settled_at - bench.move_started, 1e-12)
-        f = min(1.0, (bench.clock - bench.move_started) / span)
-        (x0, y0), (x1, y1) = bench.galvo_start, bench.galvo_position
-        return x0 + f * (x1 - x0), y0 + f * (y1 - y0)
+            bench.move_count += 1
 
     def wait_settled(self, *, timeout: float = DEFAULT_TIMEOUT) -> None:
         self._require("wait until settled")
-        remaining = self.bench.settled_at - self.bench.clock
-        if remaining > timeout:
-            self.bench.advance(timeout)
+        with self.bench.lock:
+            now, settled = self.bench.clock, self.bench.settled_at
+        if settled - now > timeout:
+            self.bench.advance_to(now + timeout)
             raise DeviceTimeout(self._name, "wait until settled", f"still moving after {timeout:g} s")
-        self.bench.advance(remaining)
+        self.bench.advance_to(settled)
 
     def position(self, *, timeout: float = DEFAULT_TIMEOUT) -> tuple[int, int]:
         del timeout
         self._require("read position")
-        x, y = self._current()
+        with self.bench.lock:
+            x, y = self.bench.position_at(self.bench.clock)
         return round(x), round(y)
 
     def arm_waveform(
@@ -135,8 +133,8 @@ class VirtualGalvo(_VirtualDevice):
             raise CommandRefused(self._name, operation, f"points must have shape (N, 2), got {pts.shape}")
         if not np.issubdtype(pts.dtype, np.integer):
             raise CommandRefused(self._name, operation, "points must be whole command units")
-        if not dwell > 0:
-            raise CommandRefused(self._name, operation, f"dwell must be positive, got {dwell!r} s")
+        if not (isinstance(dwell, int | float) and 0 < dwell < 60):
+            raise CommandRefused(self._name, operation, f"dwell must be in (0, 60) s, got {dwell!r}")
         lim = self._limits
         outside = ~(
             (pts[:, 0] >= lim.x_min)
@@ -160,27 +158,34 @@ class VirtualGalvo(_VirtualDevice):
         bench = self.bench
         with bench.lock:
             t = bench.clock
-            here = self._current()
+            here = bench.position_at(t)
+            times, positions = [t], [here]
             for px, py in points.tolist():
                 reached = self._reach(px, py)
                 t += self._travel_time(here, reached)
+                times.append(t)
+                positions.append(reached)
                 if trigger:
                     bench.triggers.append(TriggerEvent(bench.trigger_count, t, (px, py), reached))
                     bench.trigger_count += 1
                 t += dwell
                 here = reached
+            bench.waveform_times = np.asarray(times)
+            bench.waveform_positions = np.asarray(positions)
             bench.galvo_start = bench.galvo_position = here
             bench.galvo_target = (int(points[-1, 0]), int(points[-1, 1]))
             bench.move_started = bench.settled_at = t
+            bench.move_count += 1
             self._waveform_end = t
 
     def wait_waveform(self, *, timeout: float) -> None:
         self._require("wait for waveform")
-        remaining = self._waveform_end - self.bench.clock
-        if remaining > timeout:
-            self.bench.advance(timeout)
+        with self.bench.lock:
+            now = self.bench.clock
+        if self._waveform_end - now > timeout:
+            self.bench.advance_to(now + timeout)
             raise DeviceTimeout(self._name, "wait for waveform", f"still playing after {timeout:g} s")
-        self.bench.advance(remaining)
+        self.bench.advance_to(self._waveform_end)
 
     def describe(self) -> dict[str, Any]:
         g = self.bench.optics.galvo
@@ -224,7 +229,8 @@ class VirtualLaser(_VirtualDevice):
         del timeout
         self._require(f"set power {watts!r} W")
         value = self._limits.check(self._name, watts)
-        self.bench.laser_power = value
+        with self.bench.lock:
+            self.bench.laser_power = value
         return value
 
     def set_enabled(self, on: bool, *, timeout: float = DEFAULT_TIMEOUT) -> None:
@@ -241,7 +247,8 @@ class VirtualLaser(_VirtualDevice):
         return self.bench.interlock_closed
 
     def close(self) -> None:
-        self.bench.laser_enabled = False  # never leave the beam on
+        with self.bench.lock:
+            self.bench.laser_enabled = False  # never leave the beam on
         super().close()
 
     def describe(self) -> dict[str, Any]:
@@ -263,6 +270,8 @@ class VirtualCamera(_VirtualDevice):
         self._trigger = TriggerMode.SOFTWARE
         self._index = 0
         self._last_start = -np.inf
+        self._move_seen = -1  # bench.move_count at the last software grab
+        self._since_move = 0  # software grabs since the mirrors last moved
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -297,6 +306,9 @@ class VirtualCamera(_VirtualDevice):
     def connect(self, *, timeout: float = DEFAULT_TIMEOUT) -> None:
         super().connect(timeout=timeout)
         self._index = 0
+        with self.bench.lock:  # frame and trigger counts start at connect
+            self.bench.trigger_count = 0
+            self.bench.triggers.clear()
 
     def set_exposure(self, seconds: float, *, timeout: float = DEFAULT_TIMEOUT) -> float:
         del timeout
@@ -313,40 +325,28 @@ class VirtualCamera(_VirtualDevice):
     def set_trigger(self, mode: TriggerMode, *, timeout: float = DEFAULT_TIMEOUT) -> None:
         del timeout
         self._require("set trigger")
-        self._trigger = TriggerMode(mode)
+        try:
+            self._trigger = TriggerMode(mode)
+        except ValueError:
+            choices = ", ".join(m.value for m in TriggerMode)
+            reason = f"unknown mode {mode!r} (modes: {choices})"
+            raise CommandRefused(self._name, "set trigger", reason) from None
         if self._trigger is TriggerMode.HARDWARE:
             with self.bench.lock:
                 self.bench.triggers.clear()  # only pulses after arming count
 
     def grab(self, *, timeout: float = DEFAULT_TIMEOUT) -> Frame:
         self._require("grab")
-        bench = self.bench
-        drop_rate = bench.config.camera.dropped_frame_rate
-        min_interval = 1.0 / bench.config.camera.max_fps
         if self._trigger is TriggerMode.HARDWARE:
-            while True:
-                with bench.lock:
-                    event = bench.triggers.popleft() if bench.triggers else None
-                if event is None:
-                    bench.advance(timeout)
-                    raise DeviceTimeout(self._name, "grab", f"no trigger within {timeout:g} s")
-                index = event.index
-                start = max(event.time, self._last_start + min_interval)
-                command, position = event.command, event.position
-                if not self._dropped(drop_rate, index, command):
-                    break
+            index, start, command, capture = self._next_trigger(timeout)
         else:
-            with bench.lock:
-                index = self._index
-                self._index += 1
-                start = max(bench.clock, self._last_start + min_interval)
-                command, position = bench.galvo_target, bench.galvo_position
-            if self._dropped(drop_rate, index, command):
-                bench.advance_to(start + self._exposure)
-                raise DeviceTimeout(self._name, "grab", f"no frame within {timeout:g} s (frame lost)")
+            index, start, command, capture = self._software_trigger(timeout)
+        bench = self.bench
         bench.advance_to(start + self._exposure)
         self._last_start = start
-        image, saturated = self._render(command, position)
+        # The frame sees the mirrors where they are when the exposure starts (moving or not).
+        position = bench.position_at(start)
+        image, saturated = self._render(command, position, capture)
         meta = FrameMetadata(
             index=index,
             timestamp=start,
@@ -358,12 +358,60 @@ class VirtualCamera(_VirtualDevice):
         )
         return Frame(image=image, meta=meta)
 
-    def _dropped(self, rate: float, index: int, command: tuple[int, int]) -> bool:
+    def _ready_at(self) -> float:
+        """When the sensor can start the next exposure: the frame-rate limit and the last exposure."""
+        return self._last_start + max(self._exposure, 1.0 / self.bench.config.camera.max_fps)
+
+    def _software_trigger(self, timeout: float) -> tuple[int, float, tuple[int, int], tuple[int, int]]:
+        bench = self.bench
+        with bench.lock:
+            now = bench.clock
+            index = self._index
+            self._index += 1
+            start = max(now, self._ready_at())
+            command = bench.galvo_target
+            if bench.move_count != self._move_seen:
+                self._move_seen, self._since_move = bench.move_count, 0
+            capture = (0, self._since_move)
+            self._since_move += 1
+        if start + self._exposure - now > timeout:
+            bench.advance_to(now + timeout)
+            raise DeviceTimeout(
+                self._name, "grab", f"the exposure would end after the {timeout:g} s timeout"
+            )
+        if self._dropped(command, capture):
+            bench.advance_to(now + timeout)
+            raise DeviceTimeout(self._name, "grab", f"no frame within {timeout:g} s (frame lost)")
+        return index, start, command, capture
+
+    def _next_trigger(self, timeout: float) -> tuple[int, float, tuple[int, int], tuple[int, int]]:
+        """The next trigger pulse the sensor catches; pulses while it is busy, or lost, leave index gaps."""
+        bench = self.bench
+        capture = (1, 0)  # hardware: one frame per waveform point
+        with bench.lock:
+            now = bench.clock
+            while bench.triggers:
+                event = bench.triggers[0]
+                if event.time + self._exposure - now > timeout:
+                    break  # it stays queued for a later grab
+                bench.triggers.popleft()
+                if event.time < self._ready_at() - 1e-12 or self._dropped(event.command, capture):
+                    continue
+                return event.index, event.time, event.command, capture
+        bench.advance_to(now + timeout)
+        raise DeviceTimeout(self._name, "grab", f"no trigger within {timeout:g} s")
+
+    def _dropped(self, command: tuple[int, int], capture: tuple[int, int]) -> bool:
+        """Whether this frame is lost; ``capture`` = (hardware trigger?, frames since the last move)."""
+        rate = self.bench.config.camera.dropped_frame_rate
         if rate == 0:
             return False
-        return bool(self.bench.rng("dropped-frame", command[0] + OFFSET, command[1] + OFFSET).random() < rate)
+        rng = self.bench.rng("dropped-frame", command[0] + OFFSET, command[1] + OFFSET, *capture)
+        return bool(rng.random() < rate)
 
-    def _render(self, command: tuple[int, int], position: tuple[float, float]) -> tuple[Any, float]:
+    def _render(
+        self, command: tuple[int, int], position: tuple[float, float], capture: tuple[int, int]
+    ) -> tuple[Any, float]:
         optics = self.bench.optics
         watts = self.bench.emitted_power()
         radiance = optics.frame_radiance(position, watts)
@@ -373,6 +421,7 @@ class VirtualCamera(_VirtualDevice):
             round(self._exposure * 1e9),
             round(self._gain * 1e6),
             round(watts * 1e9),
+            *capture,
         )
         rng = self.bench.rng("camera-noise", *key)
         return optics.sensor.expose(radiance, self._exposure, self._gain, rng)

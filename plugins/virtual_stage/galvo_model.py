@@ -34,10 +34,9 @@ def _reflect(d: FloatArray, n: FloatArray) -> FloatArray:
 
 
 def laser_port_direction(sphere: SphereConfig) -> FloatArray:
-    """Unit vector from the sphere centre to the laser port."""
-    az = math.radians(sphere.laser_port_azimuth_deg)
+    """Unit vector from the sphere centre to the laser port (its azimuth defines +x, DESIGN)."""
     el = math.radians(sphere.laser_port_elevation_deg)
-    return np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    return np.array([math.cos(el), 0.0, math.sin(el)])
 
 
 @dataclass(frozen=True)

@@ -78,8 +78,9 @@ class Glossy:
 
     ``f_r = (1 - F0) diffuse / pi + F(w_o . h) D(h) G(w_i, w_o) / (4 cos_i cos_o)`` with the GGX distribution
     ``D`` of roughness ``alpha``, Smith's separable ``G`` and Schlick's Fresnel from ``f0`` (0.04 for an index
-    of 1.5). The base is scaled by ``1 - F0`` so that the sum stays below one (energy is not exactly
-    conserved at grazing angles: a known property of this classic model). The coat is colourless.
+    of 1.5). The base is scaled by ``1 - F0`` so that the sum stays below one. Being single-scattering, the
+    coat loses some energy at every angle (with F = 1 and roughness 0.2 its albedo is 0.95 at normal
+    incidence, 0.89 at 60 degrees): a known property of this classic model. The coat is colourless.
     """
 
     diffuse: Rgb

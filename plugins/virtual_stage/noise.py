@@ -6,7 +6,7 @@ machine, which alone would hold the simulator under 100 frames per second. Here 
 ``ndtri((k + 0.5) / 65536)``, rescaled so the table's variance is exactly 1. The result is a discretised
 normal: mean 0, variance 1, symmetric, resolution ~4e-5 sigma near the centre, tails cut at +-4.3 sigma
 (probability 1.7e-5 of a sample beyond that in a true normal). For sensor noise that is rounded to whole
-digital numbers this is indistinguishable from the normal (tests/plugins/virtual_stage/test_noise.py).
+digital numbers this is indistinguishable from the normal (tests/plugins/virtual_stage/test_determinism.py).
 """
 
 from __future__ import annotations

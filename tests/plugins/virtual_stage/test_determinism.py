@@ -49,3 +49,24 @@ def test_fast_normal_samples_are_standard_normal() -> None:
     # Tail mass beyond 2 sigma as for the normal (4.55 %), within 4 binomial sigmas.
     p = np.mean(np.abs(z) > 2)
     assert abs(p - 0.0455) < 4 * np.sqrt(0.0455 * 0.9545 / n)
+
+
+def test_passes_and_repeats_draw_new_noise_but_resume_repeats_them(make_stage) -> None:
+    def passes(first_pass: int) -> list[np.ndarray]:
+        instrument, _ = make_stage({"seed": 4, "camera": SMALL_CAMERA, "galvo": {"jitter_units": 0.5}})
+        instrument.laser.set_enabled(True)
+        frames = []
+        for t in (2e-3, 8e-3)[first_pass:]:  # one full pass per exposure, as in the paper
+            instrument.camera.set_exposure(t)
+            for x, y in POINTS:
+                instrument.galvo.move(x, y)
+                instrument.galvo.wait_settled()
+                frames.extend(instrument.camera.grab().image for _ in range(2))  # two frames per visit
+        return frames
+
+    whole, resumed = passes(0), passes(1)
+    half = len(whole) // 2
+    for fw, fr in zip(whole[half:], resumed, strict=True):
+        np.testing.assert_array_equal(fw, fr)
+    # The second frame of a visit has its own noise.
+    assert np.count_nonzero(whole[0] != whole[1]) > 0.3 * whole[0].size

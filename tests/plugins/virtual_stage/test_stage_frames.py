@@ -65,14 +65,15 @@ def test_empty_sphere_wall_away_from_the_spot_is_rho_l_avg(make_stage, noise: bo
         np.testing.assert_allclose(l_avg, exact_dn, rtol=1e-3)
     else:
         sigma = np.sqrt(merged.variance[wall]) / truth.flat_field()[wall][:, None] / (rho * l_avg)
-        # The mean over ~60k pixels is within 1 %, and within 4 sigma of the noise of L_avg and of the mean.
+        # The mean over ~100k pixels is within 4 sigma of the noise of L_avg (the spot's shot noise, ~0.5 %)
+        # and of the mean itself.
         spot_sigma = np.sqrt(np.sum(merged.variance[spot] * omega[spot][:, None] ** 2, axis=0))
         l_avg_sigma = spot_sigma / (4 * np.pi) / l_avg
         bound = 4 * np.hypot(l_avg_sigma, np.sqrt(np.mean(sigma**2, axis=0) / wall.sum()))
-        assert np.all(np.abs(ratio.mean(axis=0) - 1) < np.minimum(0.01, bound + 1e-3))
+        assert np.all(np.abs(ratio.mean(axis=0) - 1) < bound)
         # Per pixel, the scatter is the predicted noise.
         np.testing.assert_allclose(np.std(ratio - 1, axis=0), np.sqrt(np.mean(sigma**2, axis=0)), rtol=0.05)
-        np.testing.assert_allclose(l_avg, exact_dn, rtol=0.01)
+        np.testing.assert_allclose(l_avg, exact_dn, rtol=4 * l_avg_sigma.max())
 
 
 @pytest.mark.parametrize(

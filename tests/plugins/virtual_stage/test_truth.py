@@ -73,7 +73,11 @@ def test_white_environment_on_the_wall_gives_the_albedo(truths) -> None:
 
 def test_eight_bit_camera_has_the_configured_response(make_stage) -> None:
     instrument, config = make_stage(
-        {"scene": "diffuse-sphere", "camera": {**SMALL_CAMERA, "bit_depth": 8, "black_level_dn": 0}}
+        # Noiseless, so that what is checked is the response curve, against the bound rounding alone sets.
+        {
+            "scene": "diffuse-sphere",
+            "camera": {**SMALL_CAMERA, "bit_depth": 8, "noise": False, "black_level_dn": 0},
+        }
     )
     instrument.laser.set_enabled(True)
     instrument.galvo.move(1000, 2000)
@@ -89,5 +93,9 @@ def test_eight_bit_camera_has_the_configured_response(make_stage) -> None:
     codes = np.arange(40, 221)
     # Code z = 255 (x / x_clip)^(1/gamma): the inverse response is z^gamma, normalised at 128.
     expected = (codes / 128.0) ** config.camera.response_gamma
-    # Rounding to codes limits how well f^-1 is known (docs/radiometry.md): 2 % over these codes.
-    np.testing.assert_allclose(inverse[codes].mean(axis=1), expected, rtol=0.02)
+    # Rounding to codes limits how well f^-1 is known: half a code, hb(z) = |d ln f^-1 / dz| / 2 = gamma / 2z,
+    # and the bound of docs/radiometry.md is 2 (hb(z) + hb(128)) in ln f^-1.
+    gamma = config.camera.response_gamma
+    bound = 2 * (gamma / (2 * codes) + gamma / 256)
+    error = np.abs(np.log(inverse[codes]) - np.log(expected)[:, None])
+    assert np.all(error < bound[:, None])

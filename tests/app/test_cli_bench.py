@@ -13,7 +13,9 @@ def _run(*args):
 
 
 def test_bench_simulate_prints_one_json_object():
-    result = _run("bench", "simulate", "--grid", "3", "--scene", "diffuse-sphere", "--exposures", "0.001,0.01")
+    result = _run(
+        "bench", "simulate", "--grid", "3", "--scene", "diffuse-sphere", "--exposures", "0.001,0.01"
+    )
     assert result.returncode == 0, result.stderr
     lines = result.stdout.strip().splitlines()
     assert len(lines) == 1

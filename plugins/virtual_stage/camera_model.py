@@ -11,6 +11,8 @@ Gaussian is much cheaper to draw; ``noise.standard_normal``). Noise comes from t
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -18,6 +20,7 @@ from dualstage.processing.fisheye import FisheyeCalibration
 
 from .config import CameraConfig
 from .noise import standard_normal
+from .parallel import PARTS, pool
 
 #: Below this mean (electrons) shot noise is drawn from the Poisson law itself.
 POISSON_BELOW = 30.0
@@ -40,6 +43,7 @@ class Sensor:
         # electrons per second per unit radiance, zero outside the image circle
         self._sensitivity = np.where(valid, self.vignetting * camera.responsivity, 0.0).astype(np.float32)
         self.max_code = 255 if camera.bit_depth == 8 else 4095
+        self._in_circle = np.flatnonzero(valid)
 
     def saturation_dn(self, gain: float) -> float:
         """The value a fully clipped sample reads (full well or ADC, whichever comes first)."""
@@ -48,25 +52,48 @@ class Sensor:
             return 255.0
         return float(min(self.max_code, c.black_level_dn + round(gain * c.dn_per_electron * c.full_well_e)))
 
-    def electrons(self, radiance: NDArray[np.float32], exposure: float) -> NDArray[np.float32]:
-        """Mean photo-electrons per sample, shape (H, W, 3), from the full-frame radiance (H, W, 3)."""
-        return radiance * (self._sensitivity * np.float32(exposure))[:, :, None]
-
     def full_frame(self, radiance: NDArray[np.float32]) -> NDArray[np.float32]:
         """In-circle radiance (N, 3) placed into a full frame (H, W, 3), zero outside the circle."""
-        out = np.zeros((*self.valid.shape, 3), dtype=np.float32)
-        out[self.valid] = radiance
-        return out
+        out = np.zeros((self.valid.size, 3), dtype=np.float32)
+        out[self._in_circle] = radiance  # integer indices: twice as fast as the boolean mask
+        return out.reshape(*self.valid.shape, 3)
 
     def expose(
         self, radiance: NDArray[np.float32], exposure: float, gain: float, rng: np.random.Generator | None
     ) -> tuple[NDArray[np.uint16] | NDArray[np.uint8], float]:
         """The frame and its saturated fraction from the full-frame radiance (H, W, 3), W m^-2 sr^-1.
 
-        ``rng`` None (or ``noise = false``) gives the noiseless frame (rounded to whole codes)."""
+        ``rng`` None (or ``noise = false``) gives the noiseless frame (rounded to whole codes). The rows are
+        exposed in ``PARTS`` bands in parallel, each with its own generator spawned from ``rng``."""
         c = self.config
-        mean = self.electrons(radiance, exposure)
-        if rng is not None and c.noise:
+        height = self.valid.shape[0]
+        dtype = np.uint8 if c.bit_depth == 8 else np.uint16
+        frame = np.empty((*self.valid.shape, 3), dtype=dtype)
+        bounds = np.linspace(0, height, PARTS + 1).astype(int)
+        bands = [slice(int(a), int(b)) for a, b in itertools.pairwise(bounds)]
+        rngs: list[np.random.Generator | None] = (
+            list(rng.spawn(PARTS)) if (rng is not None and c.noise) else [None] * PARTS
+        )
+
+        def band(index: int) -> int:
+            rows = bands[index]
+            frame[rows] = self._expose_band(radiance[rows], rows, exposure, gain, rngs[index])
+            return int(np.count_nonzero(frame[rows] >= self.saturation_dn(gain)))
+
+        saturated = sum(pool().map(band, range(PARTS)))
+        return frame, saturated / frame.size
+
+    def _expose_band(
+        self,
+        radiance: NDArray[np.float32],
+        rows: slice,
+        exposure: float,
+        gain: float,
+        rng: np.random.Generator | None,
+    ) -> NDArray[np.uint16] | NDArray[np.uint8]:
+        c = self.config
+        mean = radiance * (self._sensitivity[rows] * np.float32(exposure))[:, :, None]
+        if rng is not None:
             z = standard_normal(rng, mean.shape)
             # Gaussian shot noise of variance `mean` plus read noise in one draw (exact for mean = 0) ...
             signal = np.sqrt(mean + np.float32(c.read_noise_e**2))
@@ -85,11 +112,9 @@ class Sensor:
             np.multiply(signal, np.float32(gain / c.full_well_e), out=signal)
             np.clip(signal, 0.0, 1.0, out=signal)
             codes = np.float32(255.0) * signal ** np.float32(1.0 / c.response_gamma) + np.float32(0.5)
-            frame8 = codes.astype(np.uint8)
-            return frame8, float(np.count_nonzero(frame8 == 255)) / frame8.size
+            return codes.astype(np.uint8)
         saturation = self.saturation_dn(gain)
         signal *= np.float32(gain * c.dn_per_electron)
         signal += np.float32(c.black_level_dn + 0.5)  # + 0.5 and truncation = rounding (values are >= 0)
         np.clip(signal, 0.0, saturation + 0.25, out=signal)
-        frame = signal.astype(np.uint16)
-        return frame, float(np.count_nonzero(frame >= saturation)) / frame.size
+        return signal.astype(np.uint16)

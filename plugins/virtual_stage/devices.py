@@ -376,9 +376,7 @@ class VirtualCamera(_VirtualDevice):
             self._since_move += 1
         if start + self._exposure - now > timeout:
             bench.advance_to(now + timeout)
-            raise DeviceTimeout(
-                self._name, "grab", f"the exposure would end after the {timeout:g} s timeout"
-            )
+            raise DeviceTimeout(self._name, "grab", f"the exposure would end after the {timeout:g} s timeout")
         if self._dropped(command, capture):
             bench.advance_to(now + timeout)
             raise DeviceTimeout(self._name, "grab", f"no frame within {timeout:g} s (frame lost)")

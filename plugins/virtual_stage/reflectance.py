@@ -15,6 +15,7 @@ the parallax of a finite sphere, which the real stage records too.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -27,6 +28,7 @@ from dualstage.processing.fisheye import FisheyeCalibration, Port
 
 from .beam import beam_rays
 from .materials import Glass, Mirror
+from .parallel import PARTS, pool
 from .scenes import Scene
 from .shapes import Ball, Disc
 from .tracer import Escapes, ScatterEvents, trace
@@ -180,7 +182,13 @@ class ReflectanceRenderer:
         self.beam_samples = beam_samples
         self.psf_sigma = psf_sigma
         walls = pixels.walls.astype(np.float32)
-        self._walls = (walls[:, 0].copy(), walls[:, 1].copy(), walls[:, 2].copy())
+        # The pixels in PARTS contiguous parts, gathered in parallel: numpy releases the GIL in its loops.
+        n = walls.shape[0]
+        bounds = np.linspace(0, n, PARTS + 1).astype(int)
+        self._parts = [slice(int(a), int(b)) for a, b in itertools.pairwise(bounds)]
+        self._walls = [
+            (walls[part, 0].copy(), walls[part, 1].copy(), walls[part, 2].copy()) for part in self._parts
+        ]
 
     def reflectance(self, origin: FloatArray, direction: FloatArray) -> NDArray[np.float32]:
         """The recorded reflectance function of the ray, shape (N, 3), 1/sr, float32; zero in ports."""
@@ -201,8 +209,14 @@ class ReflectanceRenderer:
             events, escapes = trace(self.scene, o, d, weights)
         out = np.zeros((self.pixels.walls.shape[0], 3), dtype=np.float32)
         merged = _merge(events)
-        for k in range(merged.positions.shape[0]):
-            out += self.gather_event(merged, k)
+        if merged.positions.shape[0]:
+
+            def gather_part(index: int) -> None:
+                part = out[self._parts[index]]
+                for k in range(merged.positions.shape[0]):
+                    part += self.gather_event(merged, k, part=index)
+
+            list(pool().map(gather_part, range(len(self._parts))))
         if escapes.walls.shape[0]:
             out += self._splat(escapes)
         out[self.pixels.port] = 0.0
@@ -216,15 +230,27 @@ class ReflectanceRenderer:
         return self.scene.objects[k].material if math.isfinite(t[k]) else None
 
     def gather_event(
-        self, events: ScatterEvents, k: int, *, visibility_origin: FloatArray | None = None
+        self,
+        events: ScatterEvents,
+        k: int,
+        *,
+        visibility_origin: FloatArray | None = None,
+        part: int | None = None,
     ) -> NDArray[np.float32]:
         """The light of scatter event ``k`` on the wall, (N, 3), 1/sr (the formula of the module docstring).
 
         ``visibility_origin``: test occlusion from this point along unbounded rays instead of from the
-        event to each wall point (``truth`` uses it for environments at infinity)."""
+        event to each wall point (``truth`` uses it for environments at infinity). ``part``: only the
+        pixels of that part (``PARTS``), shape (n_part, 3)."""
+        if part is None:
+            parts = [
+                self.gather_event(events, k, visibility_origin=visibility_origin, part=i)
+                for i in range(PARTS)
+            ]
+            return np.concatenate(parts)
         x = events.positions[k]
         obj = self.scene.objects[int(events.objects[k])]
-        px, py, pz = self._walls
+        px, py, pz = self._walls[part]
         sx, sy, sz = px - np.float32(x[0]), py - np.float32(x[1]), pz - np.float32(x[2])
         dist2 = sx * sx + sy * sy + sz * sz
         inv = 1.0 / np.sqrt(dist2)

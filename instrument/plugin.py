@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
+from importlib import metadata
 from typing import Any
 
 #: The entry-point group dualstage searches.
@@ -64,3 +65,11 @@ def check_options(plugin: str, options: Mapping[str, Any], allowed: Mapping[str,
     if unknown:
         known = ", ".join(sorted(allowed)) or "none"
         raise ValueError(f"plugin {plugin}: unknown option {', '.join(unknown)} (it takes: {known})")
+
+
+def package_version(distribution: str = "dualstage") -> str:
+    """The installed version of ``distribution``; ``0+unknown`` in a source tree that was never installed."""
+    try:
+        return metadata.version(distribution)
+    except metadata.PackageNotFoundError:
+        return "0+unknown"

@@ -9,10 +9,9 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping
-from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
-from dualstage.instrument.plugin import PluginKind, PluginSpec, check_options
+from dualstage.instrument.plugin import PluginKind, PluginSpec, check_options, package_version
 
 from .driver import OpenCVCamera
 
@@ -25,13 +24,6 @@ OPTIONS: Mapping[str, str] = {
     "gain": "set on a camera at connect, in the backend's CAP_PROP_GAIN units; for a video file, the gain it "
     "was recorded with (default: the camera's setting, or 1)",
 }
-
-
-def _version() -> str:
-    try:
-        return version("dualstage")
-    except PackageNotFoundError:  # a source tree that was never installed
-        return "0+unknown"
 
 
 def _source(value: Any) -> int | str:
@@ -76,7 +68,7 @@ def create(options: Mapping[str, Any]) -> OpenCVCamera:
 PLUGIN = PluginSpec(
     name=NAME,
     kind=PluginKind.CAMERA,
-    version=_version(),
+    version=package_version(),
     summary="a camera by index, a stream URL or a video file, through OpenCV (software trigger)",
     create=create,
     options=OPTIONS,

@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from importlib import metadata
 from typing import Any
 
 from dualstage.instrument.devices import DEFAULT_TIMEOUT, Galvo, Laser
 from dualstage.instrument.limits import COMMAND_MAX, COMMAND_MIN, GalvoLimits
-from dualstage.instrument.plugin import PluginKind, PluginSpec, check_options
+from dualstage.instrument.plugin import PluginKind, PluginSpec, check_options, package_version
 
 from .connection import DEFAULT_BAUDRATE
 from .galvo import SerialGalvo
@@ -38,13 +37,6 @@ LASER_OPTIONS = {
     **_COMMON,
     "max_power": "highest power allowed, W (default: the controller's maximum)",
 }
-
-
-def _version() -> str:
-    try:
-        return metadata.version("dualstage")
-    except metadata.PackageNotFoundError:
-        return "0+unknown"
 
 
 def _text_port(plugin: str, options: Mapping[str, Any]) -> str:
@@ -120,7 +112,7 @@ def create_laser(options: Mapping[str, Any]) -> Laser:
 GALVO_PLUGIN = PluginSpec(
     name="serial-galvo",
     kind=PluginKind.GALVO,
-    version=_version(),
+    version=package_version(),
     summary="2-axis galvo on a serial controller (hardware-timed waveforms, camera trigger output)",
     create=create_galvo,
     options=GALVO_OPTIONS,
@@ -129,7 +121,7 @@ GALVO_PLUGIN = PluginSpec(
 LASER_PLUGIN = PluginSpec(
     name="serial-laser",
     kind=PluginKind.LASER,
-    version=_version(),
+    version=package_version(),
     summary="laser output of the serial galvo controller (power, emission, interlock)",
     create=create_laser,
     options=LASER_OPTIONS,

@@ -8,11 +8,10 @@ keys, as in the TOML file; applied last).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
 from dualstage.instrument.instrument_bundle import Instrument
-from dualstage.instrument.plugin import PluginKind, PluginSpec, check_options
+from dualstage.instrument.plugin import PluginKind, PluginSpec, check_options, package_version
 
 from .bench import Bench
 from .config import StageConfig, load_stage_config
@@ -25,13 +24,6 @@ OPTIONS = {
     "realtime": "true: wait in wall-clock time for moves and exposures",
     "overrides": "nested mapping of keys to change, applied last",
 }
-
-
-def _version() -> str:
-    try:
-        return version("dualstage")
-    except PackageNotFoundError:
-        return "0+unknown"
 
 
 def stage_from_options(options: Mapping[str, Any]) -> StageConfig:
@@ -72,7 +64,7 @@ def _create(options: Mapping[str, Any]) -> Instrument:
 PLUGIN = PluginSpec(
     name="virtual-stage",
     kind=PluginKind.INSTRUMENT,
-    version=_version(),
+    version=package_version(),
     summary="simulated dual light stage: ray-traced scenes, integrating sphere, noisy fisheye camera",
     create=_create,
     options=OPTIONS,

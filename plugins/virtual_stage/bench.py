@@ -26,7 +26,7 @@ from dualstage.processing.fisheye import FisheyeCalibration
 
 from .camera_model import Sensor
 from .config import StageConfig
-from .galvo_model import GalvoGeometry, enters_port, laser_port_direction
+from .galvo_model import enters_port, laser_port_direction, scanner_from_config
 from .reflectance import PixelGeometry, ReflectanceRenderer
 from .scenes import build_scene
 from .sphere_optics import IntegratingSphere, sphere_ports
@@ -75,7 +75,7 @@ class Optics:
         )
         self.sphere = IntegratingSphere(config.sphere, self.pixels, self.scene)
         self.sensor = Sensor(config.camera, self.calib, self.pixels.valid)
-        self.galvo = GalvoGeometry.from_config(config.galvo, config.sphere)
+        self.galvo = scanner_from_config(config.galvo, config.sphere)
         self._port = laser_port_direction(config.sphere)
         self._port_half_angle = math.radians(config.sphere.laser_port_half_angle_deg)
         self._cache: OrderedDict[tuple[float, float], NDArray[np.float32]] = OrderedDict()

@@ -7,17 +7,18 @@ import math
 import numpy as np
 
 from dualstage.plugins.virtual_stage.config import stage_config
-from dualstage.plugins.virtual_stage.galvo_model import GalvoGeometry, enters_port, laser_port_direction
+from dualstage.plugins.virtual_stage.galvo_model import enters_port, laser_port_direction, scanner_from_config
+from dualstage.processing.laser_frame import TwoMirrorScanner
 
 
-def _geometry(**galvo: object) -> GalvoGeometry:
+def _geometry(**galvo: object) -> TwoMirrorScanner:
     config = stage_config({"galvo": galvo} if galvo else {})
-    return GalvoGeometry.from_config(config.galvo, config.sphere)
+    return scanner_from_config(config.galvo, config.sphere)
 
 
 def test_zero_command_aims_at_the_centre_from_outside_the_laser_port() -> None:
     config = stage_config()
-    g = GalvoGeometry.from_config(config.galvo, config.sphere)
+    g = scanner_from_config(config.galvo, config.sphere)
     origins, directions = g.rays([0], [0])
     port = laser_port_direction(config.sphere)
     assert math.isclose(np.linalg.norm(origins[0]), 1.0 + config.galvo.standoff, rel_tol=1e-12)
@@ -54,7 +55,7 @@ def test_mirror_separation_makes_the_rays_miss_a_common_point() -> None:
 
 def test_rays_outside_the_port_are_blocked() -> None:
     config = stage_config()
-    g = GalvoGeometry.from_config(config.galvo, config.sphere)
+    g = scanner_from_config(config.galvo, config.sphere)
     port = laser_port_direction(config.sphere)
     half = math.radians(config.sphere.laser_port_half_angle_deg)
     o, d = g.rays([0, 30000, 32767], [0, 30000, 32767])

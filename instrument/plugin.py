@@ -49,6 +49,10 @@ class PluginSpec:
         ``create(options) -> device or Instrument``; raises ``ValueError`` naming a bad option.
     options : Mapping[str, str]
         Option names the factory accepts, each with a one-line description (shown in listings).
+    extras : Mapping[str, callable]
+        Optional services, by name. An instrument plugin may offer ``"calibration"``:
+        ``calibration(instrument) -> dict`` (a calibration file's contents, for a simulator: its truth)
+        and ``"truth"``: ``truth(description) -> renderer`` (ground truth of a simulated dataset).
     """
 
     name: str
@@ -57,6 +61,7 @@ class PluginSpec:
     summary: str
     create: Callable[[Mapping[str, Any]], Any]
     options: Mapping[str, str] = field(default_factory=dict)
+    extras: Mapping[str, Callable[..., Any]] = field(default_factory=dict)
 
 
 def check_options(plugin: str, options: Mapping[str, Any], allowed: Mapping[str, str]) -> None:

@@ -16,6 +16,7 @@ from dualstage.instrument.plugin import PluginKind, PluginSpec, check_options, p
 from .bench import Bench
 from .config import StageConfig, load_stage_config
 from .devices import VirtualCamera, VirtualGalvo, VirtualLaser
+from .true_calibration import calibration_for
 
 OPTIONS = {
     "config": "TOML file of virtual-stage keys to change (defaults: resources/config/virtual_stage.toml)",
@@ -68,4 +69,5 @@ PLUGIN = PluginSpec(
     summary="simulated dual light stage: ray-traced scenes, integrating sphere, noisy fisheye camera",
     create=_create,
     options=OPTIONS,
+    extras={"calibration": calibration_for},
 )

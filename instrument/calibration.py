@@ -1,0 +1,196 @@
+"""The calibration file: everything that turns a scan's raw frames into reflectance functions and rays.
+
+A versioned TOML or JSON file, validated on load (pydantic); errors name the file and the dotted field.
+Every dataset embeds the calibration it was scanned with. Sections:
+
+- ``fisheye``: the image circle (``processing.fisheye.FisheyeCalibration``; roll in degrees here).
+- ``camera``: black level, electrons per DN, read noise and clip level at gain 1 (the HDR noise model).
+- ``sphere``: wall albedo per channel, the black ports, and the object's bounding radius (what it hides).
+- ``flat_field``: relative sensitivity ``V(r) = 1 - sum_k c_k r^(2k)`` over the normalised image radius ``r``.
+- ``radiometry``: ``direct_scale``, DN per second above black at the image centre per unit reflectance
+  (1/sr), per channel, at gain 1 and ``reference_power_w`` of laser power: ``k`` of DESIGN "Units".
+- ``laser_frame``: the two-mirror scanner model (``processing.laser_frame.TwoMirrorScanner``), which gives
+  every galvo command's world ray.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from dualstage.processing.errors import InputError
+from dualstage.processing.fisheye import FisheyeCalibration, Port
+from dualstage.processing.laser_frame import TwoMirrorScanner
+
+#: The file format this version reads and writes.
+CALIBRATION_VERSION = 1
+
+Positive = Annotated[float, Field(gt=0.0)]
+Albedo = Annotated[float, Field(gt=0.0, lt=1.0)]
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class FisheyeSection(_Section):
+    width: Annotated[int, Field(ge=8)]
+    height: Annotated[int, Field(ge=8)]
+    cx: float
+    cy: float
+    radius: Positive
+    roll_deg: float = 0.0
+    radial: tuple[float, ...] = ()
+
+
+class CameraSection(_Section):
+    bit_depth: Annotated[int, Field(ge=8, le=16)]
+    black_level_dn: Annotated[float, Field(ge=0.0)]
+    electrons_per_dn: Positive
+    read_noise_dn: Annotated[float, Field(ge=0.0)]
+    saturation_dn: Positive
+
+
+class PortSection(_Section):
+    name: str
+    direction: tuple[float, float, float]
+    half_angle_deg: Annotated[float, Field(ge=0.0, lt=90.0)]
+
+
+class SphereSection(_Section):
+    albedo: tuple[Albedo, Albedo, Albedo]
+    object_radius: Annotated[float, Field(ge=0.0, lt=1.0)]
+    ports: tuple[PortSection, ...] = ()
+
+
+class FlatFieldSection(_Section):
+    radial: tuple[float, ...] = ()
+
+
+class RadiometrySection(_Section):
+    direct_scale: tuple[Positive, Positive, Positive]
+    reference_power_w: Positive
+
+
+class LaserFrameSection(_Section):
+    position: tuple[float, float, float]
+    rotation: tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
+    separation: Annotated[float, Field(ge=0.0)]
+    gain: tuple[Positive, Positive]
+    offset: tuple[float, float]
+    nonlinearity: tuple[float, float]
+
+
+class Calibration(_Section):
+    """A whole calibration; ``to_dict()`` is what files and datasets hold."""
+
+    version: int
+    source: str = ""
+    fisheye: FisheyeSection
+    camera: CameraSection
+    sphere: SphereSection
+    flat_field: FlatFieldSection = FlatFieldSection()
+    radiometry: RadiometrySection
+    laser_frame: LaserFrameSection
+
+    @field_validator("version")
+    @classmethod
+    def _known_version(cls, value: int) -> int:
+        if value != CALIBRATION_VERSION:
+            raise ValueError(f"this dualstage reads calibration version {CALIBRATION_VERSION}, not {value}")
+        return value
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.model_dump(mode="json")
+
+    # --- views for processing ---------------------------------------------------------------------
+    def fisheye_calibration(self) -> FisheyeCalibration:
+        f = self.fisheye
+        return FisheyeCalibration(
+            width=f.width, height=f.height, cx=f.cx, cy=f.cy, radius=f.radius,
+            roll=math.radians(f.roll_deg), radial=tuple(f.radial),
+        )  # fmt: skip
+
+    def ports(self) -> tuple[Port, ...]:
+        return tuple(
+            Port(p.name, p.direction, math.radians(p.half_angle_deg))
+            for p in self.sphere.ports
+            if p.half_angle_deg
+        )
+
+    def flat_field_map(self) -> NDArray[np.float64]:
+        """Relative sensitivity per pixel, shape (H, W); 1 where no flat field is known."""
+        f = self.fisheye
+        rows, cols = np.mgrid[0 : f.height, 0 : f.width]
+        r2 = ((cols + 0.5 - f.cx) ** 2 + (rows + 0.5 - f.cy) ** 2) / f.radius**2
+        value = np.ones_like(r2)
+        for k, c in enumerate(self.flat_field.radial, start=1):
+            value -= c * r2**k
+        return np.asarray(np.clip(value, 1e-6, None), dtype=np.float64)
+
+    def scanner(self) -> TwoMirrorScanner:
+        return TwoMirrorScanner.from_dict(self.laser_frame.model_dump(mode="python"))
+
+    def rays(
+        self, x: NDArray[np.float64], y: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """World origins and directions, shape (..., 3), of galvo commands ``x``, ``y``."""
+        xs, ys = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+        origins, directions = self.scanner().rays(xs.ravel(), ys.ravel())
+        return origins.reshape(*xs.shape, 3), directions.reshape(*xs.shape, 3)
+
+    def reflectance_scale(self, *, gain: float, power_w: float) -> NDArray[np.float64]:
+        """DN/s at the image centre per unit reflectance, (3,), for this gain and laser power."""
+        scale = np.asarray(self.radiometry.direct_scale, dtype=np.float64)
+        return np.asarray(scale * gain * power_w / self.radiometry.reference_power_w)
+
+
+def _format(error: ValidationError, source: str) -> str:
+    first = error.errors()[0]
+    location = ".".join(str(part) for part in first["loc"]) or "(top level)"
+    message = first["msg"].removeprefix("Value error, ")
+    if first["type"] == "extra_forbidden":
+        message = "unknown field"
+    elif first["type"] == "missing":
+        message = "missing"
+    more = f" (and {error.error_count() - 1} more)" if error.error_count() > 1 else ""
+    return f"{source}: {location}: {message}{more}"
+
+
+def calibration_from_dict(data: dict[str, Any], *, source: str = "calibration") -> Calibration:
+    """Validate ``data``; ``InputError`` naming ``source`` and the field."""
+    try:
+        calibration = Calibration.model_validate(data)
+        calibration.scanner()  # the rotation must be a rotation
+    except ValidationError as exc:
+        raise InputError(_format(exc, source)) from None
+    except InputError as exc:
+        raise InputError(f"{source}: {exc}") from None
+    return calibration
+
+
+def load_calibration(path: str | Path) -> Calibration:
+    """Read a ``.toml`` or ``.json`` calibration file."""
+    file = Path(path)
+    text = file.read_text("utf-8")
+    try:
+        data = json.loads(text) if file.suffix.lower() == ".json" else tomllib.loads(text)
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise InputError(f"{file}: not valid {file.suffix.lstrip('.').upper() or 'TOML'}: {exc}") from None
+    return calibration_from_dict(data, source=str(file))
+
+
+def save_calibration(calibration: Calibration, path: str | Path) -> Path:
+    """Write ``calibration`` to a ``.json`` file (TOML is read, JSON written: no TOML writer is needed)."""
+    file = Path(path)
+    if file.suffix.lower() != ".json":
+        raise InputError(f"{file}: calibration files are written as .json")
+    file.write_text(json.dumps(calibration.to_dict(), indent=2) + "\n", "utf-8")
+    return file

@@ -1,0 +1,69 @@
+"""The virtual stage's true calibration, as a calibration file would hold it.
+
+Until the calibration wizard (issue 6) measures them, simulated scans are processed with the simulator's
+own parameters: the true fisheye, sensor constants, albedo, ports, vignetting, the radiometric scale and the
+scanner model. ``dualstage scan`` uses this when no ``--calibration`` is given for the virtual stage.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from dualstage.instrument.calibration import CALIBRATION_VERSION
+from dualstage.instrument.instrument_bundle import Instrument
+
+from .bench import Bench, Optics
+
+#: Margin on the scene's bounding radius for the region the object hides (its rim pixels are mixed).
+HIDDEN_MARGIN = 1.03
+
+
+def true_calibration_dict(optics: Optics) -> dict[str, Any]:
+    """The calibration file contents that describe ``optics`` exactly."""
+    config = optics.config
+    cam = config.camera
+    scale = (
+        np.asarray(config.sphere.albedo)
+        * np.asarray(config.laser.rgb_weights)
+        * config.laser.power_w
+        / (math.pi * config.sphere.radius_m**2)
+        * cam.responsivity
+        * cam.dn_per_electron
+    )
+    return {
+        "version": CALIBRATION_VERSION,
+        "source": f"virtual stage truth (scene {config.scene}, seed {config.seed})",
+        "fisheye": {
+            "width": cam.width, "height": cam.height, "cx": cam.cx, "cy": cam.cy, "radius": cam.radius,
+            "roll_deg": cam.roll_deg, "radial": list(cam.radial),
+        },
+        "camera": {
+            "bit_depth": cam.bit_depth,
+            "black_level_dn": cam.black_level_dn,
+            "electrons_per_dn": 1.0 / cam.dn_per_electron,
+            "read_noise_dn": cam.read_noise_e * cam.dn_per_electron,
+            "saturation_dn": optics.sensor.saturation_dn(1.0),
+        },
+        "sphere": {
+            "albedo": list(config.sphere.albedo),
+            "object_radius": min(0.99, optics.scene.bounding_radius * HIDDEN_MARGIN),
+            "ports": [
+                {"name": p.name, "direction": list(p.direction), "half_angle_deg": math.degrees(p.half_angle)}
+                for p in optics.ports
+            ],
+        },
+        "flat_field": {"radial": [cam.vignetting]},
+        "radiometry": {"direct_scale": scale.tolist(), "reference_power_w": config.laser.power_w},
+        "laser_frame": optics.galvo.to_dict(),
+    }  # fmt: skip
+
+
+def calibration_for(instrument: Instrument) -> dict[str, Any]:
+    """The plugin's ``calibration`` extra: the true calibration of a virtual-stage instrument."""
+    bench = getattr(instrument.camera, "bench", None)
+    if not isinstance(bench, Bench):
+        raise ValueError("this instrument is not a virtual stage: it has no true calibration")
+    return true_calibration_dict(bench.optics)

@@ -36,7 +36,8 @@ class FrameMetadata:
     Attributes
     ----------
     index : int
-        Frame counter since ``connect``; with a hardware trigger, the trigger count (a gap = a dropped frame).
+        Frame counter since ``connect``; with a hardware trigger, the pulse count since the trigger mode
+        was set (so a waveform's k-th point is index k, and a gap is a lost frame).
     timestamp : float
         Start of the exposure, seconds on the device's monotonic clock (the simulator: 0 at ``connect``).
     exposure : float

@@ -21,6 +21,7 @@ def _number(device: str, operation: str, name: str, value: object) -> float:
     except (TypeError, ValueError):
         raise OutOfLimits(device, operation, f"{name} must be a number, got {value!r}") from None
 
+
 #: The range of a signed 16-bit galvo command.
 COMMAND_MIN = -32768
 COMMAND_MAX = 32767

@@ -9,7 +9,7 @@ radiance over the whole sphere (the paper's section 6). A fisheye frame sees all
 
 where port pixels are holes (radiance 0) and pixels whose wall the camera cannot see (the object in the middle
 of the image) must be estimated, not dropped: dropping them would take their share of the floor out of the
-mean. ``average_radiance`` fills each such region with the solid-angle mean of a ring of measured pixels
+mean. ``average_radiance`` fills each such region with the median of a ring of measured pixels
 around it: indirect light is uniform, so the ring's level is the hidden wall's level unless direct light falls
 there.
 """
@@ -202,7 +202,10 @@ def _fill_from_rings(
                 f"fill_mask: region {index} of {count} has no measured wall pixel within {ring_width} px "
                 "to estimate it from; widen ring_width or pass fewer masked pixels"
             )
-        level = np.tensordot(w, values[rows, cols][ring], axes=(0, 0)) / w.sum()
+        # The median, not the mean: the ring is the indirect floor plus whatever direct light falls on it,
+        # and a laser spot (or a mirror's reflection of one) in the ring would otherwise raise the fill of
+        # the whole hidden region by its energy, and L_avg with it.
+        level = np.median(values[rows, cols][ring], axis=0)
         block = out[rows, cols]
         block[region] = level
     return out

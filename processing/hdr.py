@@ -257,3 +257,46 @@ def _check_scalars(
             raise InputError(f"{name}: must not be negative, got {value}")
     if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 1:
         raise InputError(f"iterations: must be a positive integer, got {iterations!r}")
+
+
+def subtract_dark(
+    frames: ArrayLike, dark: ArrayLike, *, black_level: float, saturation: float
+) -> NDArray[np.float32]:
+    """Raw frames with a measured dark frame in place of the uniform black level, ready for ``merge_linear``.
+
+    Each sample becomes ``d - dark + black_level``: the per-pixel offset (black level, fixed pattern, dark
+    current of that exposure) is replaced by the uniform ``black_level`` that ``merge_linear`` subtracts.
+    The clip decision stays with the raw value: a sample at or above ``saturation`` reads ``saturation``,
+    and no unclipped sample is pushed to or above it by the correction.
+
+    Parameters
+    ----------
+    frames : array_like, shape (K, H, W) or (K, H, W, C)
+        Raw values in DN, one frame per exposure; not modified.
+    dark : array_like, shape (K, H, W) or (K, H, W, C), or broadcastable to ``frames``
+        The laser-off frame of each exposure (the mean of several, in DN).
+    black_level, saturation : float
+        As for ``merge_linear``, DN.
+
+    Returns
+    -------
+    ndarray of float32, shape ``frames.shape``
+        Raw values in DN for ``merge_linear(..., black_level=black_level, saturation=saturation)``.
+    """
+    raw = _check_frames(frames)
+    offset = np.asarray(dark, dtype=np.float32)
+    try:
+        fits = np.broadcast_shapes(offset.shape, raw.shape) == raw.shape
+    except ValueError:
+        fits = False
+    if not fits:
+        raise InputError(f"dark: shape {offset.shape} does not match the frames' {raw.shape}")
+    if not np.all(np.isfinite(offset)):
+        raise InputError("dark: contains NaN or infinite values")
+    if not saturation > black_level:
+        raise InputError(f"saturation: must exceed black_level ({black_level} DN), got {saturation} DN")
+    corrected = raw.astype(np.float32) - offset + np.float32(black_level)
+    below = np.nextafter(np.float32(saturation), np.float32(0.0))
+    np.minimum(corrected, below, out=corrected)
+    corrected[np.greater_equal(raw, saturation)] = np.float32(saturation)
+    return corrected

@@ -4,6 +4,12 @@
 every point through the same device interfaces a scan uses (move, wait until settled, set exposure, grab),
 on the virtual-stage plugin from the registry, and reports the median frames per second over the rows,
 and the time a 64 x 64 scan with 3 exposures would take at that rate.
+
+``process``: raw MB/s through ``dualstage process`` at two dataset sizes, on the threaded scheduler and on a
+local ``dask.distributed`` cluster (bench_process.py).
+
+``ingest``: frames per second written durably into a dataset (``Dataset.write_block``), 8-bit and 12-bit,
+beside the machine's plain write speed and the peak memory (bench_ingest.py).
 """
 
 from __future__ import annotations
@@ -18,6 +24,8 @@ from typing import Any
 from tqdm import tqdm
 
 from dualstage.instrument.registry import PluginRegistry
+
+from . import bench_ingest, bench_process
 
 SIMULATE_SPAN = 12000  # command units: +-12000 spans the default 0.16-radius ball
 
@@ -45,6 +53,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     simulate.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     simulate.set_defaults(func=run_simulate)
+    bench_ingest.add_parser(names)
+    bench_process.register(names)
 
 
 def _exposures(text: str) -> list[float]:

@@ -20,9 +20,22 @@ from typing import NoReturn
 from dualstage.instrument.errors import DeviceError
 from dualstage.instrument.registry import PluginError
 
-from . import bench_command, demo_command, envmap_command, plugins_command
+from . import (
+    bench_command,
+    demo_command,
+    envmap_command,
+    info_command,
+    plugins_command,
+    process_command,
+    render_command,
+    scan_command,
+    truth_command,
+)
 
-COMMANDS = (envmap_command, demo_command, plugins_command, bench_command)
+COMMANDS = (
+    envmap_command, demo_command, plugins_command, bench_command,
+    scan_command, process_command, render_command, truth_command, info_command,
+)  # fmt: skip
 
 #: Exit status for bad input (file unreadable, field invalid): the message says which and why.
 EXIT_BAD_INPUT = 2

@@ -332,8 +332,9 @@ class VirtualCamera(_VirtualDevice):
             reason = f"unknown mode {mode!r} (modes: {choices})"
             raise CommandRefused(self._name, "set trigger", reason) from None
         if self._trigger is TriggerMode.HARDWARE:
-            with self.bench.lock:
-                self.bench.triggers.clear()  # only pulses after arming count
+            with self.bench.lock:  # only pulses after arming count, and they count from 0
+                self.bench.triggers.clear()
+                self.bench.trigger_count = 0
 
     def grab(self, *, timeout: float = DEFAULT_TIMEOUT) -> Frame:
         self._require("grab")

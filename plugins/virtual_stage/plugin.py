@@ -17,6 +17,7 @@ from .bench import Bench
 from .config import StageConfig, load_stage_config
 from .devices import VirtualCamera, VirtualGalvo, VirtualLaser
 from .true_calibration import calibration_for
+from .truth_service import truth
 
 OPTIONS = {
     "config": "TOML file of virtual-stage keys to change (defaults: resources/config/virtual_stage.toml)",
@@ -69,5 +70,5 @@ PLUGIN = PluginSpec(
     summary="simulated dual light stage: ray-traced scenes, integrating sphere, noisy fisheye camera",
     create=_create,
     options=OPTIONS,
-    extras={"calibration": calibration_for},
+    extras={"calibration": calibration_for, "truth": truth},
 )

@@ -113,7 +113,7 @@ def _blocked(scene: Scene, skip: int, x: FloatArray, w: FloatArray, dist: FloatA
     return blocked
 
 
-def _merge(events: ScatterEvents) -> ScatterEvents:
+def merge_events(events: ScatterEvents) -> ScatterEvents:
     """Merge events of the same path on the same object within ``MERGE_DISTANCE`` (power-weighted means)."""
     if events.positions.shape[0] <= 1:
         return events
@@ -195,7 +195,7 @@ class ReflectanceRenderer:
         origin = np.asarray(origin, dtype=np.float64)
         direction = np.asarray(direction, dtype=np.float64) / np.linalg.norm(direction)
         events, escapes = trace(self.scene, origin[None, :], direction[None, :], np.ones((1, 3)))
-        first = self._first_material(origin, direction)
+        first = self.first_material(origin, direction)
         if isinstance(first, Mirror | Glass) and self.beam_samples > 1:
             # Curved mirrors and glass spread and focus the beam: follow the whole bundle.
             o, d = beam_rays(
@@ -208,7 +208,7 @@ class ReflectanceRenderer:
             weights = np.full((self.beam_samples, 3), 1.0 / self.beam_samples)
             events, escapes = trace(self.scene, o, d, weights)
         out = np.zeros((self.pixels.walls.shape[0], 3), dtype=np.float32)
-        merged = _merge(events)
+        merged = merge_events(events)
         if merged.positions.shape[0]:
 
             def gather_part(index: int) -> None:
@@ -222,7 +222,8 @@ class ReflectanceRenderer:
         out[self.pixels.port] = 0.0
         return out
 
-    def _first_material(self, origin: FloatArray, direction: FloatArray) -> object:
+    def first_material(self, origin: FloatArray, direction: FloatArray) -> object:
+        """The material the ray meets first, or None."""
         if not self.scene.objects:
             return None
         t = [float(o.shape.intersect(origin[None, :], direction[None, :])[0]) for o in self.scene.objects]

@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Literal
 
@@ -22,17 +23,22 @@ from numpy.typing import ArrayLike, NDArray
 from dualstage.processing import fisheye
 from dualstage.processing.fisheye import FisheyeCalibration
 
+from .beam import beam_rays
 from .bench import Optics
 from .config import StageConfig
-from .reflectance import PixelGeometry, ReflectanceRenderer
+from .materials import Glass, Mirror
+from .reflectance import PixelGeometry, ReflectanceRenderer, merge_events
 from .scenes import Scene
 from .tracer import ScatterEvents, trace
 
 FloatArray = NDArray[np.float64]
 #: ``env(directions (M, 3)) -> radiance (M, 3)``: an environment map as a function of world direction.
 Environment = Callable[[FloatArray], FloatArray]
+#: ``grid(calib) -> radiance (H, W, 3)``: an environment's mean radiance over each texel of a fisheye.
+GridEnvironment = Callable[[FisheyeCalibration], FloatArray]
 
 
+@functools.lru_cache(maxsize=2)
 def _quadrature_pixels(size: int) -> PixelGeometry:
     """An ideal fisheye grid over the whole sphere as a quadrature rule: no ports, nothing hides the wall."""
     return PixelGeometry.build(FisheyeCalibration.centred(size), (), Scene("quadrature", "", ()))
@@ -100,11 +106,22 @@ class StageTruth:
         *,
         at: Literal["wall", "infinity"] = "wall",
         grid: int = 384,
+        grid_environment: GridEnvironment | None = None,
+        beam: bool = False,
     ) -> FloatArray:
         """Radiance (P, 3) seen along each ray (origins, directions of shape (P, 3)) under ``environment``.
 
         ``grid`` is the side of the ideal fisheye grid used as the quadrature for diffuse and glossy
-        light (384 px: 0.6 degree steps near the equator).
+        light (384 px: 0.6 degree steps near the equator). The quadrature takes the environment at each
+        grid texel's direction, or with ``grid_environment`` the mean radiance over each texel
+        (``grid_environment(FisheyeCalibration.centred(grid))``, e.g. an energy-keeping resampling): the
+        better rule for a light smaller than a texel, such as the sun. ``environment`` itself is still
+        looked up where specular paths leave.
+
+        ``beam``: where the ray's first hit is a mirror or glass, the pixel is the stage's laser beam (its
+        profile and divergence, ``laser.beam_samples`` rays) rather than one thin ray, and the radiance is
+        averaged over it, as the stage's renderer records it: a curved mirror spreads the beam widely at
+        its rim. Elsewhere the beam, 1 mm across, is far below a pixel and its axis stands for it.
         """
         o = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
         d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
@@ -113,11 +130,23 @@ class StageTruth:
         scene = self.optics.scene
         pixels = _quadrature_pixels(grid)
         renderer = ReflectanceRenderer(scene, pixels, beam_radius=0.0, divergence=0.0, beam_samples=1)
-        env_grid = np.asarray(environment(pixels.walls), dtype=np.float64)
+        if grid_environment is None:
+            env_grid = np.asarray(environment(pixels.walls), dtype=np.float64)
+        else:
+            env_grid = np.asarray(grid_environment(pixels.calib), dtype=np.float64)[pixels.valid]
         lit = env_grid * pixels.solid_angle[:, None]
         out = np.zeros((o.shape[0], 3))
+        laser = self.config.laser
         for p in range(o.shape[0]):
-            events, escapes = trace(scene, o[p : p + 1], d[p : p + 1], np.ones((1, 3)))
+            # As the stage's renderer does: the whole beam where a mirror or glass spreads it, else its axis.
+            first = renderer.first_material(o[p], d[p])
+            samples = laser.beam_samples if beam and isinstance(first, Mirror | Glass) else 1
+            bo, bd = beam_rays(
+                o[p], d[p], radius=0.5 * laser.beam_diameter_m / self.config.sphere.radius_m,
+                divergence=laser.divergence_mrad * 1e-3, count=samples,
+            )  # fmt: skip
+            events, escapes = trace(scene, bo, bd, np.full((samples, 3), 1.0 / samples))
+            events = merge_events(events)
             if escapes.walls.shape[0]:
                 where = escapes.walls if at == "wall" else escapes.directions
                 out[p] += np.sum(escapes.weights * np.asarray(environment(where), dtype=np.float64), axis=0)

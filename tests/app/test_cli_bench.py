@@ -38,3 +38,27 @@ def test_bench_errors_are_one_line():
         assert result.returncode == 2, result
         assert len(result.stderr.strip().splitlines()) == 1 and word in result.stderr, result.stderr
         assert "Traceback" not in result.stderr
+
+
+def test_bench_ingest_quick_prints_one_json_object_and_loses_no_frame():
+    result = _run("bench", "ingest", "--quick")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.strip().splitlines()
+    assert len(lines) == 1
+    summary = json.loads(lines[0])
+    assert summary["benchmark"] == "ingest" and summary["frames_lost"] == 0
+    runs = summary["runs"]
+    assert [(r["dtype"], r["grid"]) for r in runs] == [
+        ("uint8", [4, 4]), ("uint8", [6, 6]), ("uint16", [4, 4]), ("uint16", [6, 6])
+    ]  # fmt: skip
+    for run in runs:
+        assert run["frames"] == run["grid"][0] * run["grid"][1] and run["frames_lost"] == 0
+        assert run["blocks_verified"] >= 1 and run["checksum_mismatches"] == 0
+        for key in (
+            "frames_per_second",
+            "raw_MB_per_second",
+            "plain_write_MB_per_second",
+            "tracemalloc_peak_MB",
+        ):
+            assert run[key] > 0, key
+        assert run["rss_high_water_MB"] > run["tracemalloc_peak_MB"]

@@ -265,12 +265,13 @@ def test_masked_region_is_filled_from_its_ring_not_from_its_pixels():
     hole = np.zeros(OMEGA.shape, bool)
     hole[20:30, 20:30] = True
     frame[hole] = 1000.0  # whatever is in the hole must not count
-    frame[18:20, 20:30] = 3.0  # part of the ring is brighter: the hole gets the ring's weighted mean
+    frame[18:20, 20:30] = 3.0  # a bright part of the ring (a spot on it) does not raise the fill: the median
     l_avg = average_radiance(frame, OMEGA, fill_mask=hole, ring_width=2)
     ring = np.zeros(OMEGA.shape, bool)
     ring[18:32, 18:32] = True
     ring &= ~hole
-    level = (OMEGA[ring] * frame[ring]).sum() / OMEGA[ring].sum()
+    assert 0 < np.count_nonzero(frame[ring] == 3.0) < ring.sum() / 2
+    level = 1.0
     expected = ((OMEGA * frame)[~hole].sum() + level * OMEGA[hole].sum()) / (4 * math.pi)
     assert float(l_avg) == pytest.approx(expected, rel=1e-12)
 

@@ -1,0 +1,361 @@
+"""``dualstage bench ingest``: how fast raw frames reach disk durably through ``Dataset.write_block``.
+
+For 8-bit and 12-bit (uint16) RGB frames and two scan sizes it writes every block of a one-exposure scan into
+a temporary dataset and reports, per run: frames/s and MB/s (raw, uncompressed bytes) of ``write_block``
+(over the whole run, and of the median block), what reached the disk, the same blocks written to an
+in-memory Zarr store (compression and Zarr alone, no disk), the machine's plain sequential write speed
+measured right after (the same bytes, one fsync and page-cache drop per block, as the dataset writer does),
+and peak memory: the RSS high-water mark of the run's process (a fresh one per run) and the ``tracemalloc``
+peak of a second pass that rewrites every block (tracing slows allocation, so it is not timed); neither
+should grow with the scan size. After each pass it checks that no frame was lost: a fresh ``Dataset.open``
+must list every block in its journal, and the frames read back from some blocks must match what was
+written, byte for byte. Each run's dataset is deleted when it is done.
+
+The frame source is synthetic and cheap: a few noisy frames made once, each frame a window into them at a
+different offset, so that no two frames are alike and compression sees camera-like noise (shot and read
+noise over a fisheye image circle of dim bounce light, black outside), never repeats.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import os
+import resource
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zarr
+from numpy.typing import NDArray
+from tqdm import tqdm
+from zarr.storage import MemoryStore
+
+from dualstage.instrument.dataset import TELEMETRY, Dataset, Layout
+from dualstage.instrument.dataset_arrays import RAW_CODEC, WRITE_ALL
+from dualstage.instrument.dataset_info import disk_bytes
+from dualstage.instrument.dataset_layout import DEFAULT_BLOCK
+
+#: The issue's target: 384 x 384 RGB 8-bit frames, durably, with none lost.
+TARGET_FPS = 1000
+MB = 1e6
+
+
+class SyntheticFrames:
+    """Camera-like frames, shape (H, W, 3), frame ``i`` a view into a pool made once (no per-frame cost).
+
+    The pool holds two noisy exposures of the same scene back to back; frame ``i`` starts at a different
+    whole-row offset, so consecutive frames are distinct images of the same statistics.
+    """
+
+    def __init__(self, height: int, width: int, dtype: str, *, seed: int = 0) -> None:
+        rng = np.random.default_rng(seed)
+        rows, cols = np.mgrid[0:height, 0:width]
+        radius = np.hypot(rows + 0.5 - height / 2, cols + 0.5 - width / 2) / (0.48 * min(height, width))
+        spot = np.exp(-((rows - 0.3 * height) ** 2 + (cols - 0.65 * width) ** 2) / (0.02 * height * width))
+        # DN: black level, dim bounce light inside the image circle, a brighter lobe; gain in DN per electron.
+        black, light, lobe, gain, read_noise, top = (
+            (4.0, 22.0, 60.0, 0.25, 1.2, 255) if dtype == "uint8" else (64.0, 350.0, 1600.0, 1.0, 3.0, 4095)
+        )
+        signal = np.where(radius < 1.0, light * (1.0 - 0.5 * radius**2) + lobe * spot, 0.0)
+        signal = np.repeat(signal[..., None], 3, axis=2) * np.array([1.0, 0.9, 0.7])
+        pool = [
+            black + gain * rng.poisson(signal / gain) + rng.normal(0.0, read_noise, signal.shape)
+            for _ in range(2)
+        ]
+        self.shape = (height, width, 3)
+        self.size = height * width * 3
+        self._row = width * 3
+        self._pool = np.clip(np.round(np.concatenate([p.ravel() for p in pool])), 0, top).astype(dtype)
+
+    def frame(self, index: int) -> NDArray[Any]:
+        rows = self.size // self._row
+        start = (index * 7919 % rows) * self._row  # a prime stride in rows: every frame a different window
+        return self._pool[start : start + self.size].reshape(self.shape)
+
+    def fill(self, out: NDArray[Any], first: int) -> None:
+        """Fill ``out`` (rb, cb, H, W, 3) with frames ``first``, ``first + 1``, ... in row-major order."""
+        for k, (i, j) in enumerate(np.ndindex(*out.shape[:2])):
+            out[i, j] = self.frame(first + k)
+
+
+def _telemetry(layout: Layout, e: int, bi: int, bj: int, first: int) -> dict[str, NDArray[Any]]:
+    rows, cols = layout.block_slices(bi, bj)
+    shape = (rows.stop - rows.start, cols.stop - cols.start)
+    index = first + np.arange(shape[0] * shape[1]).reshape(shape)
+    grid = np.stack(
+        np.meshgrid(np.arange(rows.start, rows.stop), np.arange(cols.start, cols.stop), indexing="ij"), -1
+    )
+    values: dict[str, NDArray[Any]] = {
+        "command": grid * 100, "readback": grid * 100 + 1, "timestamp": index * 1e-3,
+        "exposure": np.full(shape, layout.exposure_times[e]), "saturated": np.zeros(shape),
+        "l_avg": np.ones((*shape, 3)), "frame_index": index, "attempts": np.ones(shape),
+    }  # fmt: skip
+    return {name: values[name].astype(TELEMETRY[name][0]) for name in TELEMETRY}
+
+
+def _digest(frames: NDArray[Any]) -> str:
+    return hashlib.blake2b(np.ascontiguousarray(frames).data, digest_size=16).hexdigest()
+
+
+def _plain_write(directory: Path, chunk_bytes: list[int]) -> float:
+    """MB/s of writing ``chunk_bytes`` to one plain file, fsync and page-cache drop after each piece."""
+    data = os.urandom(max(chunk_bytes))
+    view = memoryview(data)
+    path = directory / "plain.bin"
+    started = time.perf_counter()
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    try:
+        offset = 0
+        for size in chunk_bytes:
+            piece = view[:size]
+            while piece:
+                piece = piece[os.write(fd, piece) :]
+            os.fsync(fd)
+            os.posix_fadvise(fd, offset, size, os.POSIX_FADV_DONTNEED)
+            offset += size
+    finally:
+        os.close(fd)
+    seconds = time.perf_counter() - started
+    path.unlink()
+    return sum(chunk_bytes) / seconds / MB
+
+
+def _memory_store_fps(layout: Layout, source: SyntheticFrames, blocks: int) -> float:
+    """Frames/s of the same full blocks written to an in-memory Zarr array: compression and Zarr, no disk."""
+    br, bc = layout.block
+    array = zarr.open_group(MemoryStore(), mode="w").create_array(
+        "frames", shape=(br, bc, *source.shape), chunks=(br, bc, *source.shape), dtype=layout.dtype,
+        compressors=RAW_CODEC, config=WRITE_ALL,
+    )  # fmt: skip
+    block = np.empty((br, bc, *source.shape), dtype=layout.dtype)
+    seconds = 0.0
+    for k in range(blocks):  # one chunk, replaced each time: memory stays that of one block
+        source.fill(block, k * br * bc)
+        started = time.perf_counter()
+        array[...] = block
+        seconds += time.perf_counter() - started
+    return blocks * br * bc / seconds
+
+
+def _rss_high_water_mb() -> float:
+    scale = 1 if sys.platform == "darwin" else 1024  # bytes on macOS, KiB on Linux
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * scale / MB
+
+
+def _write_all(
+    dataset: Dataset, source: SyntheticFrames, *, label: str, checked: set[tuple[int, int, int]]
+) -> tuple[list[float], float, dict[tuple[int, int, int], str]]:
+    """Write every block of ``dataset`` from ``source``: seconds of each ``write_block``, seconds spent
+    making frames, and the digest of the frames of the ``checked`` blocks."""
+    layout = dataset.layout
+    full = np.empty((*layout.block, *source.shape), dtype=layout.dtype)
+    digests: dict[tuple[int, int, int], str] = {}
+    times: list[float] = []
+    source_s = 0.0
+    first = 0
+    for e, bi, bj in tqdm(dataset.all_blocks(), desc=label, unit="block", file=sys.stderr):
+        started = time.perf_counter()
+        rb, cb = layout.block_shape(bi, bj)
+        frames = full if (rb, cb) == layout.block else np.empty((rb, cb, *source.shape), dtype=layout.dtype)
+        source.fill(frames, first)
+        telemetry = _telemetry(layout, e, bi, bj, first)
+        if (e, bi, bj) in checked:
+            digests[e, bi, bj] = _digest(frames)
+        written = time.perf_counter()
+        dataset.write_block(e, bi, bj, frames, telemetry)
+        times.append(time.perf_counter() - written)
+        source_s += written - started
+        first += rb * cb
+    return times, source_s, digests
+
+
+def ingest_run(
+    directory: Path, *, size: int, dtype: str, frame: int, block: tuple[int, int], seed: int = 0
+) -> dict[str, Any]:
+    """Write a ``size`` x ``size``-point scan of ``frame`` x ``frame`` RGB frames; the figures of one run.
+
+    The scan is written twice: timed, then again under ``tracemalloc`` (which slows allocation down), every
+    block replacing its chunks as a resumed scan's would. Both must leave every block journaled and intact.
+    """
+    layout = Layout(
+        exposures=1, rows=size, cols=size, height=frame, width=frame, block=block,
+        exposure_times=(0.01,), dtype=dtype,
+    )  # fmt: skip
+    source = SyntheticFrames(frame, frame, dtype, seed=seed)
+    path = Path(tempfile.mkdtemp(prefix="ingest-", dir=directory)) / "scan.zarr"
+    origin = np.zeros((size, size, 3))
+    direction = np.broadcast_to(np.array([0.0, 0.0, -1.0]), (size, size, 3))
+    dataset = Dataset.create(path, layout, plan={}, instrument={}, calibration={}, rays=(origin, direction))
+    blocks = dataset.all_blocks()
+    checked = {blocks[0], blocks[len(blocks) // 2], blocks[-1]}
+    label = f"{dtype} {size}x{size}"
+    try:
+        times, source_s, digests = _write_all(dataset, source, label=label, checked=checked)
+        rss = _rss_high_water_mb()
+        on_disk = disk_bytes(path / "raw")
+        key = dataset.frames.metadata.encode_chunk_key
+        chunk_sizes = [
+            (path / "raw/frames" / key((e, bi, bj, 0, 0, 0))).stat().st_size for e, bi, bj in blocks
+        ]
+        lost = mismatched = 0
+        for traced in (False, True):
+            if traced:
+                tracemalloc.start()
+                _, _, digests = _write_all(dataset, source, label=f"{label} traced", checked=checked)
+                traced_peak = tracemalloc.get_traced_memory()[1]
+                tracemalloc.stop()
+            reopened = Dataset.open(path)
+            bad = [b for b, d in digests.items() if _digest(reopened.read_block(*b)) != d]
+            lost += reopened.frames_total() - reopened.frames_done()
+            lost += sum(math.prod(layout.block_shape(bi, bj)) for _, bi, bj in bad)
+            mismatched += len(bad)
+    finally:
+        if tracemalloc.is_tracing():
+            tracemalloc.stop()
+        shutil.rmtree(path.parent, ignore_errors=True)
+    plain = _plain_write(directory, chunk_sizes)
+    in_memory = _memory_store_fps(layout, source, min(len(blocks), 8))
+    count = layout.frame_count
+    raw = count * layout.frame_nbytes
+    write_s = sum(times)
+    full_blocks = [
+        t for t, (_, bi, bj) in zip(times, blocks, strict=True) if layout.block_shape(bi, bj) == block
+    ]
+    return {
+        "dtype": dtype,
+        "bits": 8 if dtype == "uint8" else 12,
+        "grid": [size, size],
+        "frames": count,
+        "blocks": len(blocks),
+        "write_seconds": round(write_s, 3),
+        "source_seconds": round(source_s, 3),
+        "frames_per_second": round(count / write_s, 1),
+        "frames_per_second_median_block": round(
+            math.prod(block) / statistics.median(full_blocks or times), 1
+        ),
+        "raw_MB_per_second": round(raw / write_s / MB, 1),
+        "disk_MB_per_second": round(on_disk / write_s / MB, 1),
+        "compression_ratio": round(raw / on_disk, 3),
+        "memory_store_frames_per_second": round(in_memory, 1),
+        "plain_write_MB_per_second": round(plain, 1),
+        "plain_write_frames_per_second": round(plain * MB / (on_disk / count), 1),
+        "tracemalloc_peak_MB": round(traced_peak / MB, 1),
+        "rss_high_water_MB": round(rss, 1),
+        "frames_lost": int(lost),
+        "blocks_verified": 2 * len(digests),
+        "checksum_mismatches": mismatched,
+    }
+
+
+def _isolated(directory: Path, **options: Any) -> dict[str, Any]:
+    """``ingest_run`` in a fresh Python process, so that its RSS high-water mark is its own."""
+    code = (
+        "import json, sys; from pathlib import Path; from dualstage.app.cli.bench_ingest import ingest_run; "
+        "o = json.loads(sys.argv[2]); o['block'] = tuple(o['block']); "
+        "print(json.dumps(ingest_run(Path(sys.argv[1]), **o)))"
+    )
+    child = subprocess.run(
+        [sys.executable, "-c", code, str(directory), json.dumps(options)],
+        stdout=subprocess.PIPE, text=True, check=False,
+    )  # fmt: skip
+    if child.returncode != 0:
+        raise RuntimeError(f"bench ingest: the run {options} failed (exit status {child.returncode})")
+    result: dict[str, Any] = json.loads(child.stdout.strip().splitlines()[-1])
+    return result
+
+
+def add_parser(names: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``ingest`` to the ``bench`` benchmarks."""
+    parser = names.add_parser(
+        "ingest",
+        help="frames per second written durably into a dataset",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--sizes", default="32,64", help="scan points a side, comma-separated (default 32,64)"
+    )
+    parser.add_argument(
+        "--frame", type=int, default=384, help="frame height and width in pixels (default 384)"
+    )
+    parser.add_argument("--block", help="scan pixels per block, ROWSxCOLS (default: the dataset default)")
+    parser.add_argument(
+        "--dir",
+        type=Path,
+        default=None,
+        help="where to write (default: the temporary directory); the disk measured",
+    )
+    parser.add_argument(
+        "--quick", action="store_true", help="a tiny run that only checks the benchmark works"
+    )
+    parser.set_defaults(func=run_ingest)
+
+
+def _sizes(text: str) -> list[int]:
+    try:
+        sizes = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise ValueError(f"--sizes: expected comma-separated integers, got {text!r}") from None
+    if not sizes or any(not 1 <= s <= 1024 for s in sizes):
+        raise ValueError(f"--sizes: expected scan sizes from 1 to 1024, got {text!r}")
+    return sizes
+
+
+def _block(text: str | None) -> tuple[int, int]:
+    if text is None:
+        return DEFAULT_BLOCK
+    try:
+        rows, cols = (int(part) for part in text.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--block: expected ROWSxCOLS such as 8x8, got {text!r}") from None
+    if rows < 1 or cols < 1:
+        raise ValueError(f"--block: expected positive sizes, got {text!r}")
+    return rows, cols
+
+
+def run_ingest(args: argparse.Namespace) -> int:
+    """Run every (depth, size) combination and print the JSON summary; exit status 1 if a frame was lost."""
+    sizes, frame, block = _sizes(args.sizes), args.frame, _block(args.block)
+    if args.quick:
+        sizes, frame, block = [4, 6], 48, (4, 4)
+    if not 8 <= frame <= 4096:
+        raise ValueError(f"--frame must be between 8 and 4096 pixels, got {frame}")
+    directory = Path(args.dir) if args.dir is not None else Path(tempfile.gettempdir())
+    if not directory.is_dir():
+        raise ValueError(f"--dir: {directory} is not a directory")
+    work = Path(tempfile.mkdtemp(prefix="dualstage-bench-ingest-", dir=directory))
+    try:
+        runs = [
+            _isolated(work, size=size, dtype=dtype, frame=frame, block=block)
+            for dtype in ("uint8", "uint16")
+            for size in sizes
+        ]
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    eight_bit = [r for r in runs if r["dtype"] == "uint8"]
+    lost = sum(r["frames_lost"] for r in runs)
+    result = {
+        "benchmark": "ingest",
+        "frame_shape": [frame, frame, 3],
+        "block": list(block),
+        "codec": "blosc lz4, byte shuffle, level 1, 256 KiB blocks",
+        "durability": "per block: every chunk file and its directories fsync'ed, then one journal line",
+        "directory": str(directory),
+        "cpu_count": os.cpu_count(),
+        "runs": runs,
+        "frames_lost": lost,
+        "target_frames_per_second_8bit": TARGET_FPS,
+        "meets_target_8bit": lost == 0 and all(r["frames_per_second"] >= TARGET_FPS for r in eight_bit),
+    }
+    print(json.dumps(result))
+    return 1 if lost else 0

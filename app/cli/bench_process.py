@@ -1,0 +1,217 @@
+"""``dualstage bench process``: raw MB/s through ``process`` on the threaded scheduler and on a local cluster.
+
+Each dataset is written straight into the dataset layout from a fast source: the virtual stage (from the
+registry, at a small camera size) records a bracket at a few scan points, and every scan pixel of the
+dataset takes one of those brackets in turn. Processing costs the same whatever the frames show, so this
+measures the pipeline (reading, decompressing, HDR merge, bounce light, writing the field), not the
+simulator. Both schedulers process the same datasets, after one untimed pass over the smallest (thread
+pools, the workers' imports and per-process maps); the JSON has raw MB/s for each size and scheduler. The
+cluster's workers start without dask's default ``MALLOC_TRIM_THRESHOLD_`` (docs/processing.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from tqdm import tqdm
+
+from dualstage.instrument.calibration import calibration_from_dict
+from dualstage.instrument.instrument_bundle import Instrument
+from dualstage.instrument.plugin import PluginKind
+from dualstage.instrument.registry import PluginRegistry
+from dualstage.instrument.scan_plan import ScanPlan
+
+if TYPE_CHECKING:
+    from dualstage.instrument.dataset import Dataset
+
+SPAN = 12000  # command units: the default ball and some wall around it
+POINTS = 4  # distinct brackets the source records
+
+
+def register(names: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``bench process`` to the ``bench`` sub-commands."""
+    parser = names.add_parser(
+        "process",
+        help="raw MB/s through dualstage process, threaded and on a local 2-worker cluster",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--camera", type=int, default=192, help="fisheye size in pixels (default 192)")
+    parser.add_argument(
+        "--grids", default="8,16", help="scan pixels a side of each dataset, comma-separated (default 8,16)"
+    )
+    parser.add_argument("--workers", type=int, default=2, help="local cluster workers (default 2)")
+    parser.add_argument("--keep", type=Path, help="keep the datasets in this folder (default: a temp dir)")
+    parser.set_defaults(func=run)
+
+
+def _grids(text: str) -> list[int]:
+    try:
+        values = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise ValueError(f"--grids: expected comma-separated integers, got {text!r}") from None
+    if not values or any(not 2 <= v <= 256 for v in values):
+        raise ValueError(f"--grids: every size must be between 2 and 256, got {text!r}")
+    return values
+
+
+def _source(instrument: Instrument, plan: ScanPlan) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Brackets (frames (E, H, W, 3), exposures (E,)) at ``POINTS`` scan points across the region."""
+    brackets = []
+    with instrument:
+        instrument.laser.set_power(plan.laser_power_w)
+        instrument.laser.set_enabled(True)
+        for k in range(POINTS):
+            x = round(-SPAN + 2 * SPAN * (k + 0.5) / POINTS)
+            instrument.galvo.move(x, x // 2)
+            instrument.galvo.wait_settled()
+            frames, times = [], []
+            for t in plan.exposures:
+                times.append(instrument.camera.set_exposure(t))
+                frames.append(instrument.camera.grab().image)
+            brackets.append((np.stack(frames), np.asarray(times)))
+    return brackets
+
+
+def _write(path: Path, grid: int, source: dict[str, Any]) -> Dataset:
+    from dualstage.instrument.dataset import TELEMETRY, Dataset, Layout  # noqa: PLC0415 (1 s to load)
+
+    plan: ScanPlan = source["plan"].model_copy(update={"rows": grid, "cols": grid})
+    commands = plan.commands()
+    rays = calibration_from_dict(source["calibration"]).rays(commands[..., 0], commands[..., 1])
+    brackets = source["brackets"]
+    height, width, _ = brackets[0][0].shape[1:]
+    layout = Layout(
+        exposures=len(plan.exposures), rows=grid, cols=grid, height=height, width=width, block=plan.block,
+        dark_frames=0, exposure_times=plan.exposures, dtype="uint16", bracket="point",
+    )  # fmt: skip
+    dataset = Dataset.create(
+        path, layout, plan=plan.to_dict(), instrument=source["description"],
+        calibration=source["calibration"], rays=rays,
+    )  # fmt: skip
+    nbr, nbc = layout.blocks
+    for bi in range(nbr):
+        for bj in range(nbc):
+            rb, cb = layout.block_shape(bi, bj)
+            pick = [brackets[(bi * nbc + bj + k) % POINTS] for k in range(rb * cb)]
+            for e in range(layout.exposures):
+                frames = np.stack([b[0][e] for b in pick]).reshape(rb, cb, height, width, 3)
+                telemetry = {
+                    name: np.zeros((rb, cb, *tail), dtype=dtype)
+                    for name, (dtype, tail, _) in TELEMETRY.items()
+                }
+                telemetry["exposure"][...] = np.asarray([b[1][e] for b in pick]).reshape(rb, cb)
+                dataset.write_block(e, bi, bj, frames, telemetry)
+    return dataset
+
+
+def _timed(path: Path, scheduler: str | None, label: str, *, warm_up: Path | None = None) -> dict[str, Any]:
+    from dualstage.instrument.process_dataset import process_dataset  # noqa: PLC0415 (1 s to load)
+
+    if warm_up is not None:  # thread pools, workers' imports and per-process maps: not the pipeline
+        process_dataset(warm_up, scheduler=scheduler)
+
+    with tqdm(total=0, unit="block", desc=label, file=sys.stderr, leave=False) as bar:
+
+        def progress(done: int, total: int) -> None:
+            bar.total, bar.n = total, done
+            bar.refresh()
+
+        summary = process_dataset(path, scheduler=scheduler, progress=progress)
+    return {"seconds": summary["seconds"], "raw_mb_per_s": summary["raw_mb_per_s"]}
+
+
+def run(args: argparse.Namespace) -> int:
+    """Write the datasets, process each threaded and on the cluster, print the JSON summary."""
+    grids = _grids(args.grids)
+    if not 32 <= args.camera <= 1024:
+        raise ValueError(f"--camera must be between 32 and 1024 pixels, got {args.camera}")
+    if not 1 <= args.workers <= 64:
+        raise ValueError(f"--workers must be between 1 and 64, got {args.workers}")
+    size = args.camera
+    camera = {
+        "width": size,
+        "height": size,
+        "cx": size / 2 + 0.4,
+        "cy": size / 2 - 0.4,
+        "radius": size / 2 - 2,
+    }
+    registry = PluginRegistry()
+    options = {"scene": "glossy-sphere", "overrides": {"camera": camera}}
+    instrument = registry.build_instrument("virtual-stage", options={"virtual-stage": options})
+    calibration = registry.spec("virtual-stage", PluginKind.INSTRUMENT).extras["calibration"](instrument)
+    plan = ScanPlan.model_validate({"exposures": (2e-6, 6e-5, 2e-3), "block": (4, 4), "dark_frames": 0})
+    description = instrument.describe()
+    description.setdefault("plugins", {}).setdefault("instrument", {})["options"] = options
+    source = {
+        "plan": plan, "calibration": calibration, "description": description,
+        "brackets": _source(instrument, plan),
+    }  # fmt: skip
+    root = args.keep or Path(tempfile.mkdtemp(prefix="dualstage-bench-"))
+    results: list[dict[str, Any]] = []
+    try:
+        paths = []
+        for grid in tqdm(grids, desc="writing datasets", unit="dataset", file=sys.stderr, leave=False):
+            path = root / f"bench-{grid}x{grid}"
+            if path.exists():
+                shutil.rmtree(path)
+            dataset = _write(path, grid, source)
+            paths.append(path)
+            results.append(
+                {"grid": grid, "frames": dataset.layout.frame_count, "raw_mb": dataset.frames.nbytes / 1e6}
+            )
+        warm: Path | None = paths[0]
+        for path, row in zip(paths, results, strict=True):
+            row["threads"] = _timed(path, None, f"threads {row['grid']}x{row['grid']}", warm_up=warm)
+            warm = None
+        import dask  # noqa: PLC0415 (dask and distributed: slow to load, used here only)
+        from distributed import LocalCluster  # noqa: PLC0415
+
+        from dualstage.instrument.field_graph import TRIM_VARIABLE  # noqa: PLC0415
+
+        started = time.perf_counter()
+        # Workers without dask's default glibc trim setting, which makes processing 4-5x slower
+        # (docs/processing.md, "On a cluster").
+        untrimmed = {f"distributed.nanny.pre-spawn-environ.{TRIM_VARIABLE}": None}
+        with (
+            dask.config.set(untrimmed),
+            LocalCluster(
+                n_workers=args.workers, threads_per_worker=1, dashboard_address=None, processes=True
+            ) as cluster,
+        ):
+            cluster_start = time.perf_counter() - started
+            warm = paths[0]
+            for path, row in zip(paths, results, strict=True):
+                label = f"cluster {row['grid']}x{row['grid']}"
+                row["cluster"] = _timed(path, cluster.scheduler_address, label, warm_up=warm)
+                warm = None
+    finally:
+        if args.keep is None:
+            shutil.rmtree(root, ignore_errors=True)
+    print(
+        json.dumps(
+            {
+                "benchmark": "process",
+                "frame_shape": [size, size, 3],
+                "exposures": len(plan.exposures),
+                "block": list(plan.block),
+                "cluster_workers": args.workers,
+                "cluster_threads_per_worker": 1,
+                "cluster_worker_environment": f"{TRIM_VARIABLE} unset",
+                "cluster_start_seconds": round(cluster_start, 2),
+                "datasets": [{**r, "raw_mb": round(r["raw_mb"], 1)} for r in results],
+                "cluster_to_threads": [
+                    round(r["cluster"]["raw_mb_per_s"] / r["threads"]["raw_mb_per_s"], 3) for r in results
+                ],
+            }
+        )
+    )
+    return 0

@@ -1,0 +1,58 @@
+"""``dualstage process DATASET [--scheduler ADDRESS]``: HDR merge, bounce light, the reflectance field.
+
+Reads the dataset's raw frames block by block with Dask (the threaded scheduler, or the ``dask.distributed``
+scheduler at ADDRESS, whose workers must see DATASET at the same path), writes ``field/`` (docs/dataset.md,
+docs/processing.md) and then the representations derived from it. Progress on stderr; a summary on stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add the ``process`` command."""
+    parser = subparsers.add_parser(
+        "process",
+        help="HDR merge and bounce-light subtraction: a dataset's raw frames -> its reflectance field",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("dataset", metavar="DATASET", type=Path, help="a complete dataset directory")
+    parser.add_argument(
+        "--scheduler", metavar="ADDRESS",
+        help="dask.distributed scheduler, e.g. tcp://10.0.0.5:8786 (default: threads on this machine)",
+    )  # fmt: skip
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from dualstage.instrument.process_dataset import process_dataset  # noqa: PLC0415 (dask: 1 s to load)
+
+    bar = tqdm(total=0, unit="block", desc="processing", file=sys.stderr)
+
+    def progress(done: int, total: int) -> None:
+        if bar.total != total:
+            bar.reset(total=total)
+        bar.n = done
+        bar.refresh()
+
+    try:
+        summary = process_dataset(args.dataset, scheduler=args.scheduler, progress=progress)
+    finally:
+        bar.close()
+    for line in summary["notes"]:
+        print(f"dualstage process: note: {line}", file=sys.stderr)
+    note = ""
+    if summary["dtype"] != "float16":
+        note = f"; stored as {summary['dtype']} (float16 would overflow)"
+    print(
+        f"{args.dataset}: field of {summary['scan_pixels']} scan pixels x {summary['texels']} texels, "
+        f"{summary['raw_bytes'] / 1e6:.1f} MB raw in {summary['seconds']:.1f} s "
+        f"({summary['raw_mb_per_s']} MB/s); {summary['clipped_texels']} clipped texels{note}"
+    )
+    return 0

@@ -1,0 +1,89 @@
+"""The options ``dualstage render`` and ``dualstage truth`` share, and how both write their image.
+
+``--env FILE|builtin:NAME``, ``--rotate YAW,PITCH,ROLL`` (degrees, as ``envmap convert``), ``--exposure EV``,
+``--out FILE.exr|FILE.png``: EXR is linear radiance (float32), PNG is 8-bit sRGB (processing.tonemap).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from dualstage.processing import tonemap
+from dualstage.processing.envmap import write_envmap
+from dualstage.processing.errors import InputError
+from dualstage.processing.rotation import euler_to_matrix
+
+from .envmap_command import parse_rotation
+
+OUTPUT_SUFFIXES = (".exr", ".png")
+
+
+def _exposure(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of EV, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number of EV, got {text!r}")
+    return value
+
+
+def add_relight_options(parser: argparse.ArgumentParser) -> None:
+    """Add the dataset argument and ``--env``, ``--rotate``, ``--exposure``, ``--out``."""
+    parser.add_argument("dataset", metavar="DATASET", type=Path, help="a dataset directory")
+    parser.add_argument(
+        "--env", required=True, metavar="FILE|builtin:NAME",
+        help="environment map: .exr, .hdr, .png, .jpg or builtin:NAME[?key=value&...] "
+        "(docs/environment-maps.md)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--rotate", metavar="YAW,PITCH,ROLL",
+        help="rotate the environment by these angles in degrees (yaw about +z, pitch about +y, "
+        "roll about +x); missing values are 0; write negative values as --rotate=-90,0,0",
+    )  # fmt: skip
+    parser.add_argument(
+        "--exposure", type=_exposure, default=0.0, metavar="EV",
+        help="scale the image by 2**EV (default 0); negative values as --exposure=-2",
+    )  # fmt: skip
+    parser.add_argument(
+        "--out", required=True, type=Path, metavar="FILE",
+        help="output image: .exr (linear radiance, float32) or .png (8-bit sRGB)",
+    )  # fmt: skip
+
+
+def rotation_matrix(args: argparse.Namespace) -> NDArray[np.float64] | None:
+    """The ``--rotate`` matrix, or None."""
+    return euler_to_matrix(*parse_rotation(args.rotate)) if args.rotate else None
+
+
+def check_output(path: Path) -> Path:
+    """``--out`` before the work: a known suffix in an existing folder."""
+    if path.suffix.lower() not in OUTPUT_SUFFIXES:
+        raise InputError(
+            f"--out {path}: expected a .exr or .png file, got suffix {path.suffix or '(none)'!r}"
+        )
+    if not path.parent.is_dir():
+        raise InputError(f"--out {path}: the folder {path.parent} does not exist")
+    return path
+
+
+def write_image(path: Path, image: NDArray[np.float64]) -> str:
+    """Write the relit ``image`` (R, C, 3); returns a note for the user (empty, or what was changed).
+
+    EXR holds radiance, which is never negative: a noisy field relit in the dark can dip below zero by its
+    noise, and those samples are written as 0 (the note says how many).
+    """
+    negative = int(np.count_nonzero(image < 0))
+    if path.suffix.lower() == ".exr":
+        write_envmap(path, np.maximum(image, 0.0))
+        return f"; {negative} negative samples (noise) written as 0" if negative else ""
+    png = tonemap.to_display_8bit(image)
+    if not cv2.imwrite(str(path), np.ascontiguousarray(png[..., ::-1])):
+        raise InputError(f"{path}: could not write the PNG")
+    return ""

@@ -1,0 +1,130 @@
+"""What a dataset's journal says is done, and the summary ``dualstage info`` prints."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections import Counter
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from dualstage.processing.errors import InputError
+
+from .dataset_layout import Layout
+
+if TYPE_CHECKING:
+    from .dataset import Dataset
+
+#: Missing blocks listed by name in the summary; the rest are counted.
+MISSING_LISTED = 8
+
+
+def done_from_events(
+    events: list[dict[str, Any]], layout: Layout, *, source: str
+) -> tuple[set[tuple[int, int, int]], set[int]]:
+    """Blocks ``(exposure, bi, bj)`` and dark exposures that ``block`` and ``dark`` events mark written.
+
+    An event that names a block or exposure outside the layout is not this dataset's: ``InputError``.
+    """
+    nbr, nbc = layout.blocks
+    blocks: set[tuple[int, int, int]] = set()
+    darks: set[int] = set()
+    for event in events:
+        kind = event["event"]
+        if kind not in ("block", "dark"):
+            continue
+        exposure = event.get("exposure")
+        block = event.get("block") if kind == "block" else [0, 0]
+        if not (
+            isinstance(exposure, int) and 0 <= exposure < layout.exposures
+            and isinstance(block, list) and len(block) == 2
+            and isinstance(bi := block[0], int) and isinstance(bj := block[1], int)
+            and 0 <= bi < nbr and 0 <= bj < nbc
+        ):  # fmt: skip
+            raise InputError(f"{source}: a {kind!r} event names no block of this dataset: {event}")
+        if kind == "block":
+            blocks.add((exposure, bi, bj))
+        else:
+            darks.add(exposure)
+    return blocks, darks
+
+
+def journal_summary(events: list[dict[str, Any]]) -> dict[str, Any]:
+    """Counts by event, the first start, the last event, and every pause and error with its time."""
+    counts = Counter(event["event"] for event in events)
+    start = next((e for e in events if e["event"] == "start"), None)
+    return {
+        "events": dict(counts),
+        "started": start.get("time") if start else None,
+        "sessions": counts["start"] + counts["resume"],
+        "last": events[-1] if events else None,
+        "pauses": [
+            {"time": e.get("time"), "reason": e.get("reason")} for e in events if e["event"] == "pause"
+        ],
+        "errors": [
+            {"time": e.get("time"), "message": e.get("message")} for e in events if e["event"] == "error"
+        ],
+    }
+
+
+def calibration_summary(calibration: dict[str, Any]) -> dict[str, Any]:
+    """The calibration's version, sections, image circle and camera constants (the rest is in the file)."""
+    fisheye = calibration.get("fisheye") or {}
+    camera = calibration.get("camera") or {}
+    return {
+        "version": calibration.get("version"),
+        "sections": sorted(k for k, v in calibration.items() if isinstance(v, dict)),
+        "fisheye": {
+            k: fisheye[k] for k in ("width", "height", "cx", "cy", "radius", "roll_deg") if k in fisheye
+        },
+        "camera": {k: camera[k] for k in ("bit_depth", "black_level_dn") if k in camera},
+    }
+
+
+def disk_bytes(path: os.PathLike[str] | str) -> int:
+    """Bytes of every file under ``path`` (0 when it does not exist)."""
+    total = 0
+    for directory, _, files in os.walk(path):
+        for name in files:
+            with contextlib.suppress(FileNotFoundError):  # a chunk being replaced as we walk
+                total += (Path(directory) / name).stat().st_size
+    return total
+
+
+def dataset_info(dataset: Dataset) -> dict[str, Any]:
+    """Everything about ``dataset`` as JSON-compatible data: what ``dualstage info --json`` prints."""
+    layout = dataset.layout
+    events = dataset.journal.read()
+    done = dataset.done_blocks()
+    missing = dataset.missing_blocks()
+    marker = dataset.created
+    complete = not missing and not dataset.missing_darks()
+    return {
+        "path": str(dataset.path),
+        "format": marker.get("format"),
+        "software_version": marker.get("software_version"),
+        "created": marker.get("created"),
+        "layout": layout.to_dict(),
+        "complete": complete,
+        "completeness": dataset.completeness(),
+        "frames": {"done": dataset.frames_done(), "total": dataset.frames_total()},
+        "blocks": {
+            "done": len(done),
+            "total": len(done) + len(missing),
+            "missing": [list(block) for block in missing[:MISSING_LISTED]],
+            "missing_count": len(missing),
+        },
+        "darks": {
+            "done": sorted(dataset.done_darks()),
+            "missing": dataset.missing_darks(),
+        },
+        "journal": journal_summary(events),
+        "raw_bytes": layout.raw_nbytes,
+        "raw_bytes_on_disk": disk_bytes(dataset.path / "raw"),
+        "field": (dataset.path / "field" / "zarr.json").is_file(),
+        "preview": (dataset.path / "preview" / "zarr.json").is_file(),
+        "resume": None if complete else f"dualstage scan --resume {dataset.path}",
+        "plan": dataset.plan,
+        "instrument": dataset.instrument,
+        "calibration": calibration_summary(dataset.calibration),
+    }

@@ -1,0 +1,193 @@
+"""The chain that turns the raw bracket of one scan pixel into its reflectance function, from processing/.
+
+For each scan pixel, in the order of docs/radiometry.md:
+
+1. the dark frame of each exposure replaces the uniform black level (``hdr.subtract_dark``), where the
+   dataset has dark frames; otherwise the calibration's black level is used as it is;
+2. HDR merge (``hdr.merge_linear``) with the calibration's noise model at the plan's gain: electrons per DN
+   ``g_1 / gain``, read noise ``sigma_1 * gain`` DN, clip ``min(2^bits - 1, black + gain (clip_1 - black))``;
+3. division by the flat field (``Calibration.flat_field_map``);
+4. ``L_avg`` over the whole sphere (``bounce_light.average_radiance``; ports are holes, the region the object
+   hides, ``fisheye.object_mask``, is filled from its ring) and ``R = L - rho L_avg``;
+5. division by ``k`` (``Calibration.reflectance_scale`` at the plan's gain and laser power): 1/sr.
+
+Texels the stage cannot measure, ports and the wall the object hides, are set to 0 (their values would be
+``-rho L_avg`` and the object's own appearance): a relit image gets no light from those directions.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+import zarr
+from numpy.typing import NDArray
+
+from dualstage.processing import bounce_light, fisheye, hdr
+from dualstage.processing.errors import InputError
+
+from .calibration import Calibration, calibration_from_dict
+
+#: Per-scan-pixel summary columns a block task returns: the largest |R| (1/sr), the clipped texels,
+#: and L_avg per channel (DN/s after the flat field).
+SUMMARY = ("peak", "clipped_texels", "l_avg_r", "l_avg_g", "l_avg_b")
+
+
+@dataclass(frozen=True)
+class FieldRecipe:
+    """What a worker needs to process blocks: small and picklable (the calibration as its file contents).
+
+    Attributes
+    ----------
+    calibration : str
+        The calibration file's contents as JSON (hashable, so a worker builds its maps once).
+    gain : float
+        Camera gain of the scan (``plan["gain"]``).
+    power_w : float
+        Laser power of the scan, W (``plan["laser_power_w"]``).
+    """
+
+    calibration: str
+    gain: float
+    power_w: float
+
+    @classmethod
+    def from_dataset(cls, calibration: dict[str, Any], plan: dict[str, Any]) -> FieldRecipe:
+        gain = float(plan.get("gain", 1.0))
+        if "laser_power_w" not in plan:
+            raise InputError("plan: laser_power_w is missing; the reflectance scale needs the laser power")
+        return cls(json.dumps(calibration, sort_keys=True), gain, float(plan["laser_power_w"]))
+
+
+class FieldKernel:
+    """The per-pixel chain for one calibration, gain and power (see the module docstring)."""
+
+    def __init__(self, recipe: FieldRecipe) -> None:
+        calib = calibration_from_dict(json.loads(recipe.calibration), source="dataset calibration")
+        self.calibration: Calibration = calib
+        fish = calib.fisheye_calibration()
+        self.valid = fisheye.valid_mask(fish)
+        self.solid_angle = fisheye.solid_angle_map(fish)
+        ports = calib.ports()
+        self.port = fisheye.port_mask(fish, ports) if ports else np.zeros(self.valid.shape, bool)
+        self.hidden = fisheye.object_mask(fish, calib.sphere.object_radius)
+        self.flat = calib.flat_field_map()
+        self.albedo = np.asarray(calib.sphere.albedo, dtype=np.float64)
+        self.scale = calib.reflectance_scale(gain=recipe.gain, power_w=recipe.power_w)
+        #: (N,) texels in ``fisheye.valid_mask`` order that see the wall (not a port, not hidden).
+        self.measured = (self.valid & ~self.port & ~self.hidden)[self.valid]
+        cam = calib.camera
+        g = recipe.gain
+        self.black_level = float(cam.black_level_dn)
+        self.saturation = float(
+            min(2**cam.bit_depth - 1, cam.black_level_dn + g * (cam.saturation_dn - cam.black_level_dn))
+        )
+        self.electrons_per_dn = float(cam.electrons_per_dn / g)
+        self.read_noise = float(cam.read_noise_dn * g)
+
+    @property
+    def texels(self) -> int:
+        return int(self.measured.size)
+
+    def merge(
+        self, frames: NDArray[Any], exposure_times: NDArray[np.float64], dark: NDArray[np.float32] | None
+    ) -> hdr.HdrMerge:
+        """HDR merge of one scan pixel's bracket ``(E, H, W, 3)`` raw DN."""
+        raw: NDArray[Any] = frames
+        if dark is not None:
+            raw = hdr.subtract_dark(frames, dark, black_level=self.black_level, saturation=self.saturation)
+        return hdr.merge_linear(
+            raw, exposure_times, black_level=self.black_level, saturation=self.saturation,
+            gain=self.electrons_per_dn, read_noise=self.read_noise,
+        )  # fmt: skip
+
+    def pixel(
+        self, frames: NDArray[Any], exposure_times: NDArray[np.float64], dark: NDArray[np.float32] | None
+    ) -> tuple[NDArray[np.float32], NDArray[np.bool_], NDArray[np.float64]]:
+        """One scan pixel: reflectance ``(N, 3)`` float32 1/sr, clipped ``(N,)``, ``L_avg`` ``(3,)`` DN/s."""
+        merged = self.merge(frames, exposure_times, dark)
+        radiance = merged.radiance / self.flat[..., None]
+        l_avg = bounce_light.average_radiance(
+            radiance, self.solid_angle, port_mask=self.port, fill_mask=self.hidden
+        )
+        # A frame with no light is noise around zero and its mean may come out just below it; its floor is
+        # then zero, not negative (the difference is at the noise level of L_avg itself).
+        floor = np.maximum(l_avg, 0.0)
+        corrected = bounce_light.subtract_bounce_light(radiance, self.albedo, floor)
+        reflectance = (corrected[self.valid] / self.scale).astype(np.float32)
+        reflectance[~self.measured] = 0.0
+        clipped = merged.clipped[self.valid].any(axis=-1) & self.measured
+        return reflectance, clipped, l_avg
+
+
+@functools.lru_cache(maxsize=4)
+def kernel_for(recipe: FieldRecipe) -> FieldKernel:
+    """One kernel per recipe and process: the masks and maps are built once per worker."""
+    return FieldKernel(recipe)
+
+
+@dataclass(frozen=True)
+class FieldTarget:
+    """Where block tasks write: the dataset's store path and the reflectance dtype (float16 or float32)."""
+
+    path: str
+    dtype: str
+
+
+def process_block(
+    frames: NDArray[Any],
+    exposure: NDArray[np.float32],
+    dark: NDArray[np.float32] | None,
+    index: NDArray[np.int64],
+    *,
+    recipe: FieldRecipe,
+    target: FieldTarget,
+    cols: int,
+) -> NDArray[np.float64]:
+    """Process and store one block; returns its per-pixel summary ``(br, bc, len(SUMMARY))``.
+
+    Parameters
+    ----------
+    frames : ndarray, shape (E, br, bc, H, W, 3)
+        Raw values of every exposure of the block.
+    exposure : ndarray, shape (E, br, bc)
+        Exposure of each frame, seconds (``telemetry/exposure``).
+    dark : ndarray, shape (E, H, W, 3), or None
+        Mean dark frame of each exposure, DN.
+    index : ndarray of int, shape (br, bc)
+        Flat scan-pixel index ``row * cols + col`` of each pixel of the block (where to write it).
+    """
+    kernel = kernel_for(recipe)
+    _, br, bc = exposure.shape
+    n = kernel.texels
+    values = np.zeros((br, bc, n, 3), dtype=np.float32)
+    clipped = np.zeros((br, bc, n), dtype=bool)
+    summary = np.zeros((br, bc, len(SUMMARY)))
+    for i in range(br):
+        for j in range(bc):
+            times = np.asarray(exposure[:, i, j], dtype=np.float64)
+            try:
+                r, c, l_avg = kernel.pixel(frames[:, i, j], times, dark)
+            except InputError as exc:
+                row, col = divmod(int(index[i, j]), cols)
+                raise InputError(f"scan pixel ({row}, {col}): {exc}") from None
+            values[i, j], clipped[i, j] = r, c
+            finite = r[np.isfinite(r)]
+            summary[i, j] = (np.abs(finite).max(initial=0.0), c.sum(), *l_avg)
+    row0, col0 = divmod(int(index[0, 0]), cols)
+    where = (slice(row0, row0 + br), slice(col0, col0 + bc))
+    with np.errstate(over="ignore"):  # an overflow of float16 shows in the peak; the caller redoes it
+        field_array(target.path, "reflectance", mode="r+")[where] = values.astype(target.dtype)
+    field_array(target.path, "clipped", mode="r+")[where] = clipped
+    return summary
+
+
+def field_array(store: str, name: str, *, mode: Literal["r", "r+"] = "r") -> zarr.Array[Any]:
+    """The array ``field/NAME`` of the dataset at ``store``."""
+    node = zarr.open_group(store, mode=mode)[f"field/{name}"]
+    if not isinstance(node, zarr.Array):
+        raise InputError(f"{store}: field/{name} is not an array")
+    return node

@@ -1,0 +1,233 @@
+"""``process``: a dataset's raw frames -> its reflectance field (``field/`` of docs/dataset.md), over Dask.
+
+The graph (:mod:`.field_graph`) reads ``raw/frames`` with ``dask.array.from_zarr`` so that one task holds
+every exposure of one block of scan pixels, ``(E, br, bc, H, W, 3)``, and runs the per-pixel chain of
+:mod:`.field_kernel` on it. Each task writes its block of ``field/reflectance`` and ``field/clipped``
+(chunks are blocks, so no two tasks share a chunk) and returns a small per-pixel summary. The threaded
+scheduler runs it by default; a ``dask.distributed`` address runs it on that cluster, whose workers must see
+the dataset at the same path. docs/processing.md describes the chain, the output and the measurements.
+
+Reflectance functions are stored as float16 (1/sr; 11 significant bits, about 3 decimal digits, which is
+below the sensor noise). If any value would overflow float16 (65504: a very small, very bright spot), the
+field is processed again as float32 and the attributes say why.
+
+After the field is written, every function in :data:`PREVIEW_WRITERS` is called with the dataset.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zarr
+
+from dualstage.processing.errors import InputError
+
+from .dataset import Dataset
+from .field_graph import Progress, Scheduler, block_graph
+from .field_kernel import FieldKernel, FieldRecipe, FieldTarget, kernel_for
+
+#: Called in order with the (reopened) dataset after its field is written: the extension point for
+#: representations derived from the field, such as the preview cache (issue 7 registers its writer here).
+#: A writer reads ``field/`` and writes its own group; an exception stops ``process`` with its message.
+PREVIEW_WRITERS: list[Callable[[Dataset], None]] = []
+
+#: Largest finite float16.
+FLOAT16_MAX = float(np.finfo(np.float16).max)
+
+
+def process_dataset(
+    path: str | os.PathLike[str], *, scheduler: str | None = None, progress: Progress | None = None
+) -> dict[str, Any]:
+    """Process the dataset at ``path`` into its reflectance field; returns a summary (plain types).
+
+    Parameters
+    ----------
+    path : path-like
+        A complete dataset (docs/dataset.md) with 16-bit (linear) raw frames.
+    scheduler : str, optional
+        None (or ``"threads"``): Dask's threaded scheduler; ``"sync"``: one thread. A ``dask.distributed``
+        scheduler address (``"tcp://host:8786"``): run on that cluster.
+    progress : callable, optional
+        ``progress(done, total)`` in blocks, called as blocks finish.
+
+    Returns
+    -------
+    dict
+        Blocks, scan pixels, texels, raw bytes, seconds, raw MB/s, the reflectance dtype, the largest
+        value, clipped texels, and L_avg statistics.
+
+    Raises
+    ------
+    InputError
+        An incomplete or 8-bit dataset, a bad calibration or plan, an unreachable scheduler.
+    """
+    dataset = Dataset.open(Path(path))
+    _check_processable(dataset)
+    layout = dataset.layout
+    recipe = FieldRecipe.from_dataset(dataset.calibration, dataset.plan)
+    kernel = kernel_for(recipe)
+    _check_geometry(kernel, layout.height, layout.width)
+    store = os.fspath(Path(dataset.path).resolve())
+
+    # Connected before the old field is removed: an unreachable cluster leaves the dataset as it was.
+    with Scheduler(scheduler) as runner:
+        started = time.perf_counter()
+        dtype = "float16"
+        summary = _run(dataset, recipe, FieldTarget(store, dtype), runner, progress)
+        peak = float(summary[..., 0].max(initial=0.0))
+        reason = "largest |R| fits float16"
+        if not peak <= FLOAT16_MAX:
+            dtype = "float32"
+            reason = f"largest |R| {peak:.4g} 1/sr overflows float16 (max {FLOAT16_MAX:g})"
+            summary = _run(dataset, recipe, FieldTarget(store, dtype), runner, progress)
+        seconds = time.perf_counter() - started
+
+    raw_bytes = int(dataset.frames.nbytes) + (int(dataset.dark.nbytes) if dataset.dark is not None else 0)
+    result = _summary(dataset, kernel, summary, dtype=dtype, seconds=seconds, raw_bytes=raw_bytes)
+    result["notes"] = list(runner.notes)
+    attrs = _field_attrs(dataset, kernel, scheduler=runner.name, dtype=dtype, reason=reason, result=result)
+    zarr.open_group(store, mode="r+")["field"].attrs.update(attrs)
+    reopened = Dataset.open(Path(path))
+    for writer in PREVIEW_WRITERS:
+        writer(reopened)
+    return result
+
+
+def _check_processable(dataset: Dataset) -> None:
+    layout = dataset.layout
+    if np.dtype(layout.dtype) == np.uint8:
+        raise InputError(
+            f"{dataset.path}: 8-bit frames come from a camera with a non-linear response; processing them "
+            "needs that camera's response calibration, which the calibration wizard will provide "
+            "(scan with a linear 12- or 16-bit camera until then)"
+        )
+    if np.dtype(layout.dtype) != np.uint16:
+        raise InputError(f"{dataset.path}: raw frames of dtype {layout.dtype} cannot be processed (uint16)")
+    if not dataset.is_complete():
+        nbr, nbc = layout.blocks
+        total = layout.exposures * nbr * nbc
+        missing = len(dataset.missing_blocks())
+        darks = len(dataset.missing_darks())
+        also = f" and {darks} of {layout.exposures} dark-frame sets" if darks else ""
+        raise InputError(
+            f"{dataset.path}: the scan is incomplete ({missing} of {total} blocks{also} missing); "
+            f"finish it with `dualstage scan --resume {dataset.path}`"
+        )
+
+
+def _check_geometry(kernel: FieldKernel, height: int, width: int) -> None:
+    if kernel.valid.shape != (height, width):
+        raise InputError(
+            f"calibration: fisheye.width x height is {kernel.valid.shape[1]} x {kernel.valid.shape[0]}, "
+            f"the frames are {width} x {height}"
+        )
+
+
+def _prepare_field(dataset: Dataset, kernel: FieldKernel, dtype: str) -> None:
+    """(Re)create ``field/`` with empty arrays chunked by block, and its texel tables."""
+    layout = dataset.layout
+    root = zarr.open_group(os.fspath(dataset.path), mode="r+")
+    if "field" in root:
+        del root["field"]
+    group = root.create_group("field")
+    n = kernel.texels
+    br, bc = (int(b) for b in layout.block)
+    compressors = zarr.codecs.BloscCodec(cname="lz4", clevel=1, shuffle="shuffle")
+    group.create_array(
+        "reflectance", shape=(layout.rows, layout.cols, n, 3), chunks=(br, bc, n, 3), dtype=dtype,
+        compressors=compressors, fill_value=0,
+    )  # fmt: skip
+    group.create_array(
+        "clipped", shape=(layout.rows, layout.cols, n), chunks=(br, bc, n), dtype=bool,
+        compressors=compressors, fill_value=False,
+    )  # fmt: skip
+    rows, cols = np.nonzero(kernel.valid)
+    texels = np.stack([rows, cols], axis=-1).astype(np.int32)
+    group.create_array("texels", data=texels, chunks=texels.shape)
+    omega = kernel.solid_angle[kernel.valid].astype(np.float64)
+    group.create_array("solid_angle", data=omega, chunks=omega.shape)
+
+
+def _run(
+    dataset: Dataset,
+    recipe: FieldRecipe,
+    target: FieldTarget,
+    runner: Scheduler,
+    progress: Progress | None,
+) -> np.ndarray[Any, np.dtype[np.float64]]:
+    """Lay out ``field/`` and process every block into it; the per-pixel summary ``(R, C, S)``."""
+    _prepare_field(dataset, kernel_for(recipe), target.dtype)
+    return runner.compute(block_graph(dataset, recipe, target), progress)
+
+
+def _summary(
+    dataset: Dataset,
+    kernel: FieldKernel,
+    summary: np.ndarray[Any, np.dtype[np.float64]],
+    *,
+    dtype: str,
+    seconds: float,
+    raw_bytes: int,
+) -> dict[str, Any]:
+    layout = dataset.layout
+    l_avg = summary[..., 2:5]
+    return {
+        "dataset": os.fspath(dataset.path),
+        "blocks": math.prod(layout.blocks),
+        "scan_pixels": int(layout.rows * layout.cols),
+        "exposures": int(layout.exposures),
+        "texels": kernel.texels,
+        "measured_texels": int(kernel.measured.sum()),
+        "dtype": dtype,
+        "peak_per_sr": float(summary[..., 0].max(initial=0.0)),
+        "clipped_texels": int(summary[..., 1].sum()),
+        "scan_pixels_with_clipping": int(np.count_nonzero(summary[..., 1])),
+        "l_avg_dn_per_s": {"min": l_avg.min(axis=(0, 1)).tolist(), "max": l_avg.max(axis=(0, 1)).tolist()},
+        "raw_bytes": raw_bytes,
+        "seconds": round(seconds, 3),
+        "raw_mb_per_s": round(raw_bytes / 1e6 / seconds, 2) if seconds > 0 else None,
+    }
+
+
+def _field_attrs(
+    dataset: Dataset,
+    kernel: FieldKernel,
+    *,
+    scheduler: str,
+    dtype: str,
+    reason: str,
+    result: dict[str, Any],
+) -> dict[str, Any]:
+    calib = kernel.calibration
+    try:
+        version = metadata.version("dualstage")
+    except metadata.PackageNotFoundError:
+        version = "0+unknown"
+    return {
+        "units": "1/sr",
+        "software_version": version,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "scheduler": scheduler,
+        "dtype": dtype,
+        "dtype_reason": reason,
+        "calibration": calib.to_dict(),
+        "gain": float(dataset.plan.get("gain", 1.0)),
+        "laser_power_w": float(dataset.plan["laser_power_w"]),
+        "dark_frames": "subtracted (mean per exposure)" if dataset.dark is not None else "none: black level",
+        "masks": {
+            "texels": "fisheye.valid_mask of the calibration's fisheye, row-major",
+            "ports": [p.name for p in calib.ports()],
+            "port_texels": int((kernel.port & kernel.valid).sum()),
+            "object_radius": float(calib.sphere.object_radius),
+            "object_texels": int((kernel.hidden & kernel.valid & ~kernel.port).sum()),
+            "unmeasured": "port and object texels are 0 (no measurement of those directions)",
+        },
+        "summary": {k: result[k] for k in ("peak_per_sr", "clipped_texels", "scan_pixels_with_clipping")},
+    }

@@ -1,0 +1,157 @@
+"""Relit images of a processed dataset, and the simulator's ground truth along the same rays.
+
+``relight_dataset`` sums every reflectance function of ``field/`` against the environment resampled into the
+calibration's fisheye (docs/radiometry.md, "Relighting"), block by block of scan pixels, so a field larger
+than memory streams through once. ``truth_dataset`` asks the instrument plugin that made a simulated dataset
+for its ground truth (``PluginSpec.extras["truth"]``) and renders the scene along the dataset's rays.
+Both return the view along the rays, ``(R, C, 3)`` in the environment's radiance units, times
+``2 ** exposure_ev``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import zarr
+from numpy.typing import ArrayLike, NDArray
+
+from dualstage.processing.errors import InputError
+from dualstage.processing.fisheye import FisheyeCalibration
+from dualstage.processing.relight import relight_with_lighting
+
+from .calibration import calibration_from_dict
+from .dataset import Dataset
+from .environment import Environment, EnvironmentMap
+from .field_kernel import field_array
+from .plugin import PluginKind
+from .registry import PluginRegistry
+
+FloatArray = NDArray[np.float64]
+Progress = Callable[[int, int], None]
+
+
+class TruthRenderer(Protocol):
+    """What ``extras["truth"](description)`` returns."""
+
+    def render(self, origins: FloatArray, directions: FloatArray, environment: Environment) -> FloatArray:
+        """Radiance ``(P, 3)`` seen along rays ``(P, 3)`` under ``environment``."""
+        ...
+
+
+def _environment(environment: str | os.PathLike[str] | EnvironmentMap, rotation: ArrayLike | None) -> Any:
+    if isinstance(environment, EnvironmentMap):
+        if rotation is not None:
+            raise InputError("rotation: give it to the EnvironmentMap, or give a file or builtin:NAME")
+        return environment
+    return EnvironmentMap.load(environment, rotation=rotation)
+
+
+def _check_exposure(exposure_ev: float) -> float:
+    if not math.isfinite(exposure_ev):
+        raise InputError(f"exposure: must be a finite number of EV, got {exposure_ev!r}")
+    return float(2.0**exposure_ev)
+
+
+def field_fisheye(dataset: Dataset) -> FisheyeCalibration:
+    """The fisheye the field was processed in (its attributes' calibration); InputError if unprocessed."""
+    root = zarr.open_group(os.fspath(dataset.path), mode="r")
+    if "field" not in root or "units" not in root["field"].attrs:
+        raise InputError(
+            f"{dataset.path}: has no reflectance field yet; run `dualstage process {dataset.path}`"
+        )
+    calibration = root["field"].attrs.get("calibration")
+    if not isinstance(calibration, dict):
+        raise InputError(f"{dataset.path}: field: the calibration it was made with is missing")
+    return calibration_from_dict(
+        calibration, source=f"{dataset.path}: field calibration"
+    ).fisheye_calibration()
+
+
+def relight_dataset(
+    path: str | os.PathLike[str],
+    environment: str | os.PathLike[str] | EnvironmentMap,
+    *,
+    rotation: ArrayLike | None = None,
+    exposure_ev: float = 0.0,
+    progress: Progress | None = None,
+) -> FloatArray:
+    """The dataset's field relit under ``environment`` (a file, ``builtin:NAME`` or an ``EnvironmentMap``).
+
+    Returns
+    -------
+    ndarray of float64, shape (R, C, 3)
+        Relit pixels, row 0 at the top, in the environment's radiance units times ``2 ** exposure_ev``.
+    """
+    scale = _check_exposure(exposure_ev)
+    dataset = Dataset.open(Path(path))
+    calib = field_fisheye(dataset)
+    env = _environment(environment, rotation)
+    store = os.fspath(dataset.path)
+    texels = np.asarray(field_array(store, "texels")[:])
+    omega = np.asarray(field_array(store, "solid_angle")[:], dtype=np.float64)
+    radiance = env.fisheye_radiance(calib)
+    lighting = radiance[texels[:, 0], texels[:, 1]] * omega[:, None]
+    field = field_array(store, "reflectance")
+    rows, cols, n, _ = field.shape
+    br, bc = field.chunks[:2]
+    out = np.zeros((rows, cols, 3))
+    blocks = [(r, c) for r in range(0, rows, br) for c in range(0, cols, bc)]
+    for done, (r, c) in enumerate(blocks, start=1):
+        block = np.asarray(field[r : r + br, c : c + bc])  # one chunk: decompressed once
+        h, w = block.shape[:2]
+        out[r : r + h, c : c + w] = relight_with_lighting(block.reshape(h * w, n, 3), lighting).reshape(
+            h, w, 3
+        )
+        if progress is not None:
+            progress(done, len(blocks))
+    return out * scale
+
+
+def truth_renderer(dataset: Dataset, registry: PluginRegistry | None = None) -> TruthRenderer:
+    """The ground truth of a simulated dataset from its instrument plugin; InputError for a real one."""
+    recorded = dataset.instrument.get("plugins", {}).get("instrument", {})
+    name = recorded.get("name") if isinstance(recorded, dict) else None
+    if not name:
+        raise InputError(
+            f"{dataset.path}: not a simulated dataset (it names no instrument plugin): it has no ground truth"
+        )
+    spec = (registry or PluginRegistry()).spec(str(name), PluginKind.INSTRUMENT)
+    truth = spec.extras.get("truth")
+    if truth is None:
+        raise InputError(
+            f"{dataset.path}: instrument plugin {name!r} offers no ground truth (only simulators do)"
+        )
+    renderer: TruthRenderer = truth(dataset.instrument)
+    return renderer
+
+
+def truth_dataset(
+    path: str | os.PathLike[str],
+    environment: str | os.PathLike[str] | EnvironmentMap,
+    *,
+    rotation: ArrayLike | None = None,
+    exposure_ev: float = 0.0,
+    progress: Progress | None = None,
+    registry: PluginRegistry | None = None,
+) -> FloatArray:
+    """The simulator's ground truth along the dataset's rays under ``environment``, shape (R, C, 3).
+
+    Rendered row by row of scan pixels (``progress(done, total)`` in rows), times ``2 ** exposure_ev``.
+    """
+    scale = _check_exposure(exposure_ev)
+    dataset = Dataset.open(Path(path))
+    renderer = truth_renderer(dataset, registry)
+    env = _environment(environment, rotation)
+    origins, directions = (np.asarray(a, dtype=np.float64) for a in dataset.rays())
+    rows, cols = origins.shape[:2]
+    out = np.zeros((rows, cols, 3))
+    for r in range(rows):
+        out[r] = renderer.render(origins[r], directions[r], env)
+        if progress is not None:
+            progress(r + 1, rows)
+    return out * scale

@@ -1,0 +1,208 @@
+"""``process_dataset`` on scans recorded from the virtual stage, against the simulator's ground truth.
+
+The datasets are 3 x 3 scan pixels (blocks of 2 x 2, so edge blocks are smaller) of a 112 px camera with
+the default optics (off-centre circle, roll, radial deviation, vignetting), three exposures and dark frames:
+the four corner rays miss the diffuse ball and light the wall (a spot of unit integral), the others hit it.
+Tolerances come from the noise model: the HDR merge predicts each texel's variance, and the measured error
+must be that noise and nothing more.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import zarr
+from distributed import LocalCluster
+
+from dualstage.instrument import process_dataset as process_module
+from dualstage.instrument.dataset import Dataset
+from dualstage.instrument.field_kernel import FieldKernel, FieldRecipe
+from dualstage.instrument.process_dataset import process_dataset
+from dualstage.processing import fisheye
+from dualstage.processing.errors import InputError
+
+from ..virtual_datasets import record
+
+
+def _kernel(dataset: Dataset) -> FieldKernel:
+    return FieldKernel(FieldRecipe.from_dataset(dataset.calibration, dataset.plan))
+
+
+def _field(dataset: Dataset) -> tuple[np.ndarray, np.ndarray]:
+    group = zarr.open_group(dataset.path, mode="r")
+    return group["field/reflectance"][...], group["field/clipped"][...]
+
+
+def _truth_field(dataset: Dataset, truth, kernel: FieldKernel) -> np.ndarray:
+    """The exact reflectance functions (R, C, N, 3) at the dataset's commands (the galvo has no jitter)."""
+    commands = np.asarray(dataset.telemetry("command")[0])
+    rows, cols = commands.shape[:2]
+    out = np.zeros((rows, cols, kernel.texels, 3))
+    for i in range(rows):
+        for j in range(cols):
+            x, y = commands[i, j]
+            out[i, j] = truth.reflectance_function(float(x), float(y))[kernel.valid]
+    return out
+
+
+@pytest.fixture(scope="module")
+def noisy(tmp_path_factory):
+    dataset, truth = record(tmp_path_factory.mktemp("noisy") / "scan")
+    summary = process_dataset(dataset.path)
+    return dataset, truth, summary
+
+
+@pytest.fixture(scope="module")
+def noiseless(tmp_path_factory):
+    # Gain 2: the noise model, the clip level (the ADC's 4095 here, not the full well) and k all scale.
+    dataset, truth = record(
+        tmp_path_factory.mktemp("noiseless") / "scan", camera={"noise": False}, gain=2.0, dark_frames=0
+    )
+    process_dataset(dataset.path)
+    return dataset, truth
+
+
+@pytest.fixture(scope="module")
+def local_cluster():
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        yield cluster
+
+
+def test_field_has_the_documented_layout(noisy) -> None:
+    dataset, _, summary = noisy
+    kernel = _kernel(dataset)
+    group = zarr.open_group(dataset.path, mode="r")
+    n = int(fisheye.valid_mask(kernel.calibration.fisheye_calibration()).sum())
+    reflectance, clipped = group["field/reflectance"], group["field/clipped"]
+    assert reflectance.shape == (3, 3, n, 3) and reflectance.dtype == np.float16
+    assert reflectance.chunks == (2, 2, n, 3)
+    assert clipped.shape == (3, 3, n) and clipped.dtype == np.bool_
+    rows, cols = np.nonzero(kernel.valid)
+    np.testing.assert_array_equal(group["field/texels"][...], np.stack([rows, cols], axis=-1))
+    assert group["field/texels"].dtype == np.int32
+    # The stored texels are the whole image circle: their solid angles sum to the sphere.
+    assert math.isclose(float(group["field/solid_angle"][...].sum()), 4 * math.pi, rel_tol=1e-3)
+    attrs = group["field"].attrs
+    assert attrs["units"] == "1/sr" and attrs["scheduler"] == "threads" and attrs["dtype"] == "float16"
+    assert attrs["calibration"] == dataset.calibration
+    assert attrs["masks"]["ports"] == ["camera", "laser", "stand"]
+    assert attrs["masks"]["object_texels"] > 0 and attrs["software_version"]
+    assert summary["texels"] == n and summary["scan_pixels"] == 9 and summary["blocks"] == 4
+    assert summary["raw_bytes"] == dataset.frames.nbytes + dataset.dark.nbytes
+    assert summary["notes"] == []
+    # Unmeasured texels (ports, the wall the ball hides) hold no light.
+    assert not np.any(reflectance[...][:, :, ~kernel.measured])
+
+
+def test_noiseless_field_is_the_ground_truth(noiseless) -> None:
+    dataset, truth = noiseless
+    kernel = _kernel(dataset)
+    field, clipped = _field(dataset)
+    expected = _truth_field(dataset, truth, kernel)
+    m = kernel.measured
+    assert not clipped.any()
+    for i in range(3):
+        for j in range(3):
+            error = np.linalg.norm(field[i, j][m] - expected[i, j][m]) / np.linalg.norm(expected[i, j][m])
+            # Without noise only whole-DN rounding (0.5 DN of floors of hundreds of DN), float16 (2^-11)
+            # and the ring fill of L_avg (docs/radiometry.md: -0.17 %) remain. Measured at most 0.13 %.
+            assert error < 0.005, (i, j, error)
+    omega = zarr.open_group(dataset.path, mode="r")["field/solid_angle"][...]
+    for i, j in ((0, 0), (0, 2), (2, 0), (2, 2)):  # rays that miss: a wall spot of unit integral
+        np.testing.assert_allclose(field[i, j][m].astype(np.float64).T @ omega[m], 1.0, rtol=3e-3)
+
+
+def test_noisy_field_differs_from_the_truth_by_the_predicted_noise(noisy) -> None:
+    dataset, truth, _ = noisy
+    kernel = _kernel(dataset)
+    field, _ = _field(dataset)
+    expected = _truth_field(dataset, truth, kernel)
+    dark = np.asarray(dataset.dark[...], dtype=np.float32).mean(axis=1)
+    m = kernel.measured
+    for i in range(3):
+        for j in range(3):
+            times = np.asarray(dataset.telemetry("exposure")[:, i, j], dtype=np.float64)
+            merged = kernel.merge(np.asarray(dataset.frames[:, i, j]), times, dark)
+            variance = (merged.variance / kernel.flat[..., None] ** 2 / kernel.scale**2)[kernel.valid][m]
+            d2 = (field[i, j][m].astype(np.float64) - expected[i, j][m]) ** 2
+            error = math.sqrt(d2.sum() / np.sum(expected[i, j][m] ** 2))
+            assert error < 0.03, (i, j, error)  # 1.2-2.0 % measured: the sensor noise at 5 mW
+            # The squared error is a sum of independent noise terms of the predicted variances: its mean is
+            # sum(v) and its standard deviation sqrt(2 sum(v^2)). Within 5 sigma (|z| < 2.8 measured):
+            z = (d2.sum() - variance.sum()) / math.sqrt(2 * np.sum(variance**2))
+            assert abs(z) < 5, (i, j, z)
+
+
+def test_a_two_worker_cluster_writes_the_same_field(noisy, local_cluster) -> None:
+    dataset, _, _ = noisy
+    threaded, threaded_clipped = _field(dataset)
+    calls = []
+    summary = process_dataset(
+        dataset.path, scheduler=local_cluster.scheduler_address, progress=lambda *a: calls.append(a)
+    )
+    clustered, clustered_clipped = _field(dataset)
+    # The same tasks on the same data: bit-identical, not merely within float16 rounding.
+    np.testing.assert_array_equal(clustered, threaded)
+    np.testing.assert_array_equal(clustered_clipped, threaded_clipped)
+    assert sorted(calls) == [(k, 4) for k in range(1, 5)]
+    attrs = zarr.open_group(dataset.path, mode="r")["field"].attrs
+    assert attrs["scheduler"] == local_cluster.scheduler_address
+    assert summary["dtype"] == "float16"
+    # dask's default worker environment slows the merge down; the summary says so.
+    assert any("MALLOC_TRIM_THRESHOLD_" in note for note in summary["notes"])
+
+
+def test_progress_counts_blocks_on_the_threaded_scheduler(noiseless) -> None:
+    dataset, _ = noiseless
+    calls = []
+    process_dataset(dataset.path, progress=lambda done, total: calls.append((done, total)))
+    assert calls == [(k, 4) for k in range(1, 5)]
+
+
+def test_values_beyond_float16_are_stored_as_float32(noiseless, monkeypatch) -> None:
+    dataset, _ = noiseless
+    before, _ = _field(dataset)
+    monkeypatch.setattr(process_module, "FLOAT16_MAX", 100.0)  # the wall spots peak at ~200 1/sr
+    summary = process_dataset(dataset.path)
+    after, _ = _field(dataset)
+    attrs = zarr.open_group(dataset.path, mode="r")["field"].attrs
+    assert summary["dtype"] == "float32" and after.dtype == np.float32
+    assert attrs["dtype"] == "float32" and "overflows float16" in attrs["dtype_reason"]
+    np.testing.assert_allclose(after, before.astype(np.float32), rtol=2**-11, atol=1e-7)
+
+
+def test_preview_writers_run_after_the_field(noiseless, monkeypatch) -> None:
+    dataset, _ = noiseless
+    seen = []
+
+    def writer(written: Dataset) -> None:
+        seen.append(zarr.open_group(written.path, mode="r")["field"].attrs["units"])
+
+    monkeypatch.setattr(process_module, "PREVIEW_WRITERS", [writer])
+    process_dataset(dataset.path)
+    assert seen == ["1/sr"]
+
+
+def test_incomplete_scans_are_refused(tmp_path) -> None:
+    dataset, _ = record(tmp_path / "scan", rows=2, cols=3, skip=((1, 0, 1),))
+    with pytest.raises(InputError, match=r"incomplete \(1 of 6 blocks missing\).*dualstage scan --resume"):
+        process_dataset(dataset.path)
+    assert "field" not in zarr.open_group(dataset.path, mode="r")
+
+
+def test_eight_bit_scans_are_refused(tmp_path) -> None:
+    dataset, _ = record(
+        tmp_path / "scan", rows=1, cols=1, block=(1, 1), dark_frames=0,
+        camera={"bit_depth": 8, "black_level_dn": 0},
+    )  # fmt: skip
+    with pytest.raises(InputError, match="8-bit frames come from a camera with a non-linear response"):
+        process_dataset(dataset.path)
+
+
+def test_a_bad_scheduler_is_a_clear_error(noiseless) -> None:
+    dataset, _ = noiseless
+    with pytest.raises(InputError, match=r"scheduler: expected threads, sync or a dask\.distributed address"):
+        process_dataset(dataset.path, scheduler="cluster-please")
+    assert "units" in zarr.open_group(dataset.path, mode="r")["field"].attrs  # the field is untouched

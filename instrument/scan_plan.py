@@ -182,7 +182,7 @@ class Estimate:
 
     def describe(self) -> str:
         return (
-            f"{self.points} points, {self.frames} frames, about {_duration(self.seconds)} on the instrument, "
+            f"{self.points} points, {self.frames} frames, at least {_duration(self.seconds)} of exposures, "
             f"{self.raw_bytes / 1e9:.2f} GB raw"
         )
 

@@ -125,6 +125,7 @@ def _new_dataset(args: argparse.Namespace) -> tuple[Dataset, Instrument, ScanPla
         channels=channels, block=plan.block, dark_frames=plan.dark_frames, exposure_times=plan.exposures,
         dtype="uint8" if instrument.camera.bit_depth <= 8 else "uint16", bracket=plan.bracket,
     )  # fmt: skip
+    # The Protocols carry no frame rate or slew speed: this is the exposures' own time, a lower bound.
     estimate = plan.estimate(
         frame_shape=(height, width, channels), bytes_per_sample=1 if layout.dtype == "uint8" else 2,
         frame_interval_s=0.0, move_s=0.0,

@@ -29,6 +29,8 @@ from dualstage.processing.errors import InputError
 from dualstage.processing.fisheye import FisheyeCalibration, Port
 from dualstage.processing.laser_frame import TwoMirrorScanner
 
+from .validation import describe_validation_error
+
 #: The file format this version reads and writes.
 CALIBRATION_VERSION = 1
 
@@ -152,25 +154,13 @@ class Calibration(_Section):
         return np.asarray(scale * gain * power_w / self.radiometry.reference_power_w)
 
 
-def _format(error: ValidationError, source: str) -> str:
-    first = error.errors()[0]
-    location = ".".join(str(part) for part in first["loc"]) or "(top level)"
-    message = first["msg"].removeprefix("Value error, ")
-    if first["type"] == "extra_forbidden":
-        message = "unknown field"
-    elif first["type"] == "missing":
-        message = "missing"
-    more = f" (and {error.error_count() - 1} more)" if error.error_count() > 1 else ""
-    return f"{source}: {location}: {message}{more}"
-
-
 def calibration_from_dict(data: dict[str, Any], *, source: str = "calibration") -> Calibration:
     """Validate ``data``; ``InputError`` naming ``source`` and the field."""
     try:
         calibration = Calibration.model_validate(data)
         calibration.scanner()  # the rotation must be a rotation
     except ValidationError as exc:
-        raise InputError(_format(exc, source)) from None
+        raise InputError(describe_validation_error(exc, source)) from None
     except InputError as exc:
         raise InputError(f"{source}: {exc}") from None
     return calibration

@@ -28,8 +28,10 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from dualstage.processing.errors import InputError
 
 from .limits import COMMAND_MAX, COMMAND_MIN, CameraLimits, GalvoLimits, LaserLimits
+from .validation import describe_validation_error
 
 Command = Annotated[int, Field(ge=COMMAND_MIN, le=COMMAND_MAX)]
+UNKNOWN_FIELD = "unknown field (see docs/operator-guide.md for the plan's fields)"
 
 
 class _Section(BaseModel):
@@ -203,22 +205,16 @@ def _line_range(start: int, stop: int, reverse: bool) -> Iterator[int]:
     return iter(range(stop - 1, start - 1, -1) if reverse else range(start, stop))
 
 
-def _format(error: ValidationError, source: str) -> str:
-    first = error.errors()[0]
-    location = ".".join(str(part) for part in first["loc"]) or "(top level)"
-    message = first["msg"].removeprefix("Value error, ")
-    if first["type"] == "extra_forbidden":
-        message = "unknown field (see docs/operator-guide.md for the plan's fields)"
-    more = f" (and {error.error_count() - 1} more)" if error.error_count() > 1 else ""
-    return f"{source}: {location}: {message}{more}"
-
-
 def plan_from_dict(data: dict[str, Any], *, source: str = "scan plan") -> ScanPlan:
     """Validate ``data``; ``InputError`` naming ``source`` and the field."""
     try:
         return ScanPlan.model_validate(data)
     except ValidationError as exc:
-        raise InputError(_format(exc, source)) from None
+        raise InputError(
+            describe_validation_error(
+                exc, source, unknown="unknown field (see docs/operator-guide.md for the plan's fields)"
+            )
+        ) from None
 
 
 def load_plan(path: str | Path, overrides: dict[str, Any] | None = None) -> ScanPlan:

@@ -14,11 +14,15 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from dualstage.instrument.validation import describe_validation_error
+
 Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
 Positive = Annotated[float, Field(gt=0.0)]
 NonNegative = Annotated[float, Field(ge=0.0)]
 Rgb = tuple[Fraction, Fraction, Fraction]
 Command = Annotated[int, Field(ge=-32768, le=32767)]
+
+UNKNOWN_KEY = "unknown key (see resources/config/virtual_stage.toml for the keys)"
 
 SCENES = (
     "empty",
@@ -161,16 +165,6 @@ def _merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
     return merged
 
 
-def _format(error: ValidationError, source: str) -> str:
-    first = error.errors()[0]
-    location = ".".join(str(part) for part in first["loc"]) or "(top level)"
-    message = first["msg"].removeprefix("Value error, ")
-    if first["type"] == "extra_forbidden":
-        message = "unknown key (see resources/config/virtual_stage.toml for the keys)"
-    more = f" (and {error.error_count() - 1} more)" if error.error_count() > 1 else ""
-    return f"{source}: {location}: {message}{more}"
-
-
 def stage_config(
     overrides: dict[str, Any] | None = None, *, source: str = "virtual stage options"
 ) -> StageConfig:
@@ -179,7 +173,11 @@ def stage_config(
     try:
         return StageConfig.model_validate(data)
     except ValidationError as exc:
-        raise ValueError(_format(exc, source)) from None
+        raise ValueError(
+            describe_validation_error(
+                exc, source, unknown="unknown key (see resources/config/virtual_stage.toml for the keys)"
+            )
+        ) from None
 
 
 def load_stage_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> StageConfig:

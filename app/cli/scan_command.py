@@ -50,6 +50,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument("--grid", help="scan pixels, WIDTHxHEIGHT (overrides the plan)")
     parser.add_argument("--calibration", type=Path, help="calibration file (.toml or .json)")
     parser.add_argument(
+        "--dry-run", action="store_true",
+        help="check the plan, calibration and limits, print the estimate; move nothing",
+    )  # fmt: skip
+    parser.add_argument(
         "--option", action="append", default=[], metavar="KEY=VALUE",
         help="instrument plugin option (repeatable); VALUE is parsed as JSON when it can be",
     )  # fmt: skip
@@ -109,8 +113,8 @@ def _check(plan: ScanPlan, instrument: Instrument, calibration: Calibration) -> 
         raise ValueError(f"plan: {problems[0]}{more}")
 
 
-def _new_dataset(args: argparse.Namespace) -> tuple[Dataset, Instrument, ScanPlan, Calibration]:
-    if args.out is None:
+def _new_dataset(args: argparse.Namespace) -> tuple[Dataset, Instrument, ScanPlan, Calibration] | None:
+    if args.out is None and not args.dry_run:
         raise ValueError("--out: give the new dataset's directory (or --resume DATASET)")
     overrides = _grid(args.grid) if args.grid else {}
     plan = load_plan(args.plan, overrides) if args.plan else plan_from_dict(overrides)
@@ -130,8 +134,14 @@ def _new_dataset(args: argparse.Namespace) -> tuple[Dataset, Instrument, ScanPla
         frame_shape=(height, width, channels), bytes_per_sample=1 if layout.dtype == "uint8" else 2,
         frame_interval_s=0.0, move_s=0.0,
     )  # fmt: skip
-    free = shutil.disk_usage(args.out.parent if args.out.parent.exists() else Path.cwd()).free
+    target = args.out.parent if args.out is not None and args.out.parent.exists() else Path.cwd()
+    free = shutil.disk_usage(target).free
     print(f"scan: {estimate.describe()}; {free / 1e9:.1f} GB free", file=sys.stderr)
+    if args.dry_run:
+        print(
+            "scan: dry run: the plan fits the instrument and the calibration; nothing moved", file=sys.stderr
+        )
+        return None
     if estimate.raw_bytes > free:
         raise ValueError(
             f"--out: {estimate.raw_bytes / 1e9:.1f} GB of raw frames will not fit in {free / 1e9:.1f} GB"
@@ -169,7 +179,10 @@ def run(args: argparse.Namespace) -> int:
             print(f"{args.resume}: already complete", file=sys.stderr)
             return 0
     else:
-        dataset, instrument, plan, calibration = _new_dataset(args)
+        created = _new_dataset(args)
+        if created is None:
+            return 0
+        dataset, instrument, plan, calibration = created
     bar = tqdm(
         total=plan.rows * plan.cols * len(plan.exposures), unit="frame", desc="scanning", file=sys.stderr
     )

@@ -101,5 +101,7 @@ def test_bad_plan_and_calibration_are_refused_before_anything_moves(tmp_path) ->
     result = _scan("--grid", "4x4", "--option", 'overrides={"galvo": {"limit_x": [-1000, 1000]}}',
                    "--out", tmp_path / "c", check=False)  # fmt: skip
     assert result.returncode == 2 and "plan: region:" in result.stderr and "galvo limits" in result.stderr
+    dry = _scan("--grid", "4x4", "--dry-run")
+    assert "16 points" in dry.stderr and "nothing moved" in dry.stderr
     result = _scan("--grid", "four", "--out", tmp_path / "d", check=False)
     assert result.returncode == 2 and "--grid: expected WIDTHxHEIGHT" in result.stderr

@@ -32,6 +32,12 @@ TELEMETRY: dict[str, tuple[str, tuple[int, ...], float | int]] = {
 #: (8-bit) or 1.2 times (16-bit) faster at the same ratio, and decompress faster too.
 RAW_CODEC = BloscCodec(cname="lz4", clevel=1, shuffle="shuffle", blocksize=256 * 1024)
 
+
+def frame_codecs(dtype: str) -> BloscCodec | None:
+    """The codec of raw frames: none for 8-bit cameras, whose noisy frames lz4 shrinks by only 7 % (measured)
+    for a quarter of the write time (``dualstage bench ingest``); lz4 for 12/16-bit data (ratio 1.7)."""
+    return None if dtype == "uint8" else RAW_CODEC
+
 #: Every chunk is written even when it equals the fill value, so a block's chunk files always exist.
 #: A runtime setting, not stored: every array is opened with it.
 WRITE_ALL: ArrayConfigParams = {"write_empty_chunks": True}
@@ -45,12 +51,12 @@ def create_arrays(
     frame, (br, bc) = layout.frame_shape, layout.block
     group.create_array(
         "raw/frames", shape=(e, r, c, *frame), chunks=(1, br, bc, *frame), dtype=layout.dtype,
-        fill_value=0, compressors=RAW_CODEC, config=WRITE_ALL,
+        fill_value=0, compressors=frame_codecs(layout.dtype), config=WRITE_ALL,
     )  # fmt: skip
     if layout.dark_frames:
         group.create_array(
             "raw/dark", shape=(e, layout.dark_frames, *frame), chunks=(1, 1, *frame),
-            dtype=layout.dtype, fill_value=0, compressors=RAW_CODEC, config=WRITE_ALL,
+            dtype=layout.dtype, fill_value=0, compressors=frame_codecs(layout.dtype), config=WRITE_ALL,
         )  # fmt: skip
     for name, (dtype, tail, fill) in TELEMETRY.items():
         group.create_array(

@@ -348,7 +348,7 @@ def run_ingest(args: argparse.Namespace) -> int:
         "benchmark": "ingest",
         "frame_shape": [frame, frame, 3],
         "block": list(block),
-        "codec": "blosc lz4, byte shuffle, level 1, 256 KiB blocks",
+        "codec": "8-bit frames raw; 12-bit frames and telemetry blosc lz4, shuffle, level 1, 256 KiB blocks",
         "durability": "per block: every chunk file and its directories fsync'ed, then one journal line",
         "directory": str(directory),
         "cpu_count": os.cpu_count(),

@@ -124,6 +124,7 @@ class Scheduler:
             if progress is None:
                 return np.asarray(graph.compute(scheduler=self.name))
             total = int(np.prod(graph.numblocks))
+            progress(0, total)  # the bar shows its total from the start, not after the first block
             with _BlockCounter(graph.name, total, progress):
                 return np.asarray(graph.compute(scheduler=self.name))
         if self._client is None:
@@ -135,6 +136,8 @@ def _on_cluster(client: Any, graph: Any, progress: Progress | None) -> Summary:
     cluster: Any = importlib.import_module("distributed")
     blocks = graph.to_delayed().ravel().tolist()
     futures = client.compute(blocks)
+    if progress is not None:
+        progress(0, len(futures))
     position = {future.key: k for k, future in enumerate(futures)}
     results: list[Any] = [None] * len(futures)
     for done, future in enumerate(cluster.as_completed(futures, loop=client.loop), start=1):

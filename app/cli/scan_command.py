@@ -169,6 +169,11 @@ def _resumed(path: Path) -> tuple[Dataset, Instrument, ScanPlan, Calibration]:
     return dataset, instrument, plan, calibration
 
 
+def _block_frames(plan: ScanPlan, bi: int, bj: int) -> int:
+    rows, cols = plan.block_slices(bi, bj)
+    return (rows.stop - rows.start) * (cols.stop - cols.start)
+
+
 def run(args: argparse.Namespace) -> int:
     """Create or reopen the dataset, connect, scan with a progress bar; see the module docstring."""
     if args.resume is not None:
@@ -186,7 +191,8 @@ def run(args: argparse.Namespace) -> int:
     bar = tqdm(
         total=plan.rows * plan.cols * len(plan.exposures), unit="frame", desc="scanning", file=sys.stderr
     )
-    bar.update(round(dataset.completeness() * bar.total))
+    # Frames already in the dataset (the bar counts scan frames; dark frames are not in it).
+    bar.update(sum(_block_frames(plan, bi, bj) for _, bi, bj in dataset.done_blocks()))
     stopped_for: list[str] = []
 
     def listen(event: ScanEvent) -> None:

@@ -146,7 +146,7 @@ def test_a_two_worker_cluster_writes_the_same_field(noisy, local_cluster) -> Non
     # The same tasks on the same data: bit-identical, not merely within float16 rounding.
     np.testing.assert_array_equal(clustered, threaded)
     np.testing.assert_array_equal(clustered_clipped, threaded_clipped)
-    assert sorted(calls) == [(k, 4) for k in range(1, 5)]
+    assert sorted(calls) == [(k, 4) for k in range(5)]
     attrs = zarr.open_group(dataset.path, mode="r")["field"].attrs
     assert attrs["scheduler"] == local_cluster.scheduler_address
     assert summary["dtype"] == "float16"
@@ -158,7 +158,7 @@ def test_progress_counts_blocks_on_the_threaded_scheduler(noiseless) -> None:
     dataset, _ = noiseless
     calls = []
     process_dataset(dataset.path, progress=lambda done, total: calls.append((done, total)))
-    assert calls == [(k, 4) for k in range(1, 5)]
+    assert calls == [(k, 4) for k in range(5)]
 
 
 def test_values_beyond_float16_are_stored_as_float32(noiseless, monkeypatch) -> None:

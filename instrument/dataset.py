@@ -14,6 +14,8 @@ import errno
 import itertools
 import json
 import math
+import shutil
+import tempfile
 from collections.abc import Mapping
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -114,17 +116,31 @@ class Dataset:
             "layout": layout.to_dict(),
         }
         existing = next(p for p in path.absolute().parents if p.exists())  # what zarr's mkdir builds on
-        group = zarr.open_group(path, mode="w-")
-        create_arrays(group, layout, origin, direction)
-        (path / JOURNAL_NAME).touch()
-        group.update_attributes(
-            {
-                "dualstage": {"format": FORMAT, "software_version": software_version(), "created": utc_now()},
-                **attrs,
-            }
-        )
+        # Built beside its final name and renamed when whole: an interrupted create leaves no half dataset
+        # at `path` (only a `.partial-*` folder, removed on the way out when it can be).
+        path.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.partial-", dir=path.parent))
+        try:
+            group = zarr.open_group(staging, mode="a")
+            create_arrays(group, layout, origin, direction)
+            (staging / JOURNAL_NAME).touch()
+            group.update_attributes(
+                {
+                    "dualstage": {
+                        "format": FORMAT, "software_version": software_version(), "created": utc_now(),
+                    },
+                    **attrs,
+                }
+            )
+            fsync_tree(staging, up_to=existing)
+            if path.exists():
+                path.rmdir()  # empty, checked above
+            staging.rename(path)
+        except BaseException:
+            shutil.rmtree(staging, ignore_errors=True)
+            raise
         fsync_tree(path, up_to=existing)
-        return cls(path, group, writable=True)
+        return cls(path, zarr.open_group(path, mode="r+"), writable=True)
 
     @classmethod
     def open(cls, path: str | Path, *, writable: bool = False) -> Dataset:

@@ -197,6 +197,13 @@ class ScanRunner:
             return self.state
         except Exception as exc:
             self._laser_off()
+            with self._cond:
+                aborting = self._abort_requested
+            if aborting:  # a failure while stopping (the process is shutting down) is part of the abort
+                journal.append("abort", note=f"{type(exc).__name__}: {exc}")
+                with self._cond:
+                    self._set(ScanState.IDLE, "aborted: what was written is kept; resume to finish")
+                return self.state
             journal.append("error", message=str(exc))
             with self._cond:
                 self._set(ScanState.FAILED, f"{type(exc).__name__}: {exc}")

@@ -12,10 +12,11 @@ timeout, disconnected, refused, out of limits); 130 interrupted. Errors are one 
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from collections.abc import Sequence
 from importlib.metadata import PackageNotFoundError, version
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from dualstage.instrument.errors import DeviceError
 from dualstage.instrument.registry import PluginError
@@ -56,6 +57,11 @@ class OneLineErrorParser(argparse.ArgumentParser):
 
     Sub-parsers inherit the class, so every command behaves the same; ``--help`` still shows the usage.
     """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        # "-90,0,0" (a negative yaw) is a value, not an option: argparse's own rule only knows plain numbers.
+        self._negative_number_matcher = re.compile(r"^-\d[\d.,eE+-]*$")
 
     def error(self, message: str) -> NoReturn:
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")

@@ -113,9 +113,21 @@ def _check(plan: ScanPlan, instrument: Instrument, calibration: Calibration) -> 
         raise ValueError(f"plan: {problems[0]}{more}")
 
 
+def _check_out(out: Path) -> None:
+    if not out.exists() or (out.is_dir() and not any(out.iterdir())):
+        return
+    if (out / "journal.jsonl").exists():
+        raise ValueError(
+            f"--out: {out} is already a dataset: choose a new --out, or dualstage scan --resume {out}"
+        )
+    raise ValueError(f"--out: {out} already exists and is not an empty directory: choose a new --out")
+
+
 def _new_dataset(args: argparse.Namespace) -> tuple[Dataset, Instrument, ScanPlan, Calibration] | None:
     if args.out is None and not args.dry_run:
         raise ValueError("--out: give the new dataset's directory (or --resume DATASET)")
+    if args.out is not None:
+        _check_out(args.out)
     overrides = _grid(args.grid) if args.grid else {}
     plan = load_plan(args.plan, overrides) if args.plan else plan_from_dict(overrides)
     registry = PluginRegistry()
@@ -177,7 +189,7 @@ def _block_frames(plan: ScanPlan, bi: int, bj: int) -> int:
 def run(args: argparse.Namespace) -> int:
     """Create or reopen the dataset, connect, scan with a progress bar; see the module docstring."""
     if args.resume is not None:
-        if args.out is not None or args.plan is not None:
+        if args.out is not None or args.plan is not None or args.grid is not None:
             raise ValueError("--resume: give only the dataset (its plan and instrument are recorded in it)")
         dataset, instrument, plan, calibration = _resumed(args.resume)
         if dataset.is_complete():
@@ -188,11 +200,13 @@ def run(args: argparse.Namespace) -> int:
         if created is None:
             return 0
         dataset, instrument, plan, calibration = created
+    # Frames already in the dataset start the bar (as `initial`, so they do not count in its rate);
+    # the bar counts scan frames, not the few dark frames.
+    done = sum(_block_frames(plan, bi, bj) for _, bi, bj in dataset.done_blocks())
     bar = tqdm(
-        total=plan.rows * plan.cols * len(plan.exposures), unit="frame", desc="scanning", file=sys.stderr
-    )
-    # Frames already in the dataset (the bar counts scan frames; dark frames are not in it).
-    bar.update(sum(_block_frames(plan, bi, bj) for _, bi, bj in dataset.done_blocks()))
+        total=plan.rows * plan.cols * len(plan.exposures), initial=done, unit="frame", desc="scanning",
+        file=sys.stderr,
+    )  # fmt: skip
     stopped_for: list[str] = []
 
     def listen(event: ScanEvent) -> None:

@@ -103,5 +103,12 @@ def test_bad_plan_and_calibration_are_refused_before_anything_moves(tmp_path) ->
     assert result.returncode == 2 and "plan: region:" in result.stderr and "galvo limits" in result.stderr
     dry = _scan("--grid", "4x4", "--dry-run")
     assert "16 points" in dry.stderr and "nothing moved" in dry.stderr
+    (tmp_path / "used").mkdir()
+    (tmp_path / "used" / "journal.jsonl").write_text("")
+    result = _scan("--grid", "4x4", "--dry-run", "--out", tmp_path / "used", check=False)
+    assert (
+        result.returncode == 2
+        and "is already a dataset: choose a new --out, or dualstage scan --resume" in result.stderr
+    )
     result = _scan("--grid", "four", "--out", tmp_path / "d", check=False)
     assert result.returncode == 2 and "--grid: expected WIDTHxHEIGHT" in result.stderr

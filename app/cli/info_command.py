@@ -107,7 +107,7 @@ def format_summary(info: dict[str, Any]) -> str:
     lines = [
         f"{path}: dualstage dataset (format {info['format']}), made by dualstage {info['software_version']} "
         f"on {_when(info['created'])}",
-        f"scan        {layout['rows']} x {layout['cols']} points in {br} x {bc} blocks; "
+        f"scan        {layout['cols']} x {layout['rows']} points (width x height) in {bc} x {br} blocks; "
         f"{_plural(layout['exposures'], 'exposure')} ({times}), {bracket}{darks}",
         f"frames      {rgb}; {_bytes(info['raw_bytes'])} when complete, {_bytes(on_disk)} on disk now{ratio}",
     ]

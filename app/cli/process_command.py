@@ -33,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 def run(args: argparse.Namespace) -> int:
     from dualstage.instrument.process_dataset import process_dataset  # noqa: PLC0415 (dask: 1 s to load)
 
-    bar = tqdm(total=0, unit="block", desc="processing", file=sys.stderr)
+    bar = tqdm(total=0, unit="block", desc="processing", file=sys.stderr, delay=0.5)
 
     def progress(done: int, total: int) -> None:
         if bar.total != total:

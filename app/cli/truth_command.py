@@ -32,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
 
     out = check_output(args.out)
     rotation = rotation_matrix(args)
-    with tqdm(total=0, unit="row", desc="rendering the truth", file=sys.stderr) as bar:
+    with tqdm(total=0, unit="row", desc="rendering the truth", file=sys.stderr, delay=0.5) as bar:
 
         def progress(done: int, total: int) -> None:
             bar.total = total

@@ -280,6 +280,8 @@ def load_envmap(spec: str | Path, *, size: int | None = None, layout: str | None
         name, params = parse_builtin(spec)
         image = builtin_envmap(name, size=DEFAULT_SIZE if size is None else size, **params)
         return LoadedEnvmap(image.astype(np.float32), layouts.LATLONG)
+    if isinstance(spec, str) and not Path(spec).exists() and spec.split("?")[0] in builtin_names():
+        raise InputError(f"{spec}: no such file; the built-in map is written {PREFIX}{spec}")
     image32 = read_envmap(spec)
     if layout is None:
         try:

@@ -50,7 +50,9 @@ def test_info_summarises_a_partial_dataset_and_says_how_to_resume(tmp_path, caps
     assert len(lines) <= 12 and all(len(line) <= 160 for line in lines)
     assert lines[0].startswith(f"{path}: dualstage dataset (format 1)")
     text = dict(line.split(maxsplit=1) for line in lines[1:])
-    assert text["scan"].startswith("4 x 3 points in 2 x 2 blocks; 2 exposures (0.5 ms, 4 ms)")
+    assert text["scan"].startswith(
+        "3 x 4 points (width x height) in 2 x 2 blocks; 2 exposures (0.5 ms, 4 ms)"
+    )
     assert text["progress"].startswith("38.5 % of frames (10 of 26); 3 of 8 blocks")
     assert text["missing"].startswith(
         "5 blocks (exposure, block row, block column): (0, 1, 1), (1, 0, 0), (1, 0, 1), (1, 1, 0) and 1 more"

@@ -111,6 +111,8 @@ def run_simulate(args: argparse.Namespace) -> int:
         "frames_per_second_min_row": round(min(row_fps), 2),
         "frames_per_second_max_row": round(max(row_fps), 2),
         "projected_64x64x3_seconds": round(64 * 64 * 3 / fps, 1),
+        "note": "wall-clock speed of the simulator; the simulated instrument's own clock (exposures, "
+        "frame-rate limit, moves) runs separately unless realtime = true",
     }
     print(json.dumps(result))
     return 0

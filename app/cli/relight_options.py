@@ -8,11 +8,14 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+from tqdm import tqdm
 
 from dualstage.processing import tonemap
 from dualstage.processing.envmap import write_envmap
@@ -22,6 +25,10 @@ from dualstage.processing.rotation import euler_to_matrix
 from .envmap_command import parse_rotation
 
 OUTPUT_SUFFIXES = (".exr", ".png")
+
+
+#: ``relight_dataset`` or ``truth_dataset``.
+Renderer = Callable[..., NDArray[np.float64]]
 
 
 def _exposure(text: str) -> float:
@@ -87,3 +94,23 @@ def write_image(path: Path, image: NDArray[np.float64]) -> str:
     if not cv2.imwrite(str(path), np.ascontiguousarray(png[..., ::-1])):
         raise InputError(f"{path}: could not write the PNG")
     return ""
+
+
+def render_image(args: argparse.Namespace, render: Renderer, *, unit: str, desc: str, what: str) -> int:
+    """Run ``render(dataset, env, rotation=, exposure_ev=, progress=)`` with a progress bar and write the
+    image to ``args.out``; shared by ``render`` and ``truth``."""
+    out = check_output(args.out)
+    rotation = rotation_matrix(args)
+    with tqdm(total=0, unit=unit, desc=desc, file=sys.stderr, delay=0.5) as bar:
+
+        def progress(done: int, total: int) -> None:
+            bar.total = total
+            bar.n = done
+            bar.refresh()
+
+        image = render(
+            args.dataset, args.env, rotation=rotation, exposure_ev=args.exposure, progress=progress
+        )
+    note = write_image(out, image)
+    print(f"{out}: {image.shape[1]} x {image.shape[0]} {what} under {args.env}{note}")
+    return 0

@@ -9,11 +9,8 @@ PNG is 8-bit sRGB.
 from __future__ import annotations
 
 import argparse
-import sys
 
-from tqdm import tqdm
-
-from .relight_options import add_relight_options, check_output, rotation_matrix, write_image
+from .relight_options import add_relight_options, render_image
 
 METHODS = ("exact",)
 
@@ -37,18 +34,4 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 def run(args: argparse.Namespace) -> int:
     from dualstage.instrument.relight_dataset import relight_dataset  # noqa: PLC0415 (dask: 1 s to load)
 
-    out = check_output(args.out)
-    rotation = rotation_matrix(args)
-    with tqdm(total=0, unit="block", desc="relighting", file=sys.stderr, delay=0.5) as bar:
-
-        def progress(done: int, total: int) -> None:
-            bar.total = total
-            bar.n = done
-            bar.refresh()
-
-        image = relight_dataset(
-            args.dataset, args.env, rotation=rotation, exposure_ev=args.exposure, progress=progress
-        )
-    note = write_image(out, image)
-    print(f"{out}: {image.shape[1]} x {image.shape[0]} relit under {args.env}{note}")
-    return 0
+    return render_image(args, relight_dataset, unit="block", desc="relighting", what="relit")

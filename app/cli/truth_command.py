@@ -8,11 +8,8 @@ environment on the sphere wall as the stage measures it, rendered by the instrum
 from __future__ import annotations
 
 import argparse
-import sys
 
-from tqdm import tqdm
-
-from .relight_options import add_relight_options, check_output, rotation_matrix, write_image
+from .relight_options import add_relight_options, render_image
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -30,18 +27,4 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 def run(args: argparse.Namespace) -> int:
     from dualstage.instrument.relight_dataset import truth_dataset  # noqa: PLC0415 (dask: 1 s to load)
 
-    out = check_output(args.out)
-    rotation = rotation_matrix(args)
-    with tqdm(total=0, unit="row", desc="rendering the truth", file=sys.stderr, delay=0.5) as bar:
-
-        def progress(done: int, total: int) -> None:
-            bar.total = total
-            bar.n = done
-            bar.refresh()
-
-        image = truth_dataset(
-            args.dataset, args.env, rotation=rotation, exposure_ev=args.exposure, progress=progress
-        )
-    note = write_image(out, image)
-    print(f"{out}: {image.shape[1]} x {image.shape[0]} ground truth under {args.env}{note}")
-    return 0
+    return render_image(args, truth_dataset, unit="row", desc="rendering the truth", what="ground truth")

@@ -17,19 +17,18 @@ from __future__ import annotations
 
 import json
 import math
-import tomllib
 from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from dualstage.processing.errors import InputError
 from dualstage.processing.fisheye import FisheyeCalibration, Port
 from dualstage.processing.laser_frame import TwoMirrorScanner
 
-from .validation import describe_validation_error
+from .validation import read_settings, validated
 
 #: The file format this version reads and writes.
 CALIBRATION_VERSION = 1
@@ -156,11 +155,9 @@ class Calibration(_Section):
 
 def calibration_from_dict(data: dict[str, Any], *, source: str = "calibration") -> Calibration:
     """Validate ``data``; ``InputError`` naming ``source`` and the field."""
+    calibration = validated(Calibration, data, source)
     try:
-        calibration = Calibration.model_validate(data)
         calibration.scanner()  # the rotation must be a rotation
-    except ValidationError as exc:
-        raise InputError(describe_validation_error(exc, source)) from None
     except InputError as exc:
         raise InputError(f"{source}: {exc}") from None
     return calibration
@@ -169,12 +166,7 @@ def calibration_from_dict(data: dict[str, Any], *, source: str = "calibration") 
 def load_calibration(path: str | Path) -> Calibration:
     """Read a ``.toml`` or ``.json`` calibration file."""
     file = Path(path)
-    text = file.read_text("utf-8")
-    try:
-        data = json.loads(text) if file.suffix.lower() == ".json" else tomllib.loads(text)
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise InputError(f"{file}: not valid {file.suffix.lstrip('.').upper() or 'TOML'}: {exc}") from None
-    return calibration_from_dict(data, source=str(file))
+    return calibration_from_dict(read_settings(file), source=str(file))
 
 
 def save_calibration(calibration: Calibration, path: str | Path) -> Path:

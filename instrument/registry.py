@@ -56,31 +56,19 @@ def _load(entry: metadata.EntryPoint) -> PluginInfo:
     dist = entry.dist
     dist_name = dist.metadata["Name"] if dist is not None else None
     dist_version = dist.version if dist is not None else None
+
+    def failed(error: str, details: str | None = None) -> PluginInfo:
+        return PluginInfo(
+            name=entry.name, target=entry.value, distribution=dist_name, loaded=False, kind=None,
+            version=dist_version, summary="", error=error, details=details,
+        )  # fmt: skip
+
     try:
         obj = entry.load()
     except Exception as exc:  # a broken plugin must never stop the application
-        return PluginInfo(
-            name=entry.name,
-            target=entry.value,
-            distribution=dist_name,
-            loaded=False,
-            kind=None,
-            version=dist_version,
-            summary="",
-            error=f"import failed: {type(exc).__name__}: {exc}",
-            details=traceback.format_exc(),
-        )
+        return failed(f"import failed: {type(exc).__name__}: {exc}", traceback.format_exc())
     if not isinstance(obj, PluginSpec):
-        return PluginInfo(
-            name=entry.name,
-            target=entry.value,
-            distribution=dist_name,
-            loaded=False,
-            kind=None,
-            version=dist_version,
-            summary="",
-            error=f"{entry.value} is a {type(obj).__name__}, not a dualstage PluginSpec",
-        )
+        return failed(f"{entry.value} is a {type(obj).__name__}, not a dualstage PluginSpec")
     return PluginInfo(
         name=entry.name,
         target=entry.value,

@@ -15,7 +15,6 @@ never inside a bracket.
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,12 +22,10 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
-
-from dualstage.processing.errors import InputError
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .limits import COMMAND_MAX, COMMAND_MIN, CameraLimits, GalvoLimits, LaserLimits
-from .validation import describe_validation_error
+from .validation import read_settings, validated
 
 Command = Annotated[int, Field(ge=COMMAND_MIN, le=COMMAND_MAX)]
 UNKNOWN_FIELD = "unknown field (see docs/operator-guide.md for the plan's fields)"
@@ -209,22 +206,12 @@ def _line_range(start: int, stop: int, reverse: bool) -> Iterator[int]:
 
 def plan_from_dict(data: dict[str, Any], *, source: str = "scan plan") -> ScanPlan:
     """Validate ``data``; ``InputError`` naming ``source`` and the field."""
-    try:
-        return ScanPlan.model_validate(data)
-    except ValidationError as exc:
-        raise InputError(
-            describe_validation_error(
-                exc, source, unknown="unknown field (see docs/operator-guide.md for the plan's fields)"
-            )
-        ) from None
+    return validated(ScanPlan, data, source, unknown=UNKNOWN_FIELD)
 
 
 def load_plan(path: str | Path, overrides: dict[str, Any] | None = None) -> ScanPlan:
     """Read a TOML plan, apply ``overrides`` (top-level fields), validate."""
     file = Path(path)
-    try:
-        data = tomllib.loads(file.read_text("utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{file}: not valid TOML: {exc}") from None
+    data = read_settings(file)
     data.update(overrides or {})
     return plan_from_dict(data, source=str(file))

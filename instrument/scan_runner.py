@@ -357,8 +357,8 @@ class ScanRunner:
                         self._set_exposure(e)
                     frame, attempts = self._grab_counted()
                     at = (i - rows.start, j - cols.start)
-                    self._store(frames[e], telemetry[e], at, frame, (x, y), readback, attempts)
-                    self._progress(frame, (e, i, j))
+                    l_avg = self._store(frames[e], telemetry[e], at, frame, (x, y), readback, attempts)
+                    self._progress(frame, (e, i, j), l_avg)
         for e in exposures:
             write = functools.partial(self.dataset.write_block, e, bi, bj, frames[e], telemetry[e])
             self._retrying(f"write block ({bi}, {bj}) of exposure {e}", write)
@@ -416,10 +416,10 @@ class ScanRunner:
                 readback = self._retrying(f"move to ({x}, {y})", move)
                 frame, attempts = self._grab_counted()
                 attempts += 1
-            self._store(
+            l_avg = self._store(
                 frames[e], telemetry[e], (i - rows.start, j - cols.start), frame, (x, y), readback, attempts
             )
-            self._progress(frame, (e, i, j))
+            self._progress(frame, (e, i, j), l_avg)
 
     def _store(  # noqa: PLR0917 - one frame's worth of values, each named at the call
         self,
@@ -430,7 +430,8 @@ class ScanRunner:
         command: tuple[int, int],
         readback: tuple[int, int],
         attempts: int,
-    ) -> None:
+    ) -> NDArray[np.float32]:
+        """Put one frame and its telemetry into the block being acquired; returns its quick ``L_avg``."""
         frames[at] = frame.image
         meta = frame.meta
         telemetry["command"][at] = command
@@ -438,23 +439,25 @@ class ScanRunner:
         telemetry["timestamp"][at] = meta.timestamp
         telemetry["exposure"][at] = meta.exposure
         telemetry["saturated"][at] = meta.saturated_fraction
-        telemetry["l_avg"][at] = self._quick_l_avg(frame)
+        l_avg = self._quick_l_avg(frame)
+        telemetry["l_avg"][at] = l_avg
         telemetry["frame_index"][at] = meta.index
         telemetry["attempts"][at] = attempts
+        return l_avg
 
     def _quick_l_avg(self, frame: Frame) -> NDArray[np.float32]:
         """Solid-angle mean over the circle of (raw - black) / t, DN/s: no fill, no flat field."""
         values = frame.image.reshape(-1, frame.image.shape[-1]).astype(np.float32) - self._black
         return np.asarray(self._l_avg_weights @ values / np.float32(frame.meta.exposure), dtype=np.float32)
 
-    def _progress(self, frame: Frame, pixel: tuple[int, int, int]) -> None:
+    def _progress(self, frame: Frame, pixel: tuple[int, int, int], l_avg: NDArray[np.float32]) -> None:
         self._points_done += 1
         self._frame_times.append(time.monotonic())
         with self._cond:
             self._emit(
                 frame=frame,
                 pixel=pixel,
-                l_avg=tuple(float(v) for v in self._quick_l_avg(frame)),
+                l_avg=tuple(float(v) for v in l_avg),
                 saturated=frame.meta.saturated_fraction,
             )
 

@@ -2,7 +2,16 @@
 
 from __future__ import annotations
 
-from pydantic import ValidationError
+import json
+import tomllib
+from pathlib import Path
+from typing import Any, TypeVar
+
+from pydantic import BaseModel, ValidationError
+
+from dualstage.processing.errors import InputError
+
+M = TypeVar("M", bound=BaseModel)
 
 
 def describe_validation_error(error: ValidationError, source: str, *, unknown: str = "unknown field") -> str:
@@ -19,3 +28,25 @@ def describe_validation_error(error: ValidationError, source: str, *, unknown: s
         message = "missing"
     more = f" (and {error.error_count() - 1} more)" if error.error_count() > 1 else ""
     return f"{source}: {location}: {message}{more}"
+
+
+def read_settings(path: Path) -> dict[str, Any]:
+    """The mapping in a TOML file (or JSON for a ``.json`` suffix); ``InputError`` naming the file when it
+    does not parse. ``OSError`` (missing, unreadable) passes through with the path in it."""
+    text = path.read_text("utf-8")
+    try:
+        data = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+        kind = "JSON" if path.suffix.lower() == ".json" else "TOML"
+        raise InputError(f"{path}: not valid {kind}: {exc}") from None
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: expected a mapping of fields at the top level")
+    return data
+
+
+def validated(model: type[M], data: Any, source: str, *, unknown: str = "unknown field") -> M:
+    """``model`` validated from ``data``; ``InputError`` from ``describe_validation_error``."""
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise InputError(describe_validation_error(exc, source, unknown=unknown)) from None

@@ -12,9 +12,9 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from dualstage.instrument.validation import describe_validation_error
+from dualstage.instrument.validation import read_settings, validated
 
 Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
 Positive = Annotated[float, Field(gt=0.0)]
@@ -169,15 +169,7 @@ def stage_config(
     overrides: dict[str, Any] | None = None, *, source: str = "virtual stage options"
 ) -> StageConfig:
     """The defaults updated with ``overrides`` (nested dicts, as TOML gives them), validated."""
-    data = _merge(default_dict(), overrides or {})
-    try:
-        return StageConfig.model_validate(data)
-    except ValidationError as exc:
-        raise ValueError(
-            describe_validation_error(
-                exc, source, unknown="unknown key (see resources/config/virtual_stage.toml for the keys)"
-            )
-        ) from None
+    return validated(StageConfig, _merge(default_dict(), overrides or {}), source, unknown=UNKNOWN_KEY)
 
 
 def load_stage_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> StageConfig:
@@ -187,8 +179,5 @@ def load_stage_config(path: str | Path | None = None, overrides: dict[str, Any] 
     if path is not None:
         file = Path(path)
         source = str(file)
-        try:
-            data = tomllib.loads(file.read_text("utf-8"))
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{file}: not valid TOML: {exc}") from None
+        data = read_settings(file)
     return stage_config(_merge(data, overrides or {}), source=source)

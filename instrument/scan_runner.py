@@ -65,6 +65,7 @@ class ScanEvent:
     message: str = ""
     frame: Frame | None = None
     pixel: tuple[int, int, int] | None = None  # (exposure, row, col) of ``frame``
+    retakes: int = 0  # grabs of ``frame`` beyond the first: frames lost (dropped) and taken again
 
 
 class _Aborted(Exception):
@@ -358,7 +359,7 @@ class ScanRunner:
                     frame, attempts = self._grab_counted()
                     at = (i - rows.start, j - cols.start)
                     l_avg = self._store(frames[e], telemetry[e], at, frame, (x, y), readback, attempts)
-                    self._progress(frame, (e, i, j), l_avg)
+                    self._progress(frame, (e, i, j), l_avg, attempts - 1)
         for e in exposures:
             write = functools.partial(self.dataset.write_block, e, bi, bj, frames[e], telemetry[e])
             self._retrying(f"write block ({bi}, {bj}) of exposure {e}", write)
@@ -419,7 +420,7 @@ class ScanRunner:
             l_avg = self._store(
                 frames[e], telemetry[e], (i - rows.start, j - cols.start), frame, (x, y), readback, attempts
             )
-            self._progress(frame, (e, i, j), l_avg)
+            self._progress(frame, (e, i, j), l_avg, attempts - 1)
 
     def _store(  # noqa: PLR0917 - one frame's worth of values, each named at the call
         self,
@@ -450,7 +451,9 @@ class ScanRunner:
         values = frame.image.reshape(-1, frame.image.shape[-1]).astype(np.float32) - self._black
         return np.asarray(self._l_avg_weights @ values / np.float32(frame.meta.exposure), dtype=np.float32)
 
-    def _progress(self, frame: Frame, pixel: tuple[int, int, int], l_avg: NDArray[np.float32]) -> None:
+    def _progress(
+        self, frame: Frame, pixel: tuple[int, int, int], l_avg: NDArray[np.float32], retakes: int
+    ) -> None:
         self._points_done += 1
         self._frame_times.append(time.monotonic())
         with self._cond:
@@ -459,6 +462,7 @@ class ScanRunner:
                 pixel=pixel,
                 l_avg=tuple(float(v) for v in l_avg),
                 saturated=frame.meta.saturated_fraction,
+                retakes=retakes,
             )
 
 

@@ -25,6 +25,7 @@ from . import (
     bench_command,
     demo_command,
     envmap_command,
+    gui_command,
     info_command,
     plugins_command,
     process_command,
@@ -35,7 +36,7 @@ from . import (
 
 COMMANDS = (
     envmap_command, demo_command, plugins_command, bench_command,
-    scan_command, process_command, render_command, truth_command, info_command,
+    scan_command, process_command, render_command, truth_command, info_command, gui_command,
 )  # fmt: skip
 
 #: Exit status for bad input (file unreadable, field invalid): the message says which and why.
@@ -86,8 +87,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "func", None) is None:
-        parser.print_help()
-        return 0
+        # No command: the desktop application, where a window can open; elsewhere the list of commands.
+        if not gui_command.has_display():
+            parser.print_help()
+            print("\ndualstage: no display, so the desktop application cannot open here; "
+                  "the commands above run headless.", file=sys.stderr)  # fmt: skip
+            return 0
+        args = parser.parse_args(["gui"])
     try:
         return int(args.func(args) or 0)
     except DeviceError as exc:

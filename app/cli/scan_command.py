@@ -14,20 +14,28 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
-from dualstage.instrument.calibration import Calibration, calibration_from_dict, load_calibration
-from dualstage.instrument.dataset import Dataset, Layout
+from dualstage.instrument.calibration import Calibration, load_calibration
 from dualstage.instrument.instrument_bundle import Instrument
-from dualstage.instrument.plugin import PluginKind
 from dualstage.instrument.registry import PluginRegistry
-from dualstage.instrument.scan_plan import ScanPlan, load_plan, plan_from_dict
+from dualstage.instrument.scan_plan import load_plan, plan_from_dict
 from dualstage.instrument.scan_runner import ScanEvent, ScanRunner, ScanState
+from dualstage.instrument.scan_setup import (
+    ScanSetup,
+    check_new_dataset_path,
+    check_scan,
+    create_scan_dataset,
+    default_calibration,
+    frames_done,
+    free_bytes,
+    reopen_scan,
+    scan_estimate,
+)
 
 EXIT_DEVICE = 3
 EXIT_INTERRUPTED = 130
@@ -90,100 +98,31 @@ def _calibration(
 ) -> Calibration:
     if path is not None:
         return load_calibration(path)
-    extra = registry.spec(name, PluginKind.INSTRUMENT).extras.get("calibration")
-    if extra is None:
-        raise ValueError(
-            f"--calibration: instrument {name!r} has no built-in calibration; give a calibration file"
-        )
-    return calibration_from_dict(extra(instrument), source=f"{name} calibration")
+    return default_calibration(registry, name, instrument)
 
 
-def _check(plan: ScanPlan, instrument: Instrument, calibration: Calibration) -> None:
-    height, width, _ = instrument.camera.shape
-    f = calibration.fisheye
-    if (f.width, f.height) != (width, height):
-        raise ValueError(
-            f"calibration: fisheye size {f.width}x{f.height} does not match the camera's {width}x{height}"
-        )
-    problems = plan.problems(
-        galvo=instrument.galvo.limits, camera=instrument.camera.limits, laser=instrument.laser.limits
-    )
-    if problems:
-        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-        raise ValueError(f"plan: {problems[0]}{more}")
-
-
-def _check_out(out: Path) -> None:
-    if not out.exists() or (out.is_dir() and not any(out.iterdir())):
-        return
-    if (out / "journal.jsonl").exists():
-        raise ValueError(
-            f"--out: {out} is already a dataset: choose a new --out, or dualstage scan --resume {out}"
-        )
-    raise ValueError(f"--out: {out} already exists and is not an empty directory: choose a new --out")
-
-
-def _new_dataset(args: argparse.Namespace) -> tuple[Dataset, Instrument, ScanPlan, Calibration] | None:
+def _new_setup(args: argparse.Namespace) -> ScanSetup | None:
     if args.out is None and not args.dry_run:
         raise ValueError("--out: give the new dataset's directory (or --resume DATASET)")
     if args.out is not None:
-        _check_out(args.out)
+        check_new_dataset_path(args.out)
     overrides = _grid(args.grid) if args.grid else {}
     plan = load_plan(args.plan, overrides) if args.plan else plan_from_dict(overrides)
     registry = PluginRegistry()
     options = _options(args)
     instrument = registry.build_instrument(args.instrument, options={args.instrument: options})
     calibration = _calibration(registry, args.instrument, instrument, args.calibration)
-    _check(plan, instrument, calibration)
-    height, width, channels = instrument.camera.shape
-    layout = Layout(
-        exposures=len(plan.exposures), rows=plan.rows, cols=plan.cols, height=height, width=width,
-        channels=channels, block=plan.block, dark_frames=plan.dark_frames, exposure_times=plan.exposures,
-        dtype="uint8" if instrument.camera.bit_depth <= 8 else "uint16", bracket=plan.bracket,
-    )  # fmt: skip
-    # The Protocols carry no frame rate or slew speed: this is the exposures' own time, a lower bound.
-    estimate = plan.estimate(
-        frame_shape=(height, width, channels), bytes_per_sample=1 if layout.dtype == "uint8" else 2,
-        frame_interval_s=0.0, move_s=0.0,
-    )  # fmt: skip
-    target = args.out.parent if args.out is not None and args.out.parent.exists() else Path.cwd()
-    free = shutil.disk_usage(target).free
-    print(f"scan: {estimate.describe()}; {free / 1e9:.1f} GB free", file=sys.stderr)
+    check_scan(plan, instrument, calibration)
+    free = free_bytes(args.out if args.out is not None else Path.cwd())
+    print(f"scan: {scan_estimate(plan, instrument).describe()}; {free / 1e9:.1f} GB free", file=sys.stderr)
     if args.dry_run:
         print(
             "scan: dry run: the plan fits the instrument and the calibration; nothing moved", file=sys.stderr
         )
         return None
-    if estimate.raw_bytes > free:
-        raise ValueError(
-            f"--out: {estimate.raw_bytes / 1e9:.1f} GB of raw frames will not fit in {free / 1e9:.1f} GB"
-        )
-    description = instrument.describe()
-    description.setdefault("plugins", {}).setdefault("instrument", {})["name"] = args.instrument
-    description["plugins"]["instrument"]["options"] = options
-    origin, direction = calibration.rays(plan.commands()[..., 0], plan.commands()[..., 1])
-    dataset = Dataset.create(
-        args.out, layout, plan=plan.to_dict(), instrument=description, calibration=calibration.to_dict(),
-        rays=(origin, direction),
-    )  # fmt: skip
-    return dataset, instrument, plan, calibration
-
-
-def _resumed(path: Path) -> tuple[Dataset, Instrument, ScanPlan, Calibration]:
-    dataset = Dataset.open(path, writable=True)
-    plan = plan_from_dict(dataset.plan, source=f"{path}: plan")
-    calibration = calibration_from_dict(dataset.calibration, source=f"{path}: calibration")
-    recorded = dataset.instrument.get("plugins", {}).get("instrument", {})
-    name = recorded.get("name")
-    if not name:
-        raise ValueError(f"{path}: the dataset does not say which instrument plugin made it")
-    instrument = PluginRegistry().build_instrument(name, options={name: dict(recorded.get("options", {}))})
-    return dataset, instrument, plan, calibration
-
-
-def _block_frames(plan: ScanPlan, bi: int, bj: int) -> int:
-    rows, cols = plan.block_slices(bi, bj)
-    return (rows.stop - rows.start) * (cols.stop - cols.start)
+    return create_scan_dataset(
+        args.out, plan, instrument, calibration, instrument_name=args.instrument, options=options
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -191,18 +130,19 @@ def run(args: argparse.Namespace) -> int:
     if args.resume is not None:
         if args.out is not None or args.plan is not None or args.grid is not None:
             raise ValueError("--resume: give only the dataset (its plan and instrument are recorded in it)")
-        dataset, instrument, plan, calibration = _resumed(args.resume)
-        if dataset.is_complete():
+        setup = reopen_scan(args.resume)
+        if setup.dataset.is_complete():
             print(f"{args.resume}: already complete", file=sys.stderr)
             return 0
     else:
-        created = _new_dataset(args)
+        created = _new_setup(args)
         if created is None:
             return 0
-        dataset, instrument, plan, calibration = created
+        setup = created
+    dataset, instrument, plan, calibration = setup.dataset, setup.instrument, setup.plan, setup.calibration
     # Frames already in the dataset start the bar (as `initial`, so they do not count in its rate);
     # the bar counts scan frames, not the few dark frames.
-    done = sum(_block_frames(plan, bi, bj) for _, bi, bj in dataset.done_blocks())
+    done = frames_done(plan, dataset)
     bar = tqdm(
         total=plan.rows * plan.cols * len(plan.exposures), initial=done, unit="frame", desc="scanning",
         file=sys.stderr,

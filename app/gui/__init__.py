@@ -1,0 +1,1 @@
+"""The desktop application (PySide6 + pyqtgraph): instrument control, scans, live monitors."""

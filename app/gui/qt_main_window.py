@@ -1,0 +1,506 @@
+"""The operator's main window: the fisheye monitor in the middle, the panels and monitors in docks.
+
+It wires the views to the models: the instrument panel to the ``DeviceSession`` (device queue), the scan
+panel to the ``QtScanController``, and two timers to the monitors. The display timer takes the newest frame
+(``LatestValue``) at the display rate; the record timer redraws the bounce-light plots and the progress
+image a few times a second, only when the record changed. Nothing here waits on hardware or disk.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+from PySide6.QtCore import QSettings, Qt, QTimer
+from PySide6.QtGui import QAction, QCloseEvent, QKeySequence
+from PySide6.QtWidgets import QDockWidget, QLabel, QMainWindow, QMessageBox, QScrollArea, QWidget
+
+from dualstage.instrument.calibration import Calibration, load_calibration
+from dualstage.instrument.registry import PluginRegistry
+from dualstage.instrument.scan_plan import plan_from_dict
+from dualstage.instrument.scan_runner import ScanEvent, ScanState
+from dualstage.instrument.scan_setup import free_bytes
+
+from .device_session import ConnectedInstrument, DeviceSession, InstrumentChoice
+from .qt_bounce_monitor import QtBounceMonitor
+from .qt_fisheye_monitor import QtFisheyeMonitor
+from .qt_instrument_panel import QtInstrumentPanel
+from .qt_log_panel import QtLogPanel
+from .qt_messages import confirm, show_error
+from .qt_progress_image import QtProgressImage
+from .qt_scan_controller import QtScanController
+from .qt_scan_panel import QtScanPanel, default_dataset_path
+from .qt_tasks import QtTaskQueue
+from .scan_session import ScanSession
+from .shortcuts import SHORTCUTS
+
+log = logging.getLogger(__name__)
+
+DISPLAY_INTERVAL_MS = 40  # 25 frames/s on the fisheye monitor: smooth, and cheap enough never to stall
+RECORD_INTERVAL_MS = 250  # the plots and the progress image: 4 redraws a second
+DISK_INTERVAL_MS = 10_000
+
+
+class QtMainWindow(QMainWindow):
+    """See the module docstring. ``settings`` persists the layout and the operator's choices."""
+
+    def __init__(self, settings: QSettings, registry: PluginRegistry | None = None) -> None:
+        super().__init__()
+        self.setWindowTitle("dualstage")
+        self.settings = settings
+        self.device_tasks = QtTaskQueue("devices", self)
+        self.disk_tasks = QtTaskQueue("disk", self)
+        self.devices = DeviceSession(registry or PluginRegistry())
+        self.calibration: Calibration | None = None
+        self.calibration_file: Path | None = None
+        self.session: ScanSession | None = None
+        self.picked: tuple[int, int] | None = None
+        self.progress_mode = "energy"
+        self._record_version = -1
+        self._close_after_scan = False
+        self._dialogs: list[QMessageBox] = []
+
+        self.fisheye = QtFisheyeMonitor()
+        self.instrument_panel = QtInstrumentPanel(self.devices, self.device_tasks)
+        self.scan_panel = QtScanPanel()
+        self.editor = self.scan_panel.editor
+        self.bounce = QtBounceMonitor()
+        self.progress_image = QtProgressImage()
+        self.log_panel = QtLogPanel()
+        self.controller = QtScanController(self.devices, self.device_tasks, self)
+        self.setCentralWidget(self.fisheye)
+        self.docks = {
+            "instrument": self._dock(
+                "Instrument", self._scrolled(self.instrument_panel), Qt.DockWidgetArea.LeftDockWidgetArea
+            ),
+            "scan": self._dock("Scan", self._scrolled(self.scan_panel), Qt.DockWidgetArea.LeftDockWidgetArea),
+            "progress": self._dock(
+                "Scan progress image", self.progress_image, Qt.DockWidgetArea.RightDockWidgetArea
+            ),
+            "bounce": self._dock("Bounce light", self.bounce, Qt.DockWidgetArea.RightDockWidgetArea),
+            "log": self._dock("Log", self.log_panel, Qt.DockWidgetArea.BottomDockWidgetArea),
+        }
+        self.tabifyDockWidget(self.docks["instrument"], self.docks["scan"])
+        self.docks["instrument"].raise_()
+        self._status_widgets()
+        self._actions()
+        self._wire()
+        self._timers()
+        self._restore()
+
+    # --- construction -----------------------------------------------------------------------------
+    def _dock(self, title: str, widget: QWidget, area: Qt.DockWidgetArea) -> QDockWidget:
+        dock = QDockWidget(title, self)
+        dock.setObjectName(f"dock-{title.lower().replace(' ', '-')}")
+        dock.setWidget(widget)
+        self.addDockWidget(area, dock)
+        return dock
+
+    @staticmethod
+    def _scrolled(widget: QWidget) -> QScrollArea:
+        area = QScrollArea()
+        area.setWidget(widget)
+        area.setWidgetResizable(True)
+        area.setMinimumWidth(380)
+        return area
+
+    def _status_widgets(self) -> None:
+        self.instrument_status = QLabel("no instrument")
+        self.scan_status = QLabel("no scan")
+        self.disk_status = QLabel("disk: -")
+        bar = self.statusBar()
+        bar.addWidget(self.instrument_status)
+        bar.addWidget(self.scan_status, 1)
+        bar.addPermanentWidget(self.disk_status)
+
+    def _actions(self) -> None:
+        def action(menu: str, key: str, slot: object) -> QAction:
+            text, shortcut, tip = SHORTCUTS[key]
+            act = QAction(text, self)
+            act.setObjectName(f"action-{key}")
+            if shortcut:
+                act.setShortcut(QKeySequence(shortcut))
+            act.setStatusTip(tip)
+            act.triggered.connect(slot)
+            menus[menu].addAction(act)
+            self.addAction(act)
+            return act
+
+        menus = {name: self.menuBar().addMenu(name) for name in ("&File", "&Scan", "&View", "&Help")}
+        self.actions_by_key = {
+            "load_plan": action("&File", "load_plan", self.editor.load_button.click),
+            "save_plan": action("&File", "save_plan", self.editor.save_button.click),
+            "load_calibration": action("&File", "load_calibration", self.scan_panel.calibration_button.click),
+            "resume_dataset": action("&File", "resume_dataset", self.scan_panel.resume_dataset_button.click),
+            "quit": action("&File", "quit", self.close),
+            "connect": action("&Scan", "connect", self.instrument_panel.connect_button.click),
+            "start": action("&Scan", "start", self.start_scan),
+            "pause": action("&Scan", "pause", self.toggle_pause),
+            "abort": action("&Scan", "abort", self.request_abort),
+            "reset_layout": action("&View", "reset_layout", self.reset_layout),
+            "shortcuts": action("&Help", "shortcuts", self.show_shortcuts),
+        }
+        for dock in self.docks.values():
+            menus["&View"].addAction(dock.toggleViewAction())
+
+    def _wire(self) -> None:
+        self.instrument_panel.instrument_changed.connect(self._instrument_changed)
+        self.scan_panel.start_requested.connect(self.start_scan)
+        self.scan_panel.pause_requested.connect(self.controller.pause)
+        self.scan_panel.resume_requested.connect(self.controller.resume)
+        self.scan_panel.abort_requested.connect(self.request_abort)
+        self.scan_panel.resume_dataset_requested.connect(self.resume_dataset)
+        self.scan_panel.calibration_file_requested.connect(self.use_calibration)
+        self.controller.started.connect(self._scan_started)
+        self.controller.state_changed.connect(self._scan_state)
+        self.controller.finished.connect(self._scan_finished)
+        self.controller.failed_to_start.connect(self._error)
+        self.controller.instrument_adopted.connect(self.instrument_panel.show_connected)
+        self.fisheye.direction_picked.connect(self._direction_picked)
+        self.progress_image.mode_changed.connect(self._progress_mode)
+
+    def _timers(self) -> None:
+        self.display_timer = QTimer(self, interval=DISPLAY_INTERVAL_MS, timeout=self._display_tick)
+        self.record_timer = QTimer(self, interval=RECORD_INTERVAL_MS, timeout=self._record_tick)
+        self.disk_timer = QTimer(self, interval=DISK_INTERVAL_MS, timeout=self._check_disk)
+        for timer in (self.display_timer, self.record_timer, self.disk_timer):
+            timer.start()
+
+    # --- settings ---------------------------------------------------------------------------------
+    def _restore(self) -> None:
+        s = self.settings
+        geometry, state = s.value("window/geometry"), s.value("window/state")
+        if geometry is not None:
+            self.restoreGeometry(geometry)
+        else:
+            self.resize(1500, 920)
+        if state is not None:
+            self.restoreState(state)
+        self.instrument_panel.chooser.set_choice(
+            InstrumentChoice.from_settings(_json(s.value("instrument/choice")))
+        )
+        plan = _json(s.value("scan/plan"))
+        if isinstance(plan, dict):
+            try:
+                self.editor.set_plan(plan_from_dict(plan, source="saved settings"))
+            except ValueError as exc:
+                log.warning("the saved plan is not valid any more (%s): using the default plan", exc)
+        folder = Path(str(s.value("scan/folder", str(Path.home() / "dualstage-scans"))))
+        self.scan_panel.out_edit.setText(str(default_dataset_path(folder)))
+        calibration = s.value("scan/calibration_file")
+        if calibration:
+            self.use_calibration(Path(str(calibration)), quiet=True)
+        self._check_disk()
+
+    def save_settings(self) -> None:
+        s = self.settings
+        s.setValue("window/geometry", self.saveGeometry())
+        s.setValue("window/state", self.saveState())
+        s.setValue("instrument/choice", json.dumps(self.instrument_panel.choice().to_settings()))
+        plan = self.editor.plan()
+        if plan is not None:
+            s.setValue("scan/plan", json.dumps(plan.to_dict()))
+        out = self.scan_panel.output_path()
+        if out is not None:
+            s.setValue("scan/folder", str(out.parent))
+        s.setValue("scan/calibration_file", str(self.calibration_file) if self.calibration_file else "")
+        s.sync()
+
+    def reset_layout(self) -> None:
+        for area, names in (
+            (Qt.DockWidgetArea.LeftDockWidgetArea, ("instrument", "scan")),
+            (Qt.DockWidgetArea.RightDockWidgetArea, ("progress", "bounce")),
+            (Qt.DockWidgetArea.BottomDockWidgetArea, ("log",)),
+        ):
+            for name in names:
+                self.docks[name].setFloating(False)
+                self.docks[name].show()
+                self.addDockWidget(area, self.docks[name])
+        self.tabifyDockWidget(self.docks["instrument"], self.docks["scan"])
+
+    # --- instrument and calibration ---------------------------------------------------------------
+    def _instrument_changed(self, connected: ConnectedInstrument | None) -> None:
+        if connected is None:
+            self.instrument_status.setText("no instrument")
+            self.editor.set_limits(None, None, None)
+            self.editor.set_frame_format(None, 2)
+            return
+        inst = connected.instrument
+        self.instrument_status.setText(f"{connected.choice.describe()}: connected")
+        self.editor.set_limits(inst.galvo.limits, inst.camera.limits, inst.laser.limits)
+        self.editor.set_frame_format(connected.shape, 1 if connected.bit_depth <= 8 else 2)
+        if self.calibration_file is None and connected.builtin_calibration is not None:
+            self._set_calibration(
+                connected.builtin_calibration, f"built-in calibration of {connected.choice.describe()}"
+            )
+
+    def use_calibration(self, path: Path | None, *, quiet: bool = False) -> None:
+        """Make the file at ``path`` (None: the instrument's built-in one) the active calibration."""
+        if path is None:
+            connected = self.instrument_panel.connected
+            if connected is None or connected.builtin_calibration is None:
+                self._error(
+                    "No built-in calibration",
+                    "the connected instrument has none (or none is connected)",
+                    "Connect the virtual stage, or load a calibration file.",
+                )
+                return
+            self.calibration_file = None
+            self._set_calibration(
+                connected.builtin_calibration, f"built-in calibration of {connected.choice.describe()}"
+            )
+            return
+
+        def loaded(calibration: Calibration) -> None:
+            self.calibration_file = path
+            self._set_calibration(calibration, str(path))
+
+        def failed(exc: BaseException) -> None:
+            if quiet:
+                log.warning("the saved calibration file could not be used: %s", exc)
+            else:
+                self._error("The calibration file was not loaded", exc)
+
+        self.disk_tasks.submit(lambda: load_calibration(path), loaded, failed)
+
+    def _set_calibration(self, calibration: Calibration, source: str) -> None:
+        self.calibration = calibration
+        self.scan_panel.set_calibration_text(source)
+        self.fisheye.set_calibration(calibration)
+        log.info("calibration: %s", source)
+
+    # --- scans ------------------------------------------------------------------------------------
+    def start_scan(self) -> None:
+        """Start the plan in the editor into the output directory, on the connected instrument."""
+        if self.controller.active:
+            return
+        connected = self.instrument_panel.connected
+        plan, out = self.editor.plan(), self.scan_panel.output_path()
+        if connected is None:
+            self._error(
+                "The scan did not start",
+                "no instrument is connected",
+                "Choose the plugins in the Instrument panel and press Connect (Ctrl+K).",
+            )
+        elif plan is None:
+            problems = self.editor.problems()
+            self._error(
+                "The scan did not start: the plan has problems",
+                problems[0] if problems else "invalid",
+                "Correct the fields marked in red in the Scan panel.",
+            )
+        elif out is None:
+            self._error("The scan did not start", "no output directory", "Give the new dataset's directory.")
+        elif self.calibration is None:
+            self._error(
+                "The scan did not start",
+                "no calibration is active",
+                "Load a calibration file (File > Load calibration).",
+            )
+        else:
+            try:
+                self.controller.start_new(plan, out, connected, self.calibration)
+            except ValueError as exc:
+                self._error("The scan did not start", exc)
+                return
+            self.scan_status.setText(f"creating {out}")
+
+    def resume_dataset(self, path: Path) -> None:
+        if self.controller.active:
+            return
+        self.scan_status.setText(f"reopening {path}")
+        self.controller.resume_dataset(path)
+
+    def toggle_pause(self) -> None:
+        if self.session is None or not self.controller.active:
+            return
+        if self.session.state is ScanState.PAUSED:
+            self.controller.resume()
+        else:
+            self.controller.pause()
+
+    def request_abort(self) -> None:
+        """Ask, then stop after the current point (what is written is kept)."""
+        if self.session is None or not self.controller.active:
+            return
+        block = self.session.setup.plan.block
+        self._dialogs.append(
+            confirm(
+                self,
+                "Abort the scan?",
+                "Abort the scan?",
+                "Every finished block stays on disk. The block being acquired "
+                f"(up to {block[0] * block[1]} frames) is discarded and taken again when you resume "
+                "(File > Resume interrupted scan).",
+                yes="Abort scan",
+                on_yes=self.controller.abort,
+            )
+        )
+
+    def _scan_started(self, session: ScanSession) -> None:
+        self.session = session
+        self._record_version = -1
+        if self.picked is not None:
+            session.record.pick_direction(*self.picked)
+        self.bounce.clear()
+        self.instrument_panel.set_locked(True)
+        self.scan_panel.set_state(ScanState.RUNNING)
+        self.scan_status.setText(f"scanning into {session.setup.dataset.path}")
+        if session.setup.calibration is not self.calibration:  # a resumed dataset brings its own
+            self._set_calibration(session.setup.calibration, f"recorded in {session.setup.dataset.path}")
+
+    def _scan_state(self, event: ScanEvent) -> None:
+        self.scan_panel.set_state(event.state, event.message)
+        self.scan_panel.show_progress(event)
+        if event.state is ScanState.PAUSED and event.message.startswith("paused:"):
+            self._error(
+                "The scan paused: a device or the disk failed",
+                event.message.removeprefix("paused: "),
+                "Fix the cause, then press Resume (F6); or Abort (Shift+F5). Finished blocks are kept.",
+            )
+
+    def _scan_finished(self, event: ScanEvent) -> None:
+        self._record_tick()
+        self.instrument_panel.set_locked(False)
+        self.scan_panel.set_state(event.state, event.message)
+        path = self.session.setup.dataset.path if self.session else None
+        if event.state is ScanState.DONE:
+            self.scan_status.setText(f"complete: {path} (next: dualstage process {path})")
+            out = self.scan_panel.output_path()
+            if out is not None:
+                self.scan_panel.out_edit.setText(str(default_dataset_path(out.parent)))
+        elif event.state is ScanState.FAILED:
+            self.scan_status.setText(f"failed: {path}")
+            self._error(
+                "The scan failed",
+                event.message,
+                f"Finished blocks are kept: File > Resume interrupted scan ({path}).",
+            )
+        else:
+            self.scan_status.setText(f"aborted: {path} (File > Resume interrupted scan finishes it)")
+        if self._close_after_scan:
+            self.close()
+
+    # --- monitors ---------------------------------------------------------------------------------
+    def _display_tick(self) -> None:
+        frame, exposure = None, None
+        if self.session is not None and self.controller.active:
+            event = self.session.latest.take()
+            if event is not None:
+                frame = event.frame
+                self.scan_panel.show_progress(event)
+        else:
+            frame = self.instrument_panel.live_frames.take()
+        connected = self.instrument_panel.connected
+        if frame is not None:
+            exposure = frame.meta.exposure
+            black = self.calibration.camera.black_level_dn if self.calibration else 0.0
+            saturation = connected.saturation_dn if connected else float(np.iinfo(frame.image.dtype).max)
+            self.fisheye.show_frame(
+                frame.image, exposure_s=exposure, black_dn=black, saturation_dn=saturation
+            )
+
+    def _record_tick(self) -> None:
+        if self.session is None:
+            return
+        record = self.session.record
+        if record.version == self._record_version:
+            return
+        self._record_version = record.version
+        series = record.series()
+        self.bounce.update_series(
+            frame=series.frame,
+            l_avg=series.l_avg,
+            saturated=series.saturated,
+            fps=series.fps,
+            dropped=series.dropped,
+            rho=self.session.setup.calibration.sphere.albedo,
+        )
+        title = "total reflected energy (L_avg, DN/s)"
+        if self.progress_mode == "direction":
+            title = (
+                f"value at fisheye pixel {record.picked} (DN/s)"
+                if record.picked
+                else "pick a direction on the fisheye"
+            )
+        self.progress_image.update_image(record.progress_image(self.progress_mode), title=title)
+
+    def _direction_picked(self, row: float, col: float) -> None:
+        self.picked = (round(row), round(col))
+        if self.session is not None:
+            self.session.record.pick_direction(*self.picked)
+        self._record_version = -1
+        self._record_tick()
+
+    def _progress_mode(self, mode: str) -> None:
+        self.progress_mode = mode
+        self._record_version = -1
+        self._record_tick()
+
+    def _check_disk(self) -> None:
+        out = self.scan_panel.output_path()
+        if out is None:
+            return
+        self.disk_tasks.submit(
+            lambda: free_bytes(out),
+            lambda free: self.disk_status.setText(f"disk free: {free / 1e9:.1f} GB at {out.parent}"),
+            lambda exc: self.disk_status.setText("disk: ?"),
+        )
+
+    # --- help, errors, closing --------------------------------------------------------------------
+    def show_shortcuts(self) -> None:
+        rows = "".join(
+            f"<tr><td><b>{sc}</b></td><td>{text}</td></tr>" for text, sc, _ in SHORTCUTS.values() if sc
+        )
+        box = QMessageBox(
+            QMessageBox.Icon.Information,
+            "Keyboard shortcuts",
+            f"<table>{rows}</table>",
+            QMessageBox.StandardButton.Ok,
+            self,
+        )
+        box.open()
+        self._dialogs.append(box)
+
+    def _error(self, what: str, exc: BaseException | str, todo: str | None = None) -> None:
+        self._dialogs = [d for d in self._dialogs if d.isVisible()]
+        self._dialogs.append(show_error(self, what, exc, todo))
+
+    def closeEvent(self, event: QCloseEvent) -> None:
+        if self.controller.active:
+            event.ignore()
+
+            def stop_and_quit() -> None:
+                self._close_after_scan = True
+                self.controller.abort()
+
+            self._dialogs.append(
+                confirm(
+                    self,
+                    "A scan is running",
+                    "A scan is running. Stop it and quit?",
+                    "Every finished block stays on disk; resume later with File > Resume interrupted scan.",
+                    yes="Stop and quit",
+                    on_yes=stop_and_quit,
+                )
+            )
+            return
+        self.save_settings()
+        for timer in (self.display_timer, self.record_timer, self.disk_timer):
+            timer.stop()
+        self.device_tasks.submit(self.devices.disconnect)
+        self.device_tasks.shutdown(wait=True)  # the laser is switched off before the window goes
+        self.disk_tasks.shutdown(wait=True)
+        self.log_panel.detach()
+        super().closeEvent(event)
+
+
+def _json(value: object) -> object:
+    if not isinstance(value, str) or not value:
+        return None
+    try:
+        return json.loads(value)
+    except json.JSONDecodeError:
+        return None

@@ -1,0 +1,136 @@
+"""Starting, steering and finishing scans for the desktop application.
+
+Creating or reopening a dataset touches the disk and the devices, so it runs in the device queue; the
+scan itself runs in the runner's thread (``ScanSession``). The runner's state changes arrive here as a
+queued Qt signal, in order, and leave as ``state_changed``; ``finished`` fires once per scan with its
+last event (done, aborted or failed).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from PySide6.QtCore import QObject, Signal, Slot
+
+from dualstage.instrument.calibration import Calibration
+from dualstage.instrument.scan_plan import ScanPlan
+from dualstage.instrument.scan_runner import ScanEvent, ScanState
+from dualstage.instrument.scan_setup import ScanSetup, create_scan_dataset, reopen_scan
+
+from .device_session import ConnectedInstrument, DeviceSession, InstrumentChoice
+from .qt_tasks import QtTaskQueue
+from .scan_session import ScanSession
+
+log = logging.getLogger(__name__)
+
+FINAL_STATES = (ScanState.DONE, ScanState.IDLE, ScanState.FAILED)
+
+
+class QtScanController(QObject):
+    """See the module docstring."""
+
+    started = Signal(object)  # the ScanSession
+    state_changed = Signal(object)  # a ScanEvent without a frame
+    finished = Signal(object)  # the last ScanEvent
+    failed_to_start = Signal(str, object)  # what, the exception
+    instrument_adopted = Signal(object)  # ConnectedInstrument of a resumed dataset
+    _from_scan = Signal(object)
+
+    def __init__(self, devices: DeviceSession, tasks: QtTaskQueue, parent: QObject | None = None) -> None:
+        super().__init__(parent)
+        self.devices, self.tasks = devices, tasks
+        self.session: ScanSession | None = None
+        self.preparing = False
+        self._from_scan.connect(self._on_scan_event)
+
+    @property
+    def active(self) -> bool:
+        """A scan is being prepared or runs (paused included)."""
+        return self.preparing or (self.session is not None and self.session.active)
+
+    # --- starting ---------------------------------------------------------------------------------
+    def start_new(
+        self, plan: ScanPlan, out: Path, connected: ConnectedInstrument, calibration: Calibration
+    ) -> None:
+        """Create the dataset at ``out`` (in the device thread) and scan ``plan`` into it."""
+        if self.active:
+            raise RuntimeError("a scan is already running")
+        choice = connected.choice
+        if choice.instrument is None:
+            raise ValueError(
+                "scans record one instrument plugin so that they can be resumed; "
+                "choose an instrument plugin (separate device plugins can be jogged and viewed, not scanned)"
+            )
+        self.preparing = True
+
+        def work() -> ScanSession:
+            setup = create_scan_dataset(
+                out, plan, connected.instrument, calibration, instrument_name=choice.instrument or "",
+                options=choice.options.get(choice.instrument or "", {}),
+            )  # fmt: skip
+            return self._session(setup, connected.saturation_dn)
+
+        self.tasks.submit(work, self._begin, lambda exc: self._not_started(f"Creating {out} failed", exc))
+
+    def resume_dataset(self, path: Path) -> None:
+        """Reopen an interrupted dataset, connect the instrument it records, fill the progress image
+        with what was written, and scan what is missing."""
+        if self.active:
+            raise RuntimeError("a scan is already running")
+        self.preparing = True
+
+        def work() -> tuple[ConnectedInstrument, ScanSession]:
+            setup = reopen_scan(path, self.devices.registry)
+            if setup.dataset.is_complete():
+                raise ValueError(f"{path}: already complete: nothing to resume")
+            choice = InstrumentChoice(
+                instrument=setup.instrument_name, options={setup.instrument_name: setup.options}
+            )
+            connected = self.devices.adopt(choice, setup.instrument)
+            session = self._session(setup, connected.saturation_dn)
+            session.seed_from_dataset()
+            return connected, session
+
+        def done(result: tuple[ConnectedInstrument, ScanSession]) -> None:
+            connected, session = result
+            self.instrument_adopted.emit(connected)
+            self._begin(session)
+
+        self.tasks.submit(work, done, lambda exc: self._not_started(f"Resuming {path} failed", exc))
+
+    def _session(self, setup: ScanSetup, saturation_dn: float) -> ScanSession:
+        return ScanSession(setup, saturation_dn=saturation_dn, on_state=self._from_scan.emit)
+
+    def _begin(self, session: ScanSession) -> None:
+        self.preparing = False
+        self.session = session
+        done = session.setup.dataset.frames_done()
+        log.info("scanning into %s (%d of %d frames already written)", session.setup.dataset.path, done,
+                 session.setup.dataset.frames_total())  # fmt: skip
+        self.started.emit(session)
+        session.start()
+
+    def _not_started(self, what: str, exc: BaseException) -> None:
+        self.preparing = False
+        self.failed_to_start.emit(what, exc)
+
+    # --- steering ---------------------------------------------------------------------------------
+    def pause(self) -> None:
+        if self.session is not None:
+            self.session.pause()
+
+    def resume(self) -> None:
+        if self.session is not None:
+            self.session.resume()
+
+    def abort(self) -> None:
+        if self.session is not None:
+            self.session.abort()
+
+    @Slot(object)
+    def _on_scan_event(self, event: ScanEvent) -> None:
+        self.state_changed.emit(event)
+        if event.state in FINAL_STATES and self.session is not None and event.message != "starting":
+            log.info("scan %s: %s", event.state.value, event.message)
+            self.finished.emit(event)

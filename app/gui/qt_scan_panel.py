@@ -1,0 +1,173 @@
+"""The scan panel: the plan, where the dataset goes, the calibration it uses, the scan's buttons and its
+progress. The buttons only ask; the main window decides (it confirms an abort, checks the instrument)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from PySide6.QtCore import Signal
+from PySide6.QtWidgets import (
+    QFileDialog,
+    QFormLayout,
+    QGroupBox,
+    QHBoxLayout,
+    QLabel,
+    QLineEdit,
+    QProgressBar,
+    QPushButton,
+    QVBoxLayout,
+    QWidget,
+)
+
+from dualstage.instrument.scan_runner import ScanEvent, ScanState
+
+from .qt_plan_editor import QtPlanEditor
+
+
+def default_dataset_path(parent: Path) -> Path:
+    """A new, unused dataset name under ``parent``: ``scan-YYYYmmdd-HHMMSS``."""
+    return parent / time.strftime("scan-%Y%m%d-%H%M%S")
+
+
+def format_eta(seconds: float | None) -> str:
+    if seconds is None:
+        return "ETA -"
+    seconds = max(0.0, seconds)
+    if seconds < 90:
+        return f"ETA {seconds:.0f} s"
+    if seconds < 5400:
+        return f"ETA {seconds / 60:.0f} min"
+    return f"ETA {seconds / 3600:.1f} h"
+
+
+class QtScanPanel(QWidget):
+    """See the module docstring. The requests are signals the main window acts on."""
+
+    start_requested = Signal()
+    pause_requested = Signal()
+    resume_requested = Signal()
+    abort_requested = Signal()
+    resume_dataset_requested = Signal(object)  # Path
+    calibration_file_requested = Signal(object)  # Path, or None for the instrument's built-in one
+
+    def __init__(self, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.editor = QtPlanEditor()
+        self.out_edit = QLineEdit()
+        self.out_edit.setPlaceholderText("new dataset directory")
+        self.out_edit.setToolTip("The new dataset (a directory); it must not exist yet")
+        browse = QPushButton("Browse\u2026")
+        browse.clicked.connect(self._browse_out)
+        self.calibration_label = QLabel("calibration: none (connect an instrument or load a file)")
+        self.calibration_label.setWordWrap(True)
+        self.calibration_button = QPushButton("Load calibration\u2026")
+        self.calibration_button.clicked.connect(self._browse_calibration)
+        self.builtin_button = QPushButton("Use built-in")
+        self.builtin_button.setToolTip("The instrument plugin's own calibration (the virtual stage's truth)")
+        self.builtin_button.clicked.connect(lambda: self.calibration_file_requested.emit(None))
+
+        self.start_button = QPushButton("Start")
+        self.pause_button = QPushButton("Pause")
+        self.abort_button = QPushButton("Abort")
+        self.resume_dataset_button = QPushButton("Resume interrupted scan\u2026")
+        self.resume_dataset_button.setToolTip("Finish a dataset whose journal is incomplete")
+        self.start_button.clicked.connect(self.start_requested)
+        self.pause_button.clicked.connect(self._pause_clicked)
+        self.abort_button.clicked.connect(self.abort_requested)
+        self.resume_dataset_button.clicked.connect(self._browse_resume)
+        self.progress = QProgressBar()
+        self.progress.setFormat("%v / %m frames")
+        self.progress_label = QLabel("idle")
+        self.state_label = QLabel("")
+        self.state_label.setWordWrap(True)
+
+        out_row = QHBoxLayout()
+        out_row.addWidget(self.out_edit)
+        out_row.addWidget(browse)
+        calibration_row = QHBoxLayout()
+        calibration_row.addWidget(self.calibration_button)
+        calibration_row.addWidget(self.builtin_button)
+        target = QGroupBox("Dataset")
+        form = QFormLayout(target)
+        form.addRow("output", out_row)
+        form.addRow(self.calibration_label)
+        form.addRow(calibration_row)
+        buttons = QHBoxLayout()
+        for button in (self.start_button, self.pause_button, self.abort_button):
+            buttons.addWidget(button)
+        run = QGroupBox("Run")
+        run_layout = QVBoxLayout(run)
+        run_layout.addLayout(buttons)
+        run_layout.addWidget(self.resume_dataset_button)
+        run_layout.addWidget(self.progress)
+        run_layout.addWidget(self.progress_label)
+        run_layout.addWidget(self.state_label)
+        plan_box = QGroupBox("Plan")
+        plan_layout = QVBoxLayout(plan_box)
+        plan_layout.addWidget(self.editor)
+        layout = QVBoxLayout(self)
+        layout.addWidget(run)
+        layout.addWidget(target)
+        layout.addWidget(plan_box)
+        layout.addStretch()
+        self.out_edit.textChanged.connect(self._out_changed)
+        self.set_state(None)
+
+    # --- the operator's requests ------------------------------------------------------------------
+    def output_path(self) -> Path | None:
+        text = self.out_edit.text().strip()
+        return Path(text).expanduser() if text else None
+
+    def _out_changed(self) -> None:
+        out = self.output_path()
+        self.editor.set_target_directory(out.parent if out is not None else None)
+
+    def _browse_out(self) -> None:
+        start = str(self.output_path().parent) if self.output_path() else str(Path.home())
+        folder = QFileDialog.getExistingDirectory(self, "Folder for the new dataset", start)
+        if folder:
+            self.out_edit.setText(str(default_dataset_path(Path(folder))))
+
+    def _browse_calibration(self) -> None:
+        name, _ = QFileDialog.getOpenFileName(
+            self, "Calibration file", str(Path.home()), "Calibration (*.json *.toml)"
+        )
+        if name:
+            self.calibration_file_requested.emit(Path(name))
+
+    def _browse_resume(self) -> None:
+        folder = QFileDialog.getExistingDirectory(self, "Interrupted dataset to finish", str(Path.home()))
+        if folder:
+            self.resume_dataset_requested.emit(Path(folder))
+
+    def _pause_clicked(self) -> None:
+        if self.pause_button.text() == "Resume":
+            self.resume_requested.emit()
+        else:
+            self.pause_requested.emit()
+
+    # --- what the panel shows ---------------------------------------------------------------------
+    def set_calibration_text(self, text: str) -> None:
+        self.calibration_label.setText(f"calibration: {text}")
+
+    def set_state(self, state: ScanState | None, message: str = "") -> None:
+        """Enable the buttons that make sense in ``state`` (None: no scan yet)."""
+        running = state in (ScanState.RUNNING, ScanState.PAUSING, ScanState.PAUSED, ScanState.STOPPING)
+        self.start_button.setEnabled(not running)
+        self.resume_dataset_button.setEnabled(not running)
+        self.pause_button.setEnabled(state in (ScanState.RUNNING, ScanState.PAUSED))
+        self.pause_button.setText("Resume" if state is ScanState.PAUSED else "Pause")
+        self.abort_button.setEnabled(running and state is not ScanState.STOPPING)
+        self.editor.set_read_only(running)
+        self.out_edit.setReadOnly(running)
+        self.calibration_button.setEnabled(not running)
+        self.builtin_button.setEnabled(not running)
+        if state is not None:
+            self.state_label.setText(f"{state.value}: {message}" if message else state.value)
+
+    def show_progress(self, event: ScanEvent) -> None:
+        self.progress.setMaximum(max(1, event.points_total))
+        self.progress.setValue(event.points_done)
+        rate = f"{event.frames_per_second:.0f} frames/s" if event.frames_per_second else "- frames/s"
+        self.progress_label.setText(f"{rate} \u00b7 {format_eta(event.eta_s)}")

@@ -1,0 +1,65 @@
+"""Work that may wait (devices, disk) runs off the GUI thread; its result comes back as a queued call.
+
+``QtTaskQueue.submit(work, done, failed)`` runs ``work()`` in the queue's one worker thread (so the device
+calls of one queue never overlap) and then calls ``done(result)`` or ``failed(exception)`` in the GUI
+thread, through a Qt signal (queued across threads). The GUI thread never waits on the worker.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Any
+
+from PySide6.QtCore import QObject, Signal, Slot
+
+log = logging.getLogger(__name__)
+
+
+class QtTaskQueue(QObject):
+    """One worker thread named ``name``; see the module docstring."""
+
+    _finished = Signal(object, object, object)  # callback, result or exception, is_error
+
+    def __init__(self, name: str, parent: QObject | None = None) -> None:
+        super().__init__(parent)
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=name)
+        self._finished.connect(self._deliver)
+        self.pending = 0
+
+    def submit(
+        self,
+        work: Callable[[], Any],
+        done: Callable[[Any], None] | None = None,
+        failed: Callable[[BaseException], None] | None = None,
+    ) -> Future[Any]:
+        """Run ``work`` in the worker; ``done``/``failed`` are then called in the GUI thread."""
+        self.pending += 1
+        future = self._pool.submit(work)
+
+        def finished(f: Future[Any]) -> None:
+            exc = f.exception()
+            if exc is not None:
+                self._finished.emit(failed, exc, True)
+            else:
+                self._finished.emit(done, f.result(), False)
+
+        future.add_done_callback(finished)
+        return future
+
+    @Slot(object, object, object)
+    def _deliver(self, callback: Callable[[Any], None] | None, value: Any, is_error: bool) -> None:
+        self.pending -= 1
+        if callback is not None:
+            callback(value)
+        elif is_error:
+            log.error("background task failed: %s", value)
+
+    @property
+    def busy(self) -> bool:
+        return self.pending > 0
+
+    def shutdown(self, *, wait: bool = True) -> None:
+        """Stop taking work; with ``wait``, finish what was submitted (only at exit, never mid-session)."""
+        self._pool.shutdown(wait=wait, cancel_futures=not wait)

@@ -1,0 +1,154 @@
+"""Setting up a scan: the checks before anything moves, the dataset it writes, and reopening one to resume.
+
+The command line (``dualstage scan``) and the desktop application both start scans through these functions,
+so a plan refused in one is refused in the other with the same words.
+"""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .calibration import Calibration, calibration_from_dict
+from .dataset import Dataset, Layout
+from .instrument_bundle import Instrument
+from .plugin import PluginKind
+from .registry import PluginRegistry
+from .scan_plan import Estimate, ScanPlan, plan_from_dict
+
+
+@dataclass
+class ScanSetup:
+    """What a scan runs on: the dataset (open for writing), the instrument (not yet connected), plan and
+    calibration, and the instrument plugin's name and options as the dataset records them."""
+
+    dataset: Dataset
+    instrument: Instrument
+    plan: ScanPlan
+    calibration: Calibration
+    instrument_name: str
+    options: dict[str, Any]
+
+
+def default_calibration(registry: PluginRegistry, name: str, instrument: Instrument) -> Calibration:
+    """The instrument plugin's own calibration (the virtual stage's truth); ``ValueError`` if it has none."""
+    extra = registry.spec(name, PluginKind.INSTRUMENT).extras.get("calibration")
+    if extra is None:
+        raise ValueError(
+            f"--calibration: instrument {name!r} has no built-in calibration; give a calibration file"
+        )
+    return calibration_from_dict(extra(instrument), source=f"{name} calibration")
+
+
+def check_scan(plan: ScanPlan, instrument: Instrument, calibration: Calibration) -> None:
+    """``ValueError`` naming the first thing that stops ``plan`` on ``instrument`` with ``calibration``."""
+    height, width, _ = instrument.camera.shape
+    f = calibration.fisheye
+    if (f.width, f.height) != (width, height):
+        raise ValueError(
+            f"calibration: fisheye size {f.width}x{f.height} does not match the camera's {width}x{height}"
+        )
+    problems = plan.problems(
+        galvo=instrument.galvo.limits, camera=instrument.camera.limits, laser=instrument.laser.limits
+    )
+    if problems:
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        raise ValueError(f"plan: {problems[0]}{more}")
+
+
+def check_new_dataset_path(out: Path) -> None:
+    """``ValueError`` saying what to do when ``out`` cannot become a new dataset."""
+    if not out.exists() or (out.is_dir() and not any(out.iterdir())):
+        return
+    if (out / "journal.jsonl").exists():
+        raise ValueError(
+            f"--out: {out} is already a dataset: choose a new --out, or dualstage scan --resume {out}"
+        )
+    raise ValueError(f"--out: {out} already exists and is not an empty directory: choose a new --out")
+
+
+def scan_layout(plan: ScanPlan, instrument: Instrument) -> Layout:
+    """The dataset layout of ``plan`` on ``instrument``'s camera."""
+    height, width, channels = instrument.camera.shape
+    return Layout(
+        exposures=len(plan.exposures), rows=plan.rows, cols=plan.cols, height=height, width=width,
+        channels=channels, block=plan.block, dark_frames=plan.dark_frames, exposure_times=plan.exposures,
+        dtype="uint8" if instrument.camera.bit_depth <= 8 else "uint16", bracket=plan.bracket,
+    )  # fmt: skip
+
+
+def scan_estimate(plan: ScanPlan, instrument: Instrument) -> Estimate:
+    """Duration (the exposures' own time: the Protocols carry no frame rate or slew speed, so this is a
+    lower bound) and raw size of ``plan`` on ``instrument``."""
+    height, width, channels = instrument.camera.shape
+    return plan.estimate(
+        frame_shape=(height, width, channels), bytes_per_sample=1 if instrument.camera.bit_depth <= 8 else 2,
+        frame_interval_s=0.0, move_s=0.0,
+    )  # fmt: skip
+
+
+def free_bytes(out: Path) -> int:
+    """Free space where ``out`` will be created (its nearest existing parent), bytes."""
+    target = out.resolve()
+    while not target.exists() and target != target.parent:
+        target = target.parent
+    return shutil.disk_usage(target).free
+
+
+def create_scan_dataset(
+    out: Path,
+    plan: ScanPlan,
+    instrument: Instrument,
+    calibration: Calibration,
+    *,
+    instrument_name: str,
+    options: Mapping[str, Any],
+) -> ScanSetup:
+    """Check everything, then create the dataset at ``out``; ``ValueError`` says what stops it."""
+    check_new_dataset_path(out)
+    check_scan(plan, instrument, calibration)
+    estimate = scan_estimate(plan, instrument)
+    free = free_bytes(out)
+    if estimate.raw_bytes > free:
+        raise ValueError(
+            f"--out: {estimate.raw_bytes / 1e9:.1f} GB of raw frames will not fit in {free / 1e9:.1f} GB"
+        )
+    description = instrument.describe()
+    description.setdefault("plugins", {}).setdefault("instrument", {})["name"] = instrument_name
+    description["plugins"]["instrument"]["options"] = dict(options)
+    commands = plan.commands().astype(np.float64)
+    origin, direction = calibration.rays(commands[..., 0], commands[..., 1])
+    dataset = Dataset.create(
+        out, scan_layout(plan, instrument), plan=plan.to_dict(), instrument=description,
+        calibration=calibration.to_dict(), rays=(origin, direction),
+    )  # fmt: skip
+    return ScanSetup(dataset, instrument, plan, calibration, instrument_name, dict(options))
+
+
+def reopen_scan(path: Path, registry: PluginRegistry | None = None) -> ScanSetup:
+    """An interrupted dataset, open for writing, with its recorded plan, calibration and a new instrument
+    from the plugin and options that made it."""
+    dataset = Dataset.open(path, writable=True)
+    plan = plan_from_dict(dataset.plan, source=f"{path}: plan")
+    calibration = calibration_from_dict(dataset.calibration, source=f"{path}: calibration")
+    recorded = dataset.instrument.get("plugins", {}).get("instrument", {})
+    name = recorded.get("name")
+    if not name:
+        raise ValueError(f"{path}: the dataset does not say which instrument plugin made it")
+    options = dict(recorded.get("options", {}))
+    instrument = (registry or PluginRegistry()).build_instrument(name, options={name: options})
+    return ScanSetup(dataset, instrument, plan, calibration, name, options)
+
+
+def frames_done(plan: ScanPlan, dataset: Dataset) -> int:
+    """Scan frames already written (dark frames not counted)."""
+    total = 0
+    for _, bi, bj in dataset.done_blocks():
+        rows, cols = plan.block_slices(bi, bj)
+        total += (rows.stop - rows.start) * (cols.stop - cols.start)
+    return total

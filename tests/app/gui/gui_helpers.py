@@ -1,0 +1,32 @@
+"""Steps the desktop-application tests take as an operator would (a helper module, not a test)."""
+
+from __future__ import annotations
+
+from PySide6.QtCore import Qt
+
+from dualstage.instrument.scan_plan import plan_from_dict
+
+#: A scan of 48 frames (4 x 6 points, 2 exposures) in blocks of 2 x 3: a second or two on the virtual stage.
+SMALL_PLAN = {"rows": 4, "cols": 6, "exposures": [5e-4, 4e-3], "block": [2, 3], "dark_frames": 1}
+
+
+def connect(qtbot, window, **options):
+    """Connect the virtual stage with ``options`` through the instrument panel, as an operator does."""
+    for key, value in options.items():
+        window.instrument_panel.chooser.set_option("virtual-stage", key, value)
+    qtbot.mouseClick(window.instrument_panel.connect_button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: window.instrument_panel.connected is not None, timeout=20_000)
+    qtbot.waitUntil(lambda: window.calibration is not None, timeout=5_000)
+    return window.instrument_panel.connected
+
+
+def set_plan(window, out, **fields):
+    window.editor.set_plan(plan_from_dict({**SMALL_PLAN, **fields}))
+    window.scan_panel.out_edit.setText(str(out))
+    assert window.editor.is_valid(), window.editor.problems()
+
+
+def wait_finished(qtbot, window, timeout=60_000):
+    qtbot.waitUntil(lambda: window.session is not None and not window.controller.active, timeout=timeout)
+    qtbot.wait(2 * 40)  # two display ticks: the last frame reaches the monitor
+    window._record_tick()

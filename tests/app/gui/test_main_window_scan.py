@@ -1,0 +1,204 @@
+"""The operator's main window scanning the virtual stage: to completion, paused, aborted and resumed.
+
+Everything goes through the real window under Xvfb: the instrument panel connects, the editor holds the
+plan, the buttons and shortcuts start, pause and abort. What the monitors showed is then compared with
+the dataset the scan wrote.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from PySide6.QtCore import QElapsedTimer, Qt, QTimer
+from PySide6.QtWidgets import QApplication, QMessageBox
+
+from dualstage.app.gui.scan_record import SATURATED_FRACTION
+from dualstage.instrument.dataset import Dataset
+from dualstage.instrument.scan_runner import ScanState
+
+from .gui_helpers import connect, set_plan, wait_finished
+
+pytestmark = pytest.mark.gui
+
+
+class StallMeter:
+    """The longest gap between ticks of a 5 ms timer: how long the event loop was kept from running."""
+
+    def __init__(self) -> None:
+        self.clock = QElapsedTimer()
+        self.timer = QTimer(interval=5, timeout=self._tick)
+        self.timer.setTimerType(Qt.TimerType.PreciseTimer)
+        self.gaps: list[float] = []
+        self._last: float | None = None
+
+    def start(self) -> None:
+        self.clock.start()
+        self.timer.start()
+
+    def _tick(self) -> None:
+        now = self.clock.nsecsElapsed() / 1e6
+        if self._last is not None:
+            self.gaps.append(now - self._last)
+        self._last = now
+
+    def stop(self) -> float:
+        self.timer.stop()
+        return max(self.gaps)
+
+
+def best_of_bracket(values, exposure, saturated):
+    """The progress image's rule (scan_record): per pixel the longest unsaturated exposure, else the least
+    saturated one. Arrays (E, R, C); returns (R, C)."""
+    ok = saturated <= SATURATED_FRACTION
+    rank = np.where(ok, exposure, -saturated - 1.0)  # any unsaturated beats every saturated one
+    best = np.argmax(rank, axis=0)
+    return np.take_along_axis(values, best[None], axis=0)[0]
+
+
+def test_scan_to_completion_shows_what_the_dataset_holds(qtbot, window, tmp_path):
+    connected = connect(qtbot, window, scene="glossy-sphere", seed=3)
+    out = tmp_path / "scan"
+    set_plan(window, out, rows=6, cols=8, exposures=[2e-6, 5e-4, 4e-3], block=[3, 4])
+    picked = (150, 200)  # a fisheye pixel inside the circle: the progress image follows its direction
+    window.fisheye.direction_picked.emit(*picked)
+    meter = StallMeter()
+    meter.start()
+    qtbot.mouseClick(window.scan_panel.start_button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: window.session is not None and window.session.record.frames > 20, timeout=30_000)
+    assert window.instrument_panel.indicators["camera"].state.value == "scanning"
+    assert not window.instrument_panel.devices_box.isEnabled()  # the scan owns the devices
+    wait_finished(qtbot, window)
+    stall_ms = meter.stop()
+    print(f"longest event-loop stall during the scan: {stall_ms:.1f} ms over {len(meter.gaps)} ticks")
+    assert stall_ms < 50.0
+
+    assert window.session.state is ScanState.DONE
+    assert window.scan_panel.start_button.isEnabled() and window.instrument_panel.devices_box.isEnabled()
+    assert "complete" in window.scan_status.text()
+    dataset = Dataset.open(out)
+    assert dataset.is_complete()
+    l_avg = np.asarray(dataset.telemetry("l_avg")[...], dtype=np.float64)
+    exposure = np.asarray(dataset.telemetry("exposure")[...], dtype=np.float64)
+    saturated = np.asarray(dataset.telemetry("saturated")[...], dtype=np.float64)
+    stamps = np.asarray(dataset.telemetry("timestamp")[...])
+
+    # The bounce-light series is every frame's L_avg in acquisition order, as the telemetry recorded it.
+    series = window.session.record.series()
+    order = np.argsort(stamps.reshape(-1), kind="stable")
+    assert len(series.frame) == 3 * 6 * 8
+    np.testing.assert_array_equal(series.l_avg, l_avg.reshape(-1, 3)[order])
+    np.testing.assert_array_equal(series.saturated, saturated.reshape(-1)[order])
+    assert window.bounce.l_avg_label.text() != ""
+
+    # The energy image is the best exposure's L_avg at every scan pixel, and the widget shows all of it.
+    energy = window.session.record.progress_image("energy")
+    np.testing.assert_allclose(energy, best_of_bracket(l_avg.mean(axis=-1), exposure, saturated), rtol=1e-12)
+    assert np.isfinite(window.progress_image._values).all()
+
+    # The picked-direction image: that fisheye pixel's value, (mean RGB - black) / t, from the raw frames.
+    window.progress_image.mode_combo.setCurrentIndex(1)
+    raw = np.asarray(dataset.frames[:, :, :, picked[0], picked[1], :], dtype=np.float64)  # (E, R, C, 3)
+    black = window.calibration.camera.black_level_dn
+    value = (raw.mean(axis=-1) - black) / exposure
+    pixel_saturated = (raw.max(axis=-1) >= connected.saturation_dn).astype(float)
+    direction = window.session.record.progress_image("direction")
+    np.testing.assert_allclose(direction, best_of_bracket(value, exposure, pixel_saturated), rtol=1e-9)
+    np.testing.assert_allclose(window.progress_image._values, direction, rtol=1e-12)
+
+    # The fisheye monitor ends on the last frame taken, black subtracted.
+    e, i, j = np.unravel_index(np.argmax(stamps), stamps.shape)
+    last = np.asarray(dataset.frames[e, i, j], dtype=np.float64)
+    shown = np.asarray(window.fisheye.image_item.image, dtype=np.float64)
+    expected = np.clip(last - black, 0, None)
+    np.testing.assert_allclose(shown.reshape(expected.shape[:2] + (-1,))[..., :3], expected, atol=1e-3)
+
+
+def test_pause_and_resume_from_the_keyboard(qtbot, window, tmp_path):
+    connect(qtbot, window)
+    out = tmp_path / "scan"
+    set_plan(window, out, rows=8, cols=8, exposures=[5e-4, 4e-3], block=[4, 4])
+    qtbot.keyClick(window, Qt.Key.Key_F5)
+    qtbot.waitUntil(lambda: window.session is not None and window.session.record.frames >= 10, timeout=30_000)
+    qtbot.keyClick(window, Qt.Key.Key_F6)
+    qtbot.waitUntil(lambda: window.session.state is ScanState.PAUSED, timeout=10_000)
+    assert window.scan_panel.pause_button.text() == "Resume"
+    held = window.session.record.frames
+    qtbot.wait(400)
+    assert window.session.record.frames == held  # nothing is taken while paused
+    assert held < 2 * 64
+    qtbot.mouseClick(window.scan_panel.pause_button, Qt.MouseButton.LeftButton)
+    wait_finished(qtbot, window)
+    assert window.session.state is ScanState.DONE
+    assert Dataset.open(out).is_complete()
+    events = [json.loads(line)["event"] for line in (out / "journal.jsonl").read_text().splitlines()]
+    assert "pause" in events and events[-1] == "done"
+
+
+def _dialog(name):
+    boxes = [w for w in QApplication.topLevelWidgets() if isinstance(w, QMessageBox) and w.isVisible()]
+    boxes = [b for b in boxes if b.objectName() == name]
+    return boxes[-1] if boxes else None
+
+
+def test_abort_asks_first_keeps_finished_blocks_and_the_dataset_resumes(qtbot, window, tmp_path):
+    connect(qtbot, window, scene="diffuse-sphere")
+    out = tmp_path / "scan"
+    set_plan(window, out, rows=8, cols=8, exposures=[5e-4, 4e-3], block=[2, 4])
+    window.start_scan()
+    qtbot.waitUntil(lambda: window.session is not None and len(window.session.setup.dataset.done_blocks()) >= 2,
+                    timeout=30_000)  # fmt: skip
+
+    qtbot.keyClick(window, Qt.Key.Key_F5, Qt.KeyboardModifier.ShiftModifier)
+    qtbot.waitUntil(lambda: _dialog("confirm-dialog") is not None, timeout=5_000)
+    box = _dialog("confirm-dialog")
+    assert "finished block stays on disk" in box.informativeText()
+    qtbot.mouseClick(box.button(QMessageBox.StandardButton.Cancel), Qt.MouseButton.LeftButton)
+    assert window.controller.active  # cancel changes nothing
+
+    window.request_abort()
+    qtbot.waitUntil(lambda: _dialog("confirm-dialog") is not None, timeout=5_000)
+    box = _dialog("confirm-dialog")
+    abort = next(b for b in box.buttons() if b.text() == "Abort scan")
+    qtbot.mouseClick(abort, Qt.MouseButton.LeftButton)
+    wait_finished(qtbot, window)
+    assert window.session.state is ScanState.IDLE
+    assert "aborted" in window.scan_status.text()
+    dataset = Dataset.open(out)
+    written = dataset.done_blocks()
+    assert 2 <= len(written) < len(dataset.all_blocks())
+    before = {block: dataset.read_block(*block) for block in written}
+
+    # Resume it as the operator would (File > Resume interrupted scan, here without the folder dialog).
+    window.resume_dataset(out)
+    qtbot.waitUntil(lambda: window.controller.active, timeout=20_000)
+    seeded = window.session.record.progress_image("energy")
+    assert np.isfinite(seeded).any()  # what was written is in the progress image before anything new
+    wait_finished(qtbot, window)
+    assert window.session.state is ScanState.DONE
+    dataset = Dataset.open(out)
+    assert dataset.is_complete()
+    for block, frames in before.items():  # finished frames were not taken again
+        np.testing.assert_array_equal(dataset.read_block(*block), frames)
+    assert np.isfinite(window.session.record.progress_image("energy")).all()
+
+
+def test_a_device_failure_pauses_with_a_dialog_and_resume_finishes(qtbot, window, tmp_path):
+    connected = connect(qtbot, window)
+    out = tmp_path / "scan"
+    set_plan(window, out, rows=4, cols=8, exposures=[4e-3], block=[2, 4])
+    bench = connected.instrument.laser.bench  # the simulator's control: open the sphere's interlock
+    window.start_scan()
+    qtbot.waitUntil(lambda: window.session is not None and window.session.record.frames >= 8, timeout=30_000)
+    bench.set_interlock(False)
+    qtbot.waitUntil(lambda: _dialog("error-dialog") is not None, timeout=20_000)
+    box = _dialog("error-dialog")
+    assert "paused" in box.text().lower() and "Resume" in box.informativeText()
+    assert window.session.state is ScanState.PAUSED
+    box.accept()
+    bench.set_interlock(True)
+    qtbot.mouseClick(window.scan_panel.pause_button, Qt.MouseButton.LeftButton)  # reads "Resume"
+    wait_finished(qtbot, window)
+    assert window.session.state is ScanState.DONE
+    assert Dataset.open(out).is_complete()

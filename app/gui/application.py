@@ -32,7 +32,7 @@ def application() -> QApplication:
         app = QApplication(sys.argv[:1])
     app.setApplicationName("dualstage")
     app.setOrganizationName("dualstage")
-    pg.setConfigOptions(imageAxisOrder="row-major", antialias=True)
+    pg.setConfigOptions(imageAxisOrder="row-major")
     return app  # type: ignore[return-value]
 
 

@@ -38,6 +38,12 @@ class LatestValue(Generic[T]):
             return self._value
 
     @property
+    def pending(self) -> bool:
+        """Whether a value is waiting to be taken."""
+        with self._lock:
+            return self._fresh
+
+    @property
     def skipped(self) -> int:
         """Values overwritten before anyone took them (display drops, not storage drops)."""
         with self._lock:

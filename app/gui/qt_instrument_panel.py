@@ -33,6 +33,7 @@ from .device_session import ConnectedInstrument, DeviceSession, DeviceState, Ins
 from .latest_value import LatestValue
 from .qt_messages import show_error
 from .qt_plugin_chooser import QtPluginChooser
+from .qt_steady_label import steady_label
 from .qt_tasks import QtTaskQueue
 
 log = logging.getLogger(__name__)
@@ -84,13 +85,13 @@ class QtInstrumentPanel(QWidget):
         self.laser_mw = QDoubleSpinBox(decimals=3, minimum=0.0, maximum=1000.0, suffix=" mW")
         self.laser_mw.setValue(1.0)
         self.laser_on = QCheckBox("laser on")
-        self.interlock_label = QLabel("interlock: ?")
+        self.interlock_label = steady_label("interlock: ?")
         self.galvo_x = QSpinBox(minimum=COMMAND_MIN, maximum=COMMAND_MAX)
         self.galvo_y = QSpinBox(minimum=COMMAND_MIN, maximum=COMMAND_MAX)
         self.jog_step = QComboBox()
         self.jog_step.addItems(["10", "100", "1000", "4000"])
         self.jog_step.setCurrentIndex(2)
-        self.readback_label = QLabel("position: -")
+        self.readback_label = steady_label("position: -")
         self.live_box = QCheckBox("live view")
         self.live_box.setToolTip("Grab frames continuously into the fisheye monitor")
 

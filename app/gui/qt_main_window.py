@@ -8,6 +8,7 @@ image a few times a second, only when the record changed. Nothing here waits on 
 
 from __future__ import annotations
 
+import gc
 import json
 import logging
 from pathlib import Path
@@ -24,6 +25,7 @@ from dualstage.instrument.scan_runner import ScanEvent, ScanState
 from dualstage.instrument.scan_setup import free_bytes
 
 from .device_session import ConnectedInstrument, DeviceSession, InstrumentChoice
+from .fisheye_overlay import overlay_rgba
 from .qt_bounce_monitor import QtBounceMonitor
 from .qt_fisheye_monitor import QtFisheyeMonitor
 from .qt_instrument_panel import QtInstrumentPanel
@@ -32,14 +34,16 @@ from .qt_messages import confirm, show_error
 from .qt_progress_image import QtProgressImage
 from .qt_scan_controller import QtScanController
 from .qt_scan_panel import QtScanPanel, default_dataset_path
+from .qt_steady_label import steady_label
 from .qt_tasks import QtTaskQueue
 from .scan_session import ScanSession
 from .shortcuts import SHORTCUTS
 
 log = logging.getLogger(__name__)
 
-DISPLAY_INTERVAL_MS = 40  # 25 frames/s on the fisheye monitor: smooth, and cheap enough never to stall
-RECORD_INTERVAL_MS = 250  # the plots and the progress image: 4 redraws a second
+DISPLAY_INTERVAL_MS = 50  # 20 frames/s on the fisheye monitor: enough to aim by, cheap enough not to stall
+RECORD_EVERY = 5  # display ticks per redraw of the progress image and the bounce-light numbers: 4 a second
+CURVES_EVERY = 20  # display ticks per redraw of the bounce-light plots (about 10 ms each): once a second
 DISK_INTERVAL_MS = 10_000
 
 
@@ -58,7 +62,8 @@ class QtMainWindow(QMainWindow):
         self.session: ScanSession | None = None
         self.picked: tuple[int, int] | None = None
         self.progress_mode = "energy"
-        self._record_version = -1
+        self._shown_versions: dict[str, int] = {}
+        self._ticks = 0
         self._close_after_scan = False
         self._dialogs: list[QMessageBox] = []
 
@@ -89,6 +94,11 @@ class QtMainWindow(QMainWindow):
         self._wire()
         self._timers()
         self._restore()
+        # A full garbage collection walks every object the libraries made at import (60-70 ms here, with
+        # the GIL held, whichever thread triggers it): an event-loop stall in the middle of a scan. Objects
+        # alive now live as long as the window, so they are moved out of the collector's sight.
+        gc.collect()
+        gc.freeze()
 
     # --- construction -----------------------------------------------------------------------------
     def _dock(self, title: str, widget: QWidget, area: Qt.DockWidgetArea) -> QDockWidget:
@@ -108,7 +118,7 @@ class QtMainWindow(QMainWindow):
 
     def _status_widgets(self) -> None:
         self.instrument_status = QLabel("no instrument")
-        self.scan_status = QLabel("no scan")
+        self.scan_status = steady_label("no scan")
         self.disk_status = QLabel("disk: -")
         bar = self.statusBar()
         bar.addWidget(self.instrument_status)
@@ -163,9 +173,8 @@ class QtMainWindow(QMainWindow):
 
     def _timers(self) -> None:
         self.display_timer = QTimer(self, interval=DISPLAY_INTERVAL_MS, timeout=self._display_tick)
-        self.record_timer = QTimer(self, interval=RECORD_INTERVAL_MS, timeout=self._record_tick)
         self.disk_timer = QTimer(self, interval=DISK_INTERVAL_MS, timeout=self._check_disk)
-        for timer in (self.display_timer, self.record_timer, self.disk_timer):
+        for timer in (self.display_timer, self.disk_timer):
             timer.start()
 
     # --- settings ---------------------------------------------------------------------------------
@@ -268,8 +277,18 @@ class QtMainWindow(QMainWindow):
     def _set_calibration(self, calibration: Calibration, source: str) -> None:
         self.calibration = calibration
         self.scan_panel.set_calibration_text(source)
-        self.fisheye.set_calibration(calibration)
         log.info("calibration: %s", source)
+
+        def masks() -> np.ndarray:  # about 0.3 s of solid angles: not on the GUI thread
+            return overlay_rgba(
+                calibration.fisheye_calibration(), calibration.ports(), calibration.sphere.object_radius
+            )
+
+        def show(overlay: np.ndarray) -> None:
+            if self.calibration is calibration:  # not replaced meanwhile
+                self.fisheye.set_calibration(calibration, overlay=overlay)
+
+        self.disk_tasks.submit(masks, show, lambda exc: self._error("The calibration's masks failed", exc))
 
     # --- scans ------------------------------------------------------------------------------------
     def start_scan(self) -> None:
@@ -341,7 +360,7 @@ class QtMainWindow(QMainWindow):
 
     def _scan_started(self, session: ScanSession) -> None:
         self.session = session
-        self._record_version = -1
+        self._shown_versions = {}
         if self.picked is not None:
             session.record.pick_direction(*self.picked)
         self.bounce.clear()
@@ -362,7 +381,7 @@ class QtMainWindow(QMainWindow):
             )
 
     def _scan_finished(self, event: ScanEvent) -> None:
-        self._record_tick()
+        self._record_tick(final=True)
         self.instrument_panel.set_locked(False)
         self.scan_panel.set_state(event.state, event.message)
         path = self.session.setup.dataset.path if self.session else None
@@ -385,39 +404,52 @@ class QtMainWindow(QMainWindow):
 
     # --- monitors ---------------------------------------------------------------------------------
     def _display_tick(self) -> None:
-        frame, exposure = None, None
-        if self.session is not None and self.controller.active:
-            event = self.session.latest.take()
-            if event is not None:
-                frame = event.frame
-                self.scan_panel.show_progress(event)
+        """One monitor per tick, so that no paint carries two of them: the fisheye most ticks, the
+        progress image and the bounce-light numbers every ``RECORD_EVERY``-th, the plots every
+        ``CURVES_EVERY``-th (each costs 5-15 ms of GUI thread; together they would stall the loop)."""
+        self._ticks += 1
+        if self._ticks % CURVES_EVERY == CURVES_EVERY // 2:
+            self._record_tick(curves=True)
+        elif self._ticks % RECORD_EVERY == 0:
+            self._record_tick(curves=False)
         else:
-            frame = self.instrument_panel.live_frames.take()
-        connected = self.instrument_panel.connected
-        if frame is not None:
-            exposure = frame.meta.exposure
-            black = self.calibration.camera.black_level_dn if self.calibration else 0.0
-            saturation = connected.saturation_dn if connected else float(np.iinfo(frame.image.dtype).max)
-            self.fisheye.show_frame(
-                frame.image, exposure_s=exposure, black_dn=black, saturation_dn=saturation
-            )
+            self._frame_tick()
 
-    def _record_tick(self) -> None:
+    def _frame_tick(self) -> None:
+        frame = None
+        event = self.session.latest.take() if self.session is not None else None
+        if event is not None:  # the scan's newest frame (also its very last, once it has ended)
+            frame = event.frame
+            self.scan_panel.show_progress(event)
+        elif not self.controller.active:
+            frame = self.instrument_panel.live_frames.take()
+        if frame is None:
+            return
+        connected = self.instrument_panel.connected
+        black = self.calibration.camera.black_level_dn if self.calibration else 0.0
+        saturation = connected.saturation_dn if connected else float(np.iinfo(frame.image.dtype).max)
+        self.fisheye.show_frame(
+            frame.image, exposure_s=frame.meta.exposure, black_dn=black, saturation_dn=saturation
+        )
+
+    def _record_tick(self, *, curves: bool = False, final: bool = False) -> None:
+        """Redraw from the scan record what changed since the last redraw (``final``: everything)."""
         if self.session is None:
             return
         record = self.session.record
-        if record.version == self._record_version:
+        version = record.version
+        if final:
+            self._shown_versions = {}
+        if curves or final:
+            if self._shown_versions.get("curves") != version:
+                self._shown_versions["curves"] = version
+                self._show_series(curves=True)
+            if not final:
+                return
+        if self._shown_versions.get("record") == version:
             return
-        self._record_version = record.version
-        series = record.series()
-        self.bounce.update_series(
-            frame=series.frame,
-            l_avg=series.l_avg,
-            saturated=series.saturated,
-            fps=series.fps,
-            dropped=series.dropped,
-            rho=self.session.setup.calibration.sphere.albedo,
-        )
+        self._shown_versions["record"] = version
+        self._show_series(curves=False)
         title = "total reflected energy (L_avg, DN/s)"
         if self.progress_mode == "direction":
             title = (
@@ -427,17 +459,28 @@ class QtMainWindow(QMainWindow):
             )
         self.progress_image.update_image(record.progress_image(self.progress_mode), title=title)
 
+    def _show_series(self, *, curves: bool) -> None:
+        assert self.session is not None
+        series = self.session.record.series()
+        self.bounce.update_series(
+            frame=series.frame,
+            l_avg=series.l_avg,
+            saturated=series.saturated,
+            fps=series.fps,
+            dropped=series.dropped,
+            rho=self.session.setup.calibration.sphere.albedo,
+            curves=curves,
+        )
+
     def _direction_picked(self, row: float, col: float) -> None:
         self.picked = (round(row), round(col))
         if self.session is not None:
             self.session.record.pick_direction(*self.picked)
-        self._record_version = -1
-        self._record_tick()
+        self._record_tick(final=True)
 
     def _progress_mode(self, mode: str) -> None:
         self.progress_mode = mode
-        self._record_version = -1
-        self._record_tick()
+        self._record_tick(final=True)
 
     def _check_disk(self) -> None:
         out = self.scan_panel.output_path()
@@ -488,7 +531,7 @@ class QtMainWindow(QMainWindow):
             )
             return
         self.save_settings()
-        for timer in (self.display_timer, self.record_timer, self.disk_timer):
+        for timer in (self.display_timer, self.disk_timer):
             timer.stop()
         self.device_tasks.submit(self.devices.disconnect)
         self.device_tasks.shutdown(wait=True)  # the laser is switched off before the window goes

@@ -23,6 +23,7 @@ from PySide6.QtWidgets import (
 from dualstage.instrument.scan_runner import ScanEvent, ScanState
 
 from .qt_plan_editor import QtPlanEditor
+from .qt_steady_label import steady_label
 
 
 def default_dataset_path(parent: Path) -> Path:
@@ -78,9 +79,8 @@ class QtScanPanel(QWidget):
         self.resume_dataset_button.clicked.connect(self._browse_resume)
         self.progress = QProgressBar()
         self.progress.setFormat("%v / %m frames")
-        self.progress_label = QLabel("idle")
-        self.state_label = QLabel("")
-        self.state_label.setWordWrap(True)
+        self.progress_label = steady_label("idle")
+        self.state_label = steady_label("")
 
         out_row = QHBoxLayout()
         out_row.addWidget(self.out_edit)

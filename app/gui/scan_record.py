@@ -85,7 +85,7 @@ class ScanRecord:
             return
         _, row, col = pixel
         exposure = float(frame.meta.exposure)
-        saturated = float(event.saturated or 0.0)
+        saturated = float(np.float32(event.saturated or 0.0))  # as the dataset's telemetry stores it
         l_avg = event.l_avg or (np.nan, np.nan, np.nan)
         with self._lock:
             picked = self._picked

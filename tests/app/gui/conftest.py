@@ -25,6 +25,8 @@ def make_window(qtbot, tmp_path):
         qtbot.addWidget(window)
         window.show()
         qtbot.waitExposed(window)
+        window.activateWindow()  # shortcuts (F5, F6, Shift+F5) go to the active window
+        qtbot.waitActive(window)
         windows.append(window)
         return window
 

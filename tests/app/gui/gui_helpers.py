@@ -28,5 +28,5 @@ def set_plan(window, out, **fields):
 
 def wait_finished(qtbot, window, timeout=60_000):
     qtbot.waitUntil(lambda: window.session is not None and not window.controller.active, timeout=timeout)
-    qtbot.wait(2 * 40)  # two display ticks: the last frame reaches the monitor
-    window._record_tick()
+    qtbot.waitUntil(lambda: not window.session.latest.pending, timeout=5_000)  # the last frame is shown
+    window._record_tick(final=True)

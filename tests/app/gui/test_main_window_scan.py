@@ -89,7 +89,7 @@ def test_scan_to_completion_shows_what_the_dataset_holds(qtbot, window, tmp_path
     order = np.argsort(stamps.reshape(-1), kind="stable")
     assert len(series.frame) == 3 * 6 * 8
     np.testing.assert_array_equal(series.l_avg, l_avg.reshape(-1, 3)[order])
-    np.testing.assert_array_equal(series.saturated, saturated.reshape(-1)[order])
+    np.testing.assert_array_equal(series.saturated, saturated.reshape(-1)[order])  # both float32 values
     assert window.bounce.l_avg_label.text() != ""
 
     # The energy image is the best exposure's L_avg at every scan pixel, and the widget shows all of it.
@@ -101,7 +101,8 @@ def test_scan_to_completion_shows_what_the_dataset_holds(qtbot, window, tmp_path
     window.progress_image.mode_combo.setCurrentIndex(1)
     raw = np.asarray(dataset.frames[:, :, :, picked[0], picked[1], :], dtype=np.float64)  # (E, R, C, 3)
     black = window.calibration.camera.black_level_dn
-    value = (raw.mean(axis=-1) - black) / exposure
+    times = np.asarray(window.session.setup.plan.exposures)[:, None, None]  # exact (telemetry is float32)
+    value = (raw.mean(axis=-1) - black) / times
     pixel_saturated = (raw.max(axis=-1) >= connected.saturation_dn).astype(float)
     direction = window.session.record.progress_image("direction")
     np.testing.assert_allclose(direction, best_of_bracket(value, exposure, pixel_saturated), rtol=1e-9)
@@ -112,7 +113,7 @@ def test_scan_to_completion_shows_what_the_dataset_holds(qtbot, window, tmp_path
     last = np.asarray(dataset.frames[e, i, j], dtype=np.float64)
     shown = np.asarray(window.fisheye.image_item.image, dtype=np.float64)
     expected = np.clip(last - black, 0, None)
-    np.testing.assert_allclose(shown.reshape(expected.shape[:2] + (-1,))[..., :3], expected, atol=1e-3)
+    np.testing.assert_allclose(shown.reshape(*expected.shape[:2], -1)[..., :3], expected, atol=1e-3)
 
 
 def test_pause_and_resume_from_the_keyboard(qtbot, window, tmp_path):
@@ -147,8 +148,8 @@ def test_abort_asks_first_keeps_finished_blocks_and_the_dataset_resumes(qtbot, w
     out = tmp_path / "scan"
     set_plan(window, out, rows=8, cols=8, exposures=[5e-4, 4e-3], block=[2, 4])
     window.start_scan()
-    qtbot.waitUntil(lambda: window.session is not None and len(window.session.setup.dataset.done_blocks()) >= 2,
-                    timeout=30_000)  # fmt: skip
+    session_blocks = lambda: len(window.session.setup.dataset.done_blocks()) if window.session else 0  # noqa: E731
+    qtbot.waitUntil(lambda: session_blocks() >= 2, timeout=30_000)
 
     qtbot.keyClick(window, Qt.Key.Key_F5, Qt.KeyboardModifier.ShiftModifier)
     qtbot.waitUntil(lambda: _dialog("confirm-dialog") is not None, timeout=5_000)
@@ -184,20 +185,18 @@ def test_abort_asks_first_keeps_finished_blocks_and_the_dataset_resumes(qtbot, w
     assert np.isfinite(window.session.record.progress_image("energy")).all()
 
 
-def test_a_device_failure_pauses_with_a_dialog_and_resume_finishes(qtbot, window, tmp_path):
+def test_a_lost_camera_pauses_with_a_dialog_and_resume_reconnects_and_finishes(qtbot, window, tmp_path):
     connected = connect(qtbot, window)
     out = tmp_path / "scan"
     set_plan(window, out, rows=4, cols=8, exposures=[4e-3], block=[2, 4])
-    bench = connected.instrument.laser.bench  # the simulator's control: open the sphere's interlock
     window.start_scan()
     qtbot.waitUntil(lambda: window.session is not None and window.session.record.frames >= 8, timeout=30_000)
-    bench.set_interlock(False)
+    connected.instrument.camera.close()  # the camera's cable pulled mid-scan
     qtbot.waitUntil(lambda: _dialog("error-dialog") is not None, timeout=20_000)
     box = _dialog("error-dialog")
     assert "paused" in box.text().lower() and "Resume" in box.informativeText()
     assert window.session.state is ScanState.PAUSED
     box.accept()
-    bench.set_interlock(True)
     qtbot.mouseClick(window.scan_panel.pause_button, Qt.MouseButton.LeftButton)  # reads "Resume"
     wait_finished(qtbot, window)
     assert window.session.state is ScanState.DONE

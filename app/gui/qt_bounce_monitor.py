@@ -1,0 +1,156 @@
+"""Bounce-light plots: the sphere's mean radiance and the bounce light subtracted for it, frame by frame."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import pyqtgraph as pg
+from numpy.typing import NDArray
+from PySide6.QtCore import Qt
+from PySide6.QtGui import QFont
+from PySide6.QtWidgets import QGridLayout, QLabel, QVBoxLayout, QWidget
+
+from .qt_steady_label import make_steady
+
+pg.setConfigOptions(imageAxisOrder="row-major")
+
+CHANNEL_PENS = ((230, 60, 60), (60, 200, 60), (70, 120, 255))
+#: Large enough to read from a step away from the screen.
+VALUE_POINT_SIZE = 20
+AXIS_WIDTH = 56  # pixels: room for five-digit tick labels
+NO_VALUE = "—"
+RHO = "\N{GREEK SMALL LETTER RHO}"  # spelt out: ruff flags a literal rho as a look-alike of p
+
+
+def three_significant(value: float) -> str:
+    """``value`` with 3 significant digits, positional below a million (``1230``, ``4.50``, ``0.0123``)."""
+    if not math.isfinite(value):
+        return NO_VALUE
+    if value != 0 and not 1e-3 <= abs(value) < 1e6:
+        return f"{value:.2e}"
+    text = np.format_float_positional(value, precision=3, unique=False, fractional=False, trim="k")
+    return text.rstrip(".")
+
+
+class QtBounceMonitor(QWidget):
+    """Per-frame plots of L_avg (DN/s, 3 channels), rho L_avg, saturated %, frames/s and dropped frames.
+
+    ``update_series`` takes the whole series so far; curves downsample to the view (peak method) and
+    clip to the visible range, so a redraw costs about the same at 1e5 frames as at 1e3.
+    """
+
+    def __init__(self, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.graphics = pg.GraphicsLayoutWidget()
+        titles = (
+            ("bounce", f"L_avg (solid), {RHO}·L_avg (dashed)", "DN/s"),
+            ("saturated", "saturated pixels", "%"),
+            ("fps", "frame rate", "frames/s"),
+            ("dropped", "dropped frames (cumulative)", "frames"),
+        )
+        self.plots: dict[str, pg.PlotItem] = {}
+        for row, (key, title, unit) in enumerate(titles):
+            plot = self.graphics.addPlot(row=row, col=0, title=title)
+            plot.setLabel("left", units=unit)
+            plot.getAxis("left").enableAutoSIPrefix(False)  # "m%" and "kframes" read badly
+            plot.getAxis("left").setWidth(AXIS_WIDTH)  # new tick labels must not re-lay out the plots
+            plot.showGrid(x=True, y=True, alpha=0.25)
+            plot.setDownsampling(auto=True, mode="peak")
+            plot.setClipToView(True)
+            if row:
+                plot.setXLink(self.plots["bounce"])
+            self.plots[key] = plot
+        self.plots["dropped"].setLabel("bottom", "frame")
+        for key in ("bounce", "saturated", "fps"):  # x is linked: one frame axis, at the bottom, is enough
+            self.plots[key].hideAxis("bottom")
+        bounce = self.plots["bounce"]
+        self.l_avg_curves = [bounce.plot(pen=pg.mkPen(c, width=1)) for c in CHANNEL_PENS]
+        self.bounce_curves = [
+            bounce.plot(pen=pg.mkPen(c, width=1, style=Qt.PenStyle.DashLine)) for c in CHANNEL_PENS
+        ]
+        self.saturated_curve = self.plots["saturated"].plot(pen=pg.mkPen((255, 80, 80)))
+        self.fps_curve = self.plots["fps"].plot(pen=pg.mkPen((220, 220, 220)))
+        self.dropped_curve = self.plots["dropped"].plot(pen=pg.mkPen((255, 200, 0)))
+
+        font = QFont()
+        font.setPointSize(VALUE_POINT_SIZE)
+        font.setBold(True)
+        self.l_avg_label = QLabel()
+        self.bounce_label = QLabel()
+        self.saturated_label = QLabel()
+        self.fps_label = QLabel()
+        self.dropped_label = QLabel()
+        values = QGridLayout()
+        values.setHorizontalSpacing(VALUE_POINT_SIZE)
+        names = ("L_avg", f"{RHO}·L_avg", "saturated", "frame rate", "dropped")
+        for col, (name, label) in enumerate(zip(names, self._value_labels(), strict=True)):
+            label.setFont(font)
+            label.setAlignment(Qt.AlignmentFlag.AlignCenter)
+            make_steady(label)  # a new value must not re-lay out the plots below
+            values.addWidget(QLabel(name), 0, col, Qt.AlignmentFlag.AlignCenter)
+            values.addWidget(label, 1, col)
+        layout = QVBoxLayout(self)
+        layout.addLayout(values)
+        layout.addWidget(self.graphics, 1)
+        self.clear()
+
+    def update_series(
+        self,
+        *,
+        frame: NDArray[np.number],
+        l_avg: NDArray[np.floating],
+        saturated: NDArray[np.floating],
+        fps: NDArray[np.floating],
+        dropped: NDArray[np.number],
+        rho: float | Sequence[float],
+        curves: bool = True,
+    ) -> None:
+        """Replace the plotted series; all of length N (frame numbers, ``l_avg`` shape ``(N, 3)`` in DN/s,
+        ``saturated`` a fraction of pixels in [0, 1], ``fps`` in frames/s, ``dropped`` cumulative counts).
+
+        ``rho`` is the sphere's albedo, one number or one per channel (``Calibration.sphere.albedo``):
+        ``rho * l_avg`` is the uniform bounce light subtracted from each frame.
+        The big labels show the last values (L_avg as the mean of the channels). With ``curves`` False
+        only the labels change: the plots are the costly part (about 10 ms a redraw), so a caller may
+        redraw them less often than the numbers.
+        """
+        x = np.asarray(frame, dtype=np.float64)
+        n = x.shape[0]
+        l_avg = np.asarray(l_avg, dtype=np.float64).reshape(n, 3)
+        saturated_pc = 100.0 * np.asarray(saturated, dtype=np.float64)
+        fps_a = np.asarray(fps, dtype=np.float64)
+        dropped_a = np.asarray(dropped, dtype=np.float64)
+        for name, series in (("saturated", saturated_pc), ("fps", fps_a), ("dropped", dropped_a)):
+            if series.shape != (n,):
+                raise ValueError(f"{name} has shape {series.shape}, frame has ({n},)")
+        albedo = np.broadcast_to(np.asarray(rho, dtype=np.float64), (3,))
+        if n == 0:
+            self.clear()
+            return
+        bounce = l_avg * albedo
+        if curves:
+            for c in range(3):
+                self.l_avg_curves[c].setData(x, l_avg[:, c])
+                self.bounce_curves[c].setData(x, bounce[:, c])
+            self.saturated_curve.setData(x, saturated_pc)
+            self.fps_curve.setData(x, fps_a)
+            self.dropped_curve.setData(x, dropped_a)
+        self.l_avg_label.setText(f"{three_significant(float(l_avg[-1].mean()))} DN/s")
+        self.bounce_label.setText(f"{three_significant(float(bounce[-1].mean()))} DN/s")
+        self.saturated_label.setText(f"{three_significant(float(saturated_pc[-1]))} %")
+        self.fps_label.setText(f"{three_significant(float(fps_a[-1]))} frames/s")
+        last_dropped = float(dropped_a[-1])
+        self.dropped_label.setText(f"{int(last_dropped)}" if math.isfinite(last_dropped) else NO_VALUE)
+
+    def clear(self) -> None:
+        """Empty every plot and show no values (a new scan)."""
+        for curve in (*self.l_avg_curves, *self.bounce_curves, self.saturated_curve, self.fps_curve,
+                      self.dropped_curve):  # fmt: skip
+            curve.setData([], [])
+        for label in self._value_labels():
+            label.setText(NO_VALUE)
+
+    def _value_labels(self) -> tuple[QLabel, ...]:
+        return self.l_avg_label, self.bounce_label, self.saturated_label, self.fps_label, self.dropped_label

@@ -26,6 +26,8 @@ def describe_validation_error(error: ValidationError, source: str, *, unknown: s
         message = unknown
     elif first["type"] == "missing":
         message = "missing"
+    elif isinstance(first.get("input"), str | int | float) and not isinstance(first.get("input"), bool):
+        message = f"{message} (got {first['input']!r})"  # the operator sees what was read
     more = f" (and {error.error_count() - 1} more)" if error.error_count() > 1 else ""
     return f"{source}: {location}: {message}{more}"
 

@@ -12,16 +12,30 @@ from PySide6.QtCore import Qt
 from PySide6.QtGui import QFont
 from PySide6.QtWidgets import QGridLayout, QLabel, QVBoxLayout, QWidget
 
-from .qt_steady_label import make_steady
+from .qt_steady_label import make_steady, steady_label
 
 pg.setConfigOptions(imageAxisOrder="row-major")
 
 CHANNEL_PENS = ((230, 60, 60), (60, 200, 60), (70, 120, 255))
 #: Large enough to read from a step away from the screen.
-VALUE_POINT_SIZE = 20
+VALUE_POINT_SIZE = 18
 AXIS_WIDTH = 56  # pixels: room for five-digit tick labels
 NO_VALUE = "—"
 RHO = "\N{GREEK SMALL LETTER RHO}"  # spelt out: ruff flags a literal rho as a look-alike of p
+
+
+_PREFIXES = ((1e9, "G"), (1e6, "M"), (1e3, "k"))
+
+
+def si_value(value: float) -> str:
+    """``value`` with 3 significant digits and an SI prefix from a thousand up (``396``, ``1.20 k``,
+    ``15.0 M``): short enough to read from a step away, in a column as narrow as ``888 k``."""
+    if not math.isfinite(value):
+        return NO_VALUE
+    for scale, prefix in _PREFIXES:
+        if abs(value) >= scale * 0.9995:
+            return f"{three_significant(value / scale)} {prefix}"
+    return three_significant(value)
 
 
 def three_significant(value: float) -> str:
@@ -45,15 +59,15 @@ class QtBounceMonitor(QWidget):
         super().__init__(parent)
         self.graphics = pg.GraphicsLayoutWidget()
         titles = (
-            ("bounce", f"L_avg (solid), {RHO}·L_avg (dashed)", "DN/s"),
-            ("saturated", "saturated pixels", "%"),
-            ("fps", "frame rate", "frames/s"),
-            ("dropped", "dropped frames (cumulative)", "frames"),
+            # units in the titles: a vertical axis label takes room these short plots do not have
+            ("bounce", f"L_avg (solid), {RHO}·L_avg (dashed), DN/s"),
+            ("saturated", "saturated pixels, %"),
+            ("fps", "frame rate, frames/s"),
+            ("dropped", "dropped frames (cumulative)"),
         )
         self.plots: dict[str, pg.PlotItem] = {}
-        for row, (key, title, unit) in enumerate(titles):
+        for row, (key, title) in enumerate(titles):
             plot = self.graphics.addPlot(row=row, col=0, title=title)
-            plot.setLabel("left", units=unit)
             plot.getAxis("left").enableAutoSIPrefix(False)  # "m%" and "kframes" read badly
             plot.getAxis("left").setWidth(AXIS_WIDTH)  # new tick labels must not re-lay out the plots
             plot.showGrid(x=True, y=True, alpha=0.25)
@@ -83,13 +97,17 @@ class QtBounceMonitor(QWidget):
         self.fps_label = QLabel()
         self.dropped_label = QLabel()
         values = QGridLayout()
-        values.setHorizontalSpacing(VALUE_POINT_SIZE)
-        names = ("L_avg", f"{RHO}·L_avg", "saturated", "frame rate", "dropped")
+        values.setHorizontalSpacing(VALUE_POINT_SIZE // 2)
+        names = ("L_avg, DN/s", f"{RHO}·L_avg, DN/s", "saturated, %", "frames/s", "dropped")
         for col, (name, label) in enumerate(zip(names, self._value_labels(), strict=True)):
             label.setFont(font)
             label.setAlignment(Qt.AlignmentFlag.AlignCenter)
             make_steady(label)  # a new value must not re-lay out the plots below
-            values.addWidget(QLabel(name), 0, col, Qt.AlignmentFlag.AlignCenter)
+            label.setMinimumWidth(label.fontMetrics().horizontalAdvance("888 k"))
+            title = steady_label(name)
+            title.setAlignment(Qt.AlignmentFlag.AlignCenter)
+            title.setToolTip(name)
+            values.addWidget(title, 0, col)
             values.addWidget(label, 1, col)
         layout = QVBoxLayout(self)
         layout.addLayout(values)
@@ -137,10 +155,10 @@ class QtBounceMonitor(QWidget):
             self.saturated_curve.setData(x, saturated_pc)
             self.fps_curve.setData(x, fps_a)
             self.dropped_curve.setData(x, dropped_a)
-        self.l_avg_label.setText(f"{three_significant(float(l_avg[-1].mean()))} DN/s")
-        self.bounce_label.setText(f"{three_significant(float(bounce[-1].mean()))} DN/s")
-        self.saturated_label.setText(f"{three_significant(float(saturated_pc[-1]))} %")
-        self.fps_label.setText(f"{three_significant(float(fps_a[-1]))} frames/s")
+        self.l_avg_label.setText(si_value(float(l_avg[-1].mean())))
+        self.bounce_label.setText(si_value(float(bounce[-1].mean())))
+        self.saturated_label.setText(three_significant(float(saturated_pc[-1])))
+        self.fps_label.setText(three_significant(float(fps_a[-1])))
         last_dropped = float(dropped_a[-1])
         self.dropped_label.setText(f"{int(last_dropped)}" if math.isfinite(last_dropped) else NO_VALUE)
 

@@ -24,6 +24,7 @@ LUMINANCE_WEIGHTS = np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
 HISTOGRAM_INTERVAL_MS = 500
 HISTOGRAM_STRIDE = 3
 _SATURATED_LUT = np.array([[0, 0, 0, 0], [255, 0, 0, 255]], dtype=np.uint8)  # mask 0/1 -> clear / red
+READOUT_HINT = "point: direction and value; click: pick that direction for the progress image"
 _INV_LN10 = np.float32(1.0 / math.log(10.0))
 
 
@@ -62,6 +63,7 @@ class QtFisheyeMonitor(QWidget):
 
         self.scale_combo = QComboBox()
         self.scale_combo.addItems(["linear", "log"])
+        self.scale_combo.setCurrentText("log")  # the sphere's image spans four decades: log shows all of it
         self.false_colour_box = QCheckBox("false colour")
         self.saturation_box = QCheckBox("saturated")
         self.masks_box = QCheckBox("masks")
@@ -78,11 +80,13 @@ class QtFisheyeMonitor(QWidget):
                        self.grid_box, self.auto_levels_button):  # fmt: skip
             controls.addWidget(widget)
         controls.addStretch(1)
-        controls.addWidget(self.exposure_label)
         layout = QVBoxLayout(self)
         layout.addLayout(controls)
         layout.addWidget(self.graphics, 1)
-        layout.addWidget(self.readout_label)
+        readout = QHBoxLayout()
+        readout.addWidget(self.readout_label, 1)
+        readout.addWidget(self.exposure_label)
+        layout.addLayout(readout)
 
         self._calibration: Calibration | None = None
         self._fisheye: FisheyeCalibration | None = None
@@ -162,6 +166,8 @@ class QtFisheyeMonitor(QWidget):
         if image.ndim not in (2, 3):
             raise ValueError(f"a camera frame has shape (H, W) or (H, W, C), got {image.shape}")
         new_shape = self._raw is None or self._raw.shape[:2] != image.shape[:2]
+        if self._raw is None:
+            self.readout_label.setText(READOUT_HINT)
         self._raw, self._black, self._saturation = image, float(black_dn), float(saturation_dn)
         self.exposure_label.setText(f"exposure {exposure_s * 1e3:.3g} ms")
         self._render(auto_levels=self._want_auto_levels)
@@ -282,7 +288,7 @@ class QtFisheyeMonitor(QWidget):
     def _on_mouse_moved(self, scene_pos: QPointF) -> None:
         position = self._image_position(scene_pos)
         if position is None or self._raw is None:
-            self.readout_label.setText("outside the image" if self._raw is not None else "no frame yet")
+            self.readout_label.setText(READOUT_HINT if self._raw is not None else "no frame yet")
             return
         row, col = position
         pixel = self._raw[int(row), int(col)]

@@ -63,6 +63,7 @@ class QtInstrumentPanel(QWidget):
     """See the module docstring. ``instrument_changed`` carries the ``ConnectedInstrument`` or None."""
 
     instrument_changed = Signal(object)
+    states_changed = Signal(str)  # state_summary()
 
     def __init__(self, session: DeviceSession, tasks: QtTaskQueue, parent: QWidget | None = None) -> None:
         super().__init__(parent)
@@ -213,6 +214,11 @@ class QtInstrumentPanel(QWidget):
     def _set_states(self, state: DeviceState) -> None:
         for indicator in self.indicators.values():
             indicator.set_state(state)
+        self.states_changed.emit(self.state_summary())
+
+    def state_summary(self) -> str:
+        """One line for the status bar: each device and its state."""
+        return "  ".join(f"{name} {i.state.value}" for name, i in self.indicators.items())
 
     def set_locked(self, locked: bool) -> None:
         """Lock the panel while a scan owns the devices (indicators say so)."""

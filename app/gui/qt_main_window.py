@@ -16,7 +16,16 @@ from pathlib import Path
 import numpy as np
 from PySide6.QtCore import QSettings, Qt, QTimer
 from PySide6.QtGui import QAction, QCloseEvent, QKeySequence
-from PySide6.QtWidgets import QDockWidget, QLabel, QMainWindow, QMessageBox, QScrollArea, QWidget
+from PySide6.QtWidgets import (
+    QCheckBox,
+    QComboBox,
+    QDockWidget,
+    QLabel,
+    QMainWindow,
+    QMessageBox,
+    QScrollArea,
+    QWidget,
+)
 
 from dualstage.instrument.calibration import Calibration, load_calibration
 from dualstage.instrument.registry import PluginRegistry
@@ -60,6 +69,7 @@ class QtMainWindow(QMainWindow):
         self.calibration: Calibration | None = None
         self.calibration_file: Path | None = None
         self.session: ScanSession | None = None
+        self.finished_event: ScanEvent | None = None  # the last scan's end, once the window has shown it
         self.picked: tuple[int, int] | None = None
         self.progress_mode = "energy"
         self._shown_versions: dict[str, int] = {}
@@ -89,6 +99,8 @@ class QtMainWindow(QMainWindow):
         }
         self.tabifyDockWidget(self.docks["instrument"], self.docks["scan"])
         self.docks["instrument"].raise_()
+        self.resizeDocks([self.docks["log"]], [110], Qt.Orientation.Vertical)  # the monitors get the room
+        self.resizeDocks([self.docks["progress"], self.docks["bounce"]], [300, 520], Qt.Orientation.Vertical)
         self._status_widgets()
         self._actions()
         self._wire()
@@ -113,15 +125,17 @@ class QtMainWindow(QMainWindow):
         area = QScrollArea()
         area.setWidget(widget)
         area.setWidgetResizable(True)
-        area.setMinimumWidth(380)
+        area.setMinimumWidth(400)
         return area
 
     def _status_widgets(self) -> None:
         self.instrument_status = QLabel("no instrument")
+        self.device_status = QLabel(self.instrument_panel.state_summary())
         self.scan_status = steady_label("no scan")
         self.disk_status = QLabel("disk: -")
         bar = self.statusBar()
         bar.addWidget(self.instrument_status)
+        bar.addWidget(self.device_status)
         bar.addWidget(self.scan_status, 1)
         bar.addPermanentWidget(self.disk_status)
 
@@ -157,6 +171,7 @@ class QtMainWindow(QMainWindow):
 
     def _wire(self) -> None:
         self.instrument_panel.instrument_changed.connect(self._instrument_changed)
+        self.instrument_panel.states_changed.connect(self.device_status.setText)
         self.scan_panel.start_requested.connect(self.start_scan)
         self.scan_panel.pause_requested.connect(self.controller.pause)
         self.scan_panel.resume_requested.connect(self.controller.resume)
@@ -183,8 +198,9 @@ class QtMainWindow(QMainWindow):
         geometry, state = s.value("window/geometry"), s.value("window/state")
         if geometry is not None:
             self.restoreGeometry(geometry)
-        else:
-            self.resize(1500, 920)
+        else:  # a first start: large, but never larger than the screen
+            screen = self.screen().availableGeometry()
+            self.resize(min(1500, screen.width()), min(920, screen.height()))
         if state is not None:
             self.restoreState(state)
         self.instrument_panel.chooser.set_choice(
@@ -196,6 +212,12 @@ class QtMainWindow(QMainWindow):
                 self.editor.set_plan(plan_from_dict(plan, source="saved settings"))
             except ValueError as exc:
                 log.warning("the saved plan is not valid any more (%s): using the default plan", exc)
+        for key, box in self._monitor_boxes().items():
+            box.setChecked(str(s.value(f"monitors/{key}", box.isChecked())).lower() == "true")
+        for key, combo in self._monitor_combos().items():
+            index = combo.findText(str(s.value(f"monitors/{key}", combo.currentText())))
+            if index >= 0:
+                combo.setCurrentIndex(index)
         folder = Path(str(s.value("scan/folder", str(Path.home() / "dualstage-scans"))))
         self.scan_panel.out_edit.setText(str(default_dataset_path(folder)))
         calibration = s.value("scan/calibration_file")
@@ -215,7 +237,20 @@ class QtMainWindow(QMainWindow):
         if out is not None:
             s.setValue("scan/folder", str(out.parent))
         s.setValue("scan/calibration_file", str(self.calibration_file) if self.calibration_file else "")
+        for key, box in self._monitor_boxes().items():
+            s.setValue(f"monitors/{key}", box.isChecked())
+        for key, combo in self._monitor_combos().items():
+            s.setValue(f"monitors/{key}", combo.currentText())
         s.sync()
+
+    def _monitor_boxes(self) -> dict[str, QCheckBox]:
+        f = self.fisheye
+        return {"false_colour": f.false_colour_box, "saturated": f.saturation_box, "masks": f.masks_box,
+                "grid": f.grid_box}  # fmt: skip
+
+    def _monitor_combos(self) -> dict[str, QComboBox]:
+        return {"fisheye_scale": self.fisheye.scale_combo, "progress_scale": self.progress_image.scale_combo,
+                "progress_mode": self.progress_image.mode_combo}  # fmt: skip
 
     def reset_layout(self) -> None:
         for area, names in (
@@ -360,6 +395,7 @@ class QtMainWindow(QMainWindow):
 
     def _scan_started(self, session: ScanSession) -> None:
         self.session = session
+        self.finished_event = None
         self._shown_versions = {}
         if self.picked is not None:
             session.record.pick_direction(*self.picked)
@@ -381,6 +417,7 @@ class QtMainWindow(QMainWindow):
             )
 
     def _scan_finished(self, event: ScanEvent) -> None:
+        self.finished_event = event
         self._record_tick(final=True)
         self.instrument_panel.set_locked(False)
         self.scan_panel.set_state(event.state, event.message)

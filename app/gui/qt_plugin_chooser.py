@@ -77,7 +77,9 @@ class QtPluginChooser(QWidget):
         layout = QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
         layout.addLayout(form)
-        layout.addWidget(QLabel("Plugin options (JSON values or text; hover for what each does):"))
+        note = QLabel("Plugin options (JSON values or text; hover for what each does):")
+        note.setWordWrap(True)
+        layout.addWidget(note)
         layout.addWidget(self.options_table)
         layout.addWidget(self.broken_label)
 
@@ -148,14 +150,15 @@ class QtPluginChooser(QWidget):
         table = self.options_table
         table.blockSignals(True)
         table.setRowCount(0)
-        for name in dict.fromkeys(self._selected()):
+        names = list(dict.fromkeys(self._selected()))
+        for name in names:
             spec = self.registry.info(name).spec
             for option, description in (spec.options if spec else {}).items():
                 row = table.rowCount()
                 table.insertRow(row)
-                key = QTableWidgetItem(f"{name}: {option}")
+                key = QTableWidgetItem(option if len(names) == 1 else f"{name}: {option}")
                 key.setFlags(Qt.ItemFlag.ItemIsEnabled)
-                key.setToolTip(description)
+                key.setToolTip(f"{name}: {description}")
                 key.setData(Qt.ItemDataRole.UserRole, (name, option))
                 value = self._values.get(name, {}).get(option)
                 cell = QTableWidgetItem("" if value is None else format_option(value))

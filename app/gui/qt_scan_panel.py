@@ -111,7 +111,9 @@ class QtScanPanel(QWidget):
         layout.addWidget(target)
         layout.addWidget(plan_box)
         layout.addStretch()
+        self._running = False
         self.out_edit.textChanged.connect(self._out_changed)
+        self.editor.plan_changed.connect(lambda _plan: self._update_start())
         self.set_state(None)
 
     # --- the operator's requests ------------------------------------------------------------------
@@ -154,7 +156,8 @@ class QtScanPanel(QWidget):
     def set_state(self, state: ScanState | None, message: str = "") -> None:
         """Enable the buttons that make sense in ``state`` (None: no scan yet)."""
         running = state in (ScanState.RUNNING, ScanState.PAUSING, ScanState.PAUSED, ScanState.STOPPING)
-        self.start_button.setEnabled(not running)
+        self._running = running
+        self._update_start()
         self.resume_dataset_button.setEnabled(not running)
         self.pause_button.setEnabled(state in (ScanState.RUNNING, ScanState.PAUSED))
         self.pause_button.setText("Resume" if state is ScanState.PAUSED else "Pause")
@@ -165,6 +168,14 @@ class QtScanPanel(QWidget):
         self.builtin_button.setEnabled(not running)
         if state is not None:
             self.state_label.setText(f"{state.value}: {message}" if message else state.value)
+
+    def _update_start(self) -> None:
+        """Start only for a plan that can run: otherwise its button says why (the marked fields)."""
+        problems = self.editor.problems()
+        self.start_button.setEnabled(not self._running and self.editor.is_valid())
+        self.start_button.setToolTip(
+            f"Cannot start: {problems[0]}" if problems else "Start the plan into the output directory (F5)"
+        )
 
     def show_progress(self, event: ScanEvent) -> None:
         self.progress.setMaximum(max(1, event.points_total))

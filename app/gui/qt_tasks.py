@@ -27,14 +27,22 @@ class QtTaskQueue(QObject):
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=name)
         self._finished.connect(self._deliver)
         self.pending = 0
+        self.closed = False
 
     def submit(
         self,
         work: Callable[[], Any],
         done: Callable[[Any], None] | None = None,
         failed: Callable[[BaseException], None] | None = None,
-    ) -> Future[Any]:
-        """Run ``work`` in the worker; ``done``/``failed`` are then called in the GUI thread."""
+    ) -> Future[Any] | None:
+        """Run ``work`` in the worker; ``done``/``failed`` are then called in the GUI thread.
+
+        After ``shutdown`` (the window is closing) nothing runs and None is returned: events still
+        queued then (a scan's last state change) must not start device work any more.
+        """
+        if self.closed:
+            log.debug("not run, the queue is shut down: %s", work)
+            return None
         self.pending += 1
         future = self._pool.submit(work)
 
@@ -62,4 +70,5 @@ class QtTaskQueue(QObject):
 
     def shutdown(self, *, wait: bool = True) -> None:
         """Stop taking work; with ``wait``, finish what was submitted (only at exit, never mid-session)."""
+        self.closed = True
         self._pool.shutdown(wait=wait, cancel_futures=not wait)

@@ -63,6 +63,7 @@ def test_scan_to_completion_shows_what_the_dataset_holds(qtbot, window, tmp_path
     set_plan(window, out, rows=6, cols=8, exposures=[2e-6, 5e-4, 4e-3], block=[3, 4])
     picked = (150, 200)  # a fisheye pixel inside the circle: the progress image follows its direction
     window.fisheye.direction_picked.emit(*picked)
+    window.fisheye.scale_combo.setCurrentText("linear")
     meter = StallMeter()
     meter.start()
     qtbot.mouseClick(window.scan_panel.start_button, Qt.MouseButton.LeftButton)
@@ -75,7 +76,8 @@ def test_scan_to_completion_shows_what_the_dataset_holds(qtbot, window, tmp_path
     assert stall_ms < 50.0
 
     assert window.session.state is ScanState.DONE
-    assert window.scan_panel.start_button.isEnabled() and window.instrument_panel.devices_box.isEnabled()
+    assert window.scan_panel.start_button.isEnabled(), window.editor.problems()
+    assert window.instrument_panel.devices_box.isEnabled()
     assert "complete" in window.scan_status.text()
     dataset = Dataset.open(out)
     assert dataset.is_complete()
@@ -123,8 +125,8 @@ def test_pause_and_resume_from_the_keyboard(qtbot, window, tmp_path):
     qtbot.keyClick(window, Qt.Key.Key_F5)
     qtbot.waitUntil(lambda: window.session is not None and window.session.record.frames >= 10, timeout=30_000)
     qtbot.keyClick(window, Qt.Key.Key_F6)
-    qtbot.waitUntil(lambda: window.session.state is ScanState.PAUSED, timeout=10_000)
-    assert window.scan_panel.pause_button.text() == "Resume"
+    qtbot.waitUntil(lambda: window.scan_panel.pause_button.text() == "Resume", timeout=10_000)
+    assert window.session.state is ScanState.PAUSED
     held = window.session.record.frames
     qtbot.wait(400)
     assert window.session.record.frames == held  # nothing is taken while paused
@@ -172,8 +174,9 @@ def test_abort_asks_first_keeps_finished_blocks_and_the_dataset_resumes(qtbot, w
     before = {block: dataset.read_block(*block) for block in written}
 
     # Resume it as the operator would (File > Resume interrupted scan, here without the folder dialog).
+    aborted = window.session
     window.resume_dataset(out)
-    qtbot.waitUntil(lambda: window.controller.active, timeout=20_000)
+    qtbot.waitUntil(lambda: window.session is not aborted, timeout=20_000)  # the resumed scan has started
     seeded = window.session.record.progress_image("energy")
     assert np.isfinite(seeded).any()  # what was written is in the progress image before anything new
     wait_finished(qtbot, window)

@@ -11,7 +11,7 @@ from PySide6.QtGui import QMouseEvent
 from PySide6.QtWidgets import QApplication
 
 from dualstage.app.gui.fisheye_overlay import direction_grid, overlay_rgba, pixel_direction_readout
-from dualstage.app.gui.qt_bounce_monitor import QtBounceMonitor, three_significant
+from dualstage.app.gui.qt_bounce_monitor import QtBounceMonitor, si_value, three_significant
 from dualstage.app.gui.qt_fisheye_monitor import LUMINANCE_WEIGHTS, QtFisheyeMonitor
 from dualstage.app.gui.qt_progress_image import UNSCANNED_RGB, QtProgressImage
 from dualstage.instrument.calibration import calibration_from_dict
@@ -49,6 +49,8 @@ def stage():
 def monitor(qtbot, stage):
     widget = QtFisheyeMonitor(stage[0])
     qtbot.addWidget(widget)
+    assert widget.scale_combo.currentText() == "log"  # the default; the tests below start from linear
+    widget.scale_combo.setCurrentText("linear")
     widget.resize(900, 700)
     widget.show()
     qtbot.waitExposed(widget)
@@ -199,10 +201,10 @@ def test_bounce_monitor_plots_series_and_shows_last_values_large(qtbot):
     fps = np.full(n, 19.87)
     dropped = np.arange(n) // 20_000
     widget.update_series(frame=frame, l_avg=l_avg, saturated=saturated, fps=fps, dropped=dropped, rho=0.33)
-    assert widget.l_avg_label.text() == "1200 DN/s"
-    assert widget.bounce_label.text() == "396 DN/s"
-    assert widget.saturated_label.text() == "1.23 %"
-    assert widget.fps_label.text() == "19.9 frames/s"
+    assert widget.l_avg_label.text() == "1.20 k"  # DN/s, the unit is in the column's title
+    assert widget.bounce_label.text() == "396"
+    assert widget.saturated_label.text() == "1.23"  # %
+    assert widget.fps_label.text() == "19.9"
     assert widget.dropped_label.text() == "4"
     font = widget.l_avg_label.font()
     assert font.bold() and font.pointSize() >= 18
@@ -210,7 +212,7 @@ def test_bounce_monitor_plots_series_and_shows_last_values_large(qtbot):
     np.testing.assert_allclose(widget.bounce_curves[2].getOriginalDataset()[1], 0.33 * l_avg[:, 2])
     widget.update_series(frame=frame, l_avg=l_avg, saturated=saturated, fps=fps, dropped=dropped,
                          rho=(0.3, 0.3, 0.39))  # the calibration's albedo is per channel  # fmt: skip
-    assert widget.bounce_label.text() == f"{(0.3 * 1000 + 0.3 * 1200 + 0.39 * 1400) / 3:.0f} DN/s"
+    assert widget.bounce_label.text() == f"{(0.3 * 1000 + 0.3 * 1200 + 0.39 * 1400) / 3:.0f}"
     np.testing.assert_allclose(widget.bounce_curves[2].getOriginalDataset()[1], 0.39 * l_avg[:, 2])
     widget.clear()
     assert widget.l_avg_label.text() == "—"
@@ -222,6 +224,15 @@ def test_bounce_monitor_plots_series_and_shows_last_values_large(qtbot):
                                              (1.5e7, "1.50e+07"), (math.nan, "—")])  # fmt: skip
 def test_three_significant_digits(value, text):
     assert three_significant(value) == text
+
+
+@pytest.mark.parametrize(
+    ("value", "text"),
+    [(396.0, "396"), (999.4, "999"), (1200.0, "1.20 k"), (1.5e7, "15.0 M"), (2.5e9, "2.50 G"),
+     (math.inf, "—")],
+)
+def test_si_values_stay_short(value, text):
+    assert si_value(value) == text
 
 
 @pytest.mark.parametrize("scale", ["log", "linear"])

@@ -139,7 +139,7 @@ def test_power_is_typed_in_milliwatts_and_zero_is_refused(editor, qtbot):
     type_into(qtbot, editor.inputs["laser_power_w"], "7.5")
     assert editor.plan().laser_power_w == 0.0075
     type_into(qtbot, editor.inputs["laser_power_w"], "0")
-    assert editor.problems() == ["laser_power_w: Input should be greater than 0"]
+    assert editor.problems() == ["laser_power_w: Input should be greater than 0 (got 0.0)"]
 
 
 def test_estimate_follows_the_grid(editor, qtbot):

@@ -130,10 +130,10 @@ def test_check_plan_flags_every_wrong_field_at_once():
     assert check.plan is None
     assert check.runnable is None
     assert set(check.problems) == {"exposures", "gain", "trigger", "region"}
-    assert check.problems["exposures"] == ["exposures[0]: Input should be greater than 0"]
+    assert check.problems["exposures"] == ["exposures[0]: Input should be greater than 0 (got -1.0)"]
     assert check.problems["region"] == ["region: smaller than one command unit per scan pixel"]
     # each message is exactly what plan_from_dict says once the other fields are right
-    with pytest.raises(ValueError, match=r"gain: Input should be greater than or equal to 1$"):
+    with pytest.raises(ValueError, match=r"gain: Input should be greater than or equal to 1 \(got 0.5\)$"):
         plan_from_dict({"gain": 0.5})
 
 

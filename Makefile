@@ -39,7 +39,7 @@ run: install
 		echo "No display: running the headless demo instead (images in demo-output/)."; \
 		$(BIN)/dualstage demo --out demo-output; \
 	elif ! $(BIN)/dualstage gui --check >/dev/null 2>&1; then \
-		echo "The desktop application is not part of this version yet: running the headless demo (images in demo-output/)."; \
+		echo "The desktop application cannot start here (dualstage gui --check says why); running the headless demo."; \
 		$(BIN)/dualstage demo --out demo-output; \
 	else \
 		$(BIN)/dualstage gui; \

@@ -6,7 +6,7 @@ import numpy as np
 import pyqtgraph as pg
 from numpy.typing import NDArray
 from PySide6.QtCore import QPointF, Signal
-from PySide6.QtWidgets import QComboBox, QHBoxLayout, QVBoxLayout, QWidget
+from PySide6.QtWidgets import QComboBox, QHBoxLayout, QLabel, QVBoxLayout, QWidget
 
 from .qt_steady_label import steady_label
 
@@ -62,11 +62,13 @@ class QtProgressImage(QWidget):
         self.title_label = steady_label("")
         self.readout_label = steady_label("")
         controls = QHBoxLayout()
-        controls.addWidget(self.title_label, 1)
+        controls.addWidget(QLabel("show"))
         controls.addWidget(self.mode_combo)
         controls.addWidget(self.scale_combo)
+        controls.addStretch(1)
         layout = QVBoxLayout(self)
         layout.addLayout(controls)
+        layout.addWidget(self.title_label)
         layout.addWidget(self.graphics, 1)
         layout.addWidget(self.readout_label)
         self._values: NDArray[np.float64] | None = None

@@ -6,8 +6,8 @@ Needs a display (``xvfb-run -a -s "-screen 0 1600x1000x24"`` works). It connects
 sphere), picks a lighting direction on the fisheye monitor, scans a small grid into a temporary dataset,
 and saves, half-way through the scan (paused there for the picture) ``main-window.png``, and at the end
 ``instrument-panel.png``, ``scan-panel.png``, ``fisheye-monitor.png``, ``bounce-light.png`` and
-``progress-image.png``. The README's picture of the main window is ``docs/images/main-window.png``, made
-with ``--only-main --width 1200``.
+``progress-image.png`` (``--jpeg``: ``.jpg``). The README's picture of the main window is
+``docs/images/main-window.jpg``, made with ``--only-main --width 1200 --jpeg``.
 """
 
 from __future__ import annotations
@@ -47,17 +47,22 @@ def _settle(seconds: float) -> None:
         time.sleep(0.01)
 
 
-def _save(widget: QWidget, path: Path, width: int | None) -> Path:
+def _save(widget: QWidget, path: Path, width: int | None, jpeg: bool) -> Path:
     image = widget.grab()
     if width is not None and image.width() > width:
         image = image.scaledToWidth(width, Qt.TransformationMode.SmoothTransformation)
-    if not image.save(str(path)):
+    if jpeg:
+        path = path.with_suffix(".jpg")
+    # The camera's noise does not compress: a PNG of the window is ~400 kB, a JPEG at 85 ~100 kB.
+    if not image.save(str(path), "JPG" if jpeg else "PNG", 85 if jpeg else -1):
         raise OSError(f"{path}: could not write the screenshot")
     print(f"screenshots: wrote {path} ({image.width()}x{image.height()})", file=sys.stderr)
     return path
 
 
-def take(out: Path, *, grid: int = 16, only_main: bool = False, width: int | None = None) -> list[Path]:
+def take(
+    out: Path, *, grid: int = 16, only_main: bool = False, width: int | None = None, jpeg: bool = False
+) -> list[Path]:
     """Run the scan and save the screenshots into ``out``; returns their paths."""
     out.mkdir(parents=True, exist_ok=True)
     application()
@@ -85,20 +90,20 @@ def take(out: Path, *, grid: int = 16, only_main: bool = False, width: int | Non
         _wait(lambda: session.state is ScanState.PAUSED, 60, "the pause")
         window._record_tick(final=True)
         _settle(1.5)  # the plots and the fisheye catch up
-        written.append(_save(window, out / "main-window.png", width))
+        written.append(_save(window, out / "main-window.png", width, jpeg))
         if not only_main:
             window.controller.resume()
             _wait(lambda: not window.controller.active, 600, "the scan to finish")
             window._record_tick(final=True)
             window.docks["instrument"].raise_()
             _settle(1.0)
-            written.append(_save(window.instrument_panel, out / "instrument-panel.png", width))
+            written.append(_save(window.instrument_panel, out / "instrument-panel.png", width, jpeg))
             window.docks["scan"].raise_()
             _settle(0.5)
-            written.append(_save(window.scan_panel, out / "scan-panel.png", width))
-            written.append(_save(window.fisheye, out / "fisheye-monitor.png", width))
-            written.append(_save(window.bounce, out / "bounce-light.png", width))
-            written.append(_save(window.progress_image, out / "progress-image.png", width))
+            written.append(_save(window.scan_panel, out / "scan-panel.png", width, jpeg))
+            written.append(_save(window.fisheye, out / "fisheye-monitor.png", width, jpeg))
+            written.append(_save(window.bounce, out / "bounce-light.png", width, jpeg))
+            written.append(_save(window.progress_image, out / "progress-image.png", width, jpeg))
         else:
             window.controller.abort()
             _wait(lambda: not window.controller.active, 60, "the scan to stop")
@@ -114,8 +119,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--grid", type=int, default=16, help="scan pixels across and down (default 16)")
     parser.add_argument("--only-main", action="store_true", help="only the main window, half-way")
     parser.add_argument("--width", type=int, help="scale images down to this width (pixels)")
+    parser.add_argument("--jpeg", action="store_true", help="JPEG files (quality 85) instead of PNG")
     args = parser.parse_args(argv)
-    take(args.out, grid=args.grid, only_main=args.only_main, width=args.width)
+    take(args.out, grid=args.grid, only_main=args.only_main, width=args.width, jpeg=args.jpeg)
     return 0
 
 

@@ -21,18 +21,51 @@ from .plugin import PluginKind
 from .registry import PluginRegistry
 from .scan_plan import Estimate, ScanPlan, plan_from_dict
 
+DEVICE_KINDS = ("galvo", "camera", "laser")
+
 
 @dataclass
 class ScanSetup:
     """What a scan runs on: the dataset (open for writing), the instrument (not yet connected), plan and
-    calibration, and the instrument plugin's name and options as the dataset records them."""
+    calibration, and the plugins that made the instrument as the dataset records them: ``plugins`` maps
+    ``"instrument"`` (one instrument plugin) or ``"galvo"``, ``"camera"`` and ``"laser"`` to
+    ``{"name": ..., "options": {...}}``."""
 
     dataset: Dataset
     instrument: Instrument
     plan: ScanPlan
     calibration: Calibration
-    instrument_name: str
-    options: dict[str, Any]
+    plugins: dict[str, dict[str, Any]]
+
+
+def recorded_plugins(description: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """The plugins an instrument description records (``Instrument.describe()["plugins"]``), each as
+    ``{"name", "options"}``; ``ValueError`` when it names neither an instrument nor all three devices."""
+    plugins = description.get("plugins", {}) if isinstance(description, Mapping) else {}
+    out: dict[str, dict[str, Any]] = {}
+    for kind, entry in plugins.items() if isinstance(plugins, Mapping) else ():
+        if isinstance(entry, Mapping) and isinstance(entry.get("name"), str) and entry["name"]:
+            options = entry.get("options", {})
+            out[str(kind)] = {
+                "name": entry["name"],
+                "options": dict(options) if isinstance(options, Mapping) else {},
+            }
+    if "instrument" in out:
+        return {"instrument": out["instrument"]}
+    if all(kind in out for kind in DEVICE_KINDS):
+        return {kind: out[kind] for kind in DEVICE_KINDS}
+    raise ValueError(
+        "the dataset does not say which instrument plugin (or galvo, camera and laser plugins) made it"
+    )
+
+
+def build_recorded(registry: PluginRegistry, plugins: Mapping[str, Mapping[str, Any]]) -> Instrument:
+    """A new instrument from ``recorded_plugins`` (the same plugins and options)."""
+    options = {entry["name"]: dict(entry["options"]) for entry in plugins.values()}
+    if "instrument" in plugins:
+        return registry.build_instrument(plugins["instrument"]["name"], options=options)
+    names = {kind: plugins[kind]["name"] for kind in DEVICE_KINDS}
+    return registry.build_instrument(**names, options=options)
 
 
 def default_calibration(registry: PluginRegistry, name: str, instrument: Instrument) -> Calibration:
@@ -106,10 +139,13 @@ def create_scan_dataset(
     instrument: Instrument,
     calibration: Calibration,
     *,
-    instrument_name: str,
+    instrument_name: str | None,
     options: Mapping[str, Any],
 ) -> ScanSetup:
-    """Check everything, then create the dataset at ``out``; ``ValueError`` says what stops it."""
+    """Check everything, then create the dataset at ``out``; ``ValueError`` says what stops it.
+
+    ``instrument_name`` and ``options`` name the instrument plugin that built ``instrument`` (None: it was
+    built from galvo, camera and laser plugins, which its description records with their options)."""
     check_new_dataset_path(out)
     check_scan(plan, instrument, calibration)
     estimate = scan_estimate(plan, instrument)
@@ -119,30 +155,31 @@ def create_scan_dataset(
             f"--out: {estimate.raw_bytes / 1e9:.1f} GB of raw frames will not fit in {free / 1e9:.1f} GB"
         )
     description = instrument.describe()
-    description.setdefault("plugins", {}).setdefault("instrument", {})["name"] = instrument_name
-    description["plugins"]["instrument"]["options"] = dict(options)
+    if instrument_name is not None:
+        description.setdefault("plugins", {}).setdefault("instrument", {})["name"] = instrument_name
+        description["plugins"]["instrument"]["options"] = dict(options)
+    plugins = recorded_plugins(description)  # a dataset that could not be resumed is refused here
     commands = plan.commands().astype(np.float64)
     origin, direction = calibration.rays(commands[..., 0], commands[..., 1])
     dataset = Dataset.create(
         out, scan_layout(plan, instrument), plan=plan.to_dict(), instrument=description,
         calibration=calibration.to_dict(), rays=(origin, direction),
     )  # fmt: skip
-    return ScanSetup(dataset, instrument, plan, calibration, instrument_name, dict(options))
+    return ScanSetup(dataset, instrument, plan, calibration, plugins)
 
 
 def reopen_scan(path: Path, registry: PluginRegistry | None = None) -> ScanSetup:
     """An interrupted dataset, open for writing, with its recorded plan, calibration and a new instrument
-    from the plugin and options that made it."""
+    from the plugins and options that made it."""
     dataset = Dataset.open(path, writable=True)
     plan = plan_from_dict(dataset.plan, source=f"{path}: plan")
     calibration = calibration_from_dict(dataset.calibration, source=f"{path}: calibration")
-    recorded = dataset.instrument.get("plugins", {}).get("instrument", {})
-    name = recorded.get("name")
-    if not name:
-        raise ValueError(f"{path}: the dataset does not say which instrument plugin made it")
-    options = dict(recorded.get("options", {}))
-    instrument = (registry or PluginRegistry()).build_instrument(name, options={name: options})
-    return ScanSetup(dataset, instrument, plan, calibration, name, options)
+    try:
+        plugins = recorded_plugins(dataset.instrument)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    instrument = build_recorded(registry or PluginRegistry(), plugins)
+    return ScanSetup(dataset, instrument, plan, calibration, plugins)
 
 
 def frames_done(plan: ScanPlan, dataset: Dataset) -> int:

@@ -59,6 +59,15 @@ class InstrumentChoice:
         }  # fmt: skip
 
     @classmethod
+    def from_recorded(cls, plugins: dict[str, dict[str, Any]]) -> InstrumentChoice:
+        """The choice a dataset records (``scan_setup.recorded_plugins``)."""
+        options = {entry["name"]: dict(entry["options"]) for entry in plugins.values() if entry["options"]}
+        if "instrument" in plugins:
+            return cls(instrument=plugins["instrument"]["name"], options=options)
+        names = {kind: plugins[kind]["name"] for kind in ("galvo", "camera", "laser")}
+        return cls(instrument=None, **names, options=options)
+
+    @classmethod
     def from_settings(cls, data: Any) -> InstrumentChoice:
         """The choice remembered in the settings; the default (the virtual stage) if it is not usable."""
         if not isinstance(data, dict):

@@ -57,18 +57,15 @@ class QtScanController(QObject):
         if self.active:
             raise RuntimeError("a scan is already running")
         choice = connected.choice
-        if choice.instrument is None:
-            raise ValueError(
-                "scans record one instrument plugin so that they can be resumed; "
-                "choose an instrument plugin (separate device plugins can be jogged and viewed, not scanned)"
-            )
         self.preparing = True
 
         def work() -> ScanSession:
+            # From separate device plugins the instrument's description records each with its options.
+            options = choice.options.get(choice.instrument, {}) if choice.instrument else {}
+            name = choice.instrument
             setup = create_scan_dataset(
-                out, plan, connected.instrument, calibration, instrument_name=choice.instrument or "",
-                options=choice.options.get(choice.instrument or "", {}),
-            )  # fmt: skip
+                out, plan, connected.instrument, calibration, instrument_name=name, options=options
+            )
             return self._session(setup, connected.saturation_dn)
 
         self.tasks.submit(work, self._begin, lambda exc: self._not_started(f"Creating {out} failed", exc))
@@ -84,9 +81,7 @@ class QtScanController(QObject):
             setup = reopen_scan(path, self.devices.registry)
             if setup.dataset.is_complete():
                 raise ValueError(f"{path}: already complete: nothing to resume")
-            choice = InstrumentChoice(
-                instrument=setup.instrument_name, options={setup.instrument_name: setup.options}
-            )
+            choice = InstrumentChoice.from_recorded(setup.plugins)
             connected = self.devices.adopt(choice, setup.instrument)
             session = self._session(setup, connected.saturation_dn)
             session.seed_from_dataset()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from PySide6.QtCore import Qt
+from PySide6.QtWidgets import QApplication, QMessageBox
 
 from dualstage.instrument.scan_plan import plan_from_dict
 
@@ -30,3 +31,10 @@ def wait_finished(qtbot, window, timeout=60_000):
     qtbot.waitUntil(lambda: window.session is not None and window.finished_event is not None, timeout=timeout)
     qtbot.waitUntil(lambda: not window.session.latest.pending, timeout=5_000)  # the last frame is shown
     window._record_tick(final=True)
+
+
+def dialog(name):
+    """The newest visible message box named ``name`` ("error-dialog", "confirm-dialog"), or None."""
+    boxes = [w for w in QApplication.topLevelWidgets() if isinstance(w, QMessageBox) and w.isVisible()]
+    boxes = [b for b in boxes if b.objectName() == name]
+    return boxes[-1] if boxes else None

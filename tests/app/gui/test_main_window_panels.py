@@ -11,22 +11,15 @@ import sys
 import numpy as np
 import pytest
 from PySide6.QtCore import Qt
-from PySide6.QtWidgets import QApplication, QMessageBox
 
 from dualstage.app.cli import main as cli
 from dualstage.app.gui import application
 from dualstage.instrument.dataset import Dataset
 from dualstage.instrument.registry import PluginRegistry
 
-from .gui_helpers import SMALL_PLAN, connect, set_plan
+from .gui_helpers import SMALL_PLAN, connect, dialog, set_plan
 
 pytestmark = pytest.mark.gui
-
-
-def _dialog(name):
-    boxes = [w for w in QApplication.topLevelWidgets() if isinstance(w, QMessageBox) and w.isVisible()]
-    boxes = [b for b in boxes if b.objectName() == name]
-    return boxes[-1] if boxes else None
 
 
 def test_a_broken_plugin_is_listed_with_its_error_and_the_rest_works(qtbot, make_window,
@@ -49,8 +42,8 @@ def test_a_broken_plugin_is_listed_with_its_error_and_the_rest_works(qtbot, make
 def test_a_bad_plugin_option_fails_to_connect_with_a_dialog_naming_it(qtbot, window):
     window.instrument_panel.chooser.set_option("virtual-stage", "scene", "teapot")
     qtbot.mouseClick(window.instrument_panel.connect_button, Qt.MouseButton.LeftButton)
-    qtbot.waitUntil(lambda: _dialog("error-dialog") is not None, timeout=20_000)
-    box = _dialog("error-dialog")
+    qtbot.waitUntil(lambda: dialog("error-dialog") is not None, timeout=20_000)
+    box = dialog("error-dialog")
     assert "Connecting the instrument failed" in box.text()
     assert "scene" in box.informativeText() and "teapot" in box.informativeText()
     assert window.instrument_panel.indicators["galvo"].state.value == "failed"
@@ -100,9 +93,9 @@ def test_an_invalid_plan_is_flagged_and_cannot_start(qtbot, window, tmp_path):
     assert not window.scan_panel.start_button.isEnabled()
     assert "exposures" in window.scan_panel.start_button.toolTip()
     qtbot.keyClick(window, Qt.Key.Key_F5)  # the shortcut refuses too, and says why
-    qtbot.waitUntil(lambda: _dialog("error-dialog") is not None, timeout=5_000)
-    assert "plan has problems" in _dialog("error-dialog").text()
-    _dialog("error-dialog").accept()
+    qtbot.waitUntil(lambda: dialog("error-dialog") is not None, timeout=5_000)
+    assert "plan has problems" in dialog("error-dialog").text()
+    dialog("error-dialog").accept()
     assert not out.exists()
     exposures.selectAll()
     qtbot.keyClicks(exposures, "4m, 32m")
@@ -139,9 +132,9 @@ def test_closing_during_a_scan_asks_then_stops_keeping_what_was_written(qtbot, w
     qtbot.waitUntil(lambda: window.session is not None and bool(window.session.setup.dataset.done_blocks()),
                     timeout=30_000)  # fmt: skip
     window.close()
-    qtbot.waitUntil(lambda: _dialog("confirm-dialog") is not None, timeout=5_000)
+    qtbot.waitUntil(lambda: dialog("confirm-dialog") is not None, timeout=5_000)
     assert window.isVisible()  # nothing happens before the operator answers
-    box = _dialog("confirm-dialog")
+    box = dialog("confirm-dialog")
     stop = next(b for b in box.buttons() if b.text() == "Stop and quit")
     qtbot.mouseClick(stop, Qt.MouseButton.LeftButton)
     qtbot.waitUntil(lambda: not window.isVisible(), timeout=30_000)

@@ -12,13 +12,13 @@ import json
 import numpy as np
 import pytest
 from PySide6.QtCore import QElapsedTimer, Qt, QTimer
-from PySide6.QtWidgets import QApplication, QMessageBox
+from PySide6.QtWidgets import QMessageBox
 
 from dualstage.app.gui.scan_record import SATURATED_FRACTION
 from dualstage.instrument.dataset import Dataset
 from dualstage.instrument.scan_runner import ScanState
 
-from .gui_helpers import connect, set_plan, wait_finished
+from .gui_helpers import connect, dialog, set_plan, wait_finished
 
 pytestmark = pytest.mark.gui
 
@@ -139,12 +139,6 @@ def test_pause_and_resume_from_the_keyboard(qtbot, window, tmp_path):
     assert "pause" in events and events[-1] == "done"
 
 
-def _dialog(name):
-    boxes = [w for w in QApplication.topLevelWidgets() if isinstance(w, QMessageBox) and w.isVisible()]
-    boxes = [b for b in boxes if b.objectName() == name]
-    return boxes[-1] if boxes else None
-
-
 def test_abort_asks_first_keeps_finished_blocks_and_the_dataset_resumes(qtbot, window, tmp_path):
     connect(qtbot, window, scene="diffuse-sphere")
     out = tmp_path / "scan"
@@ -154,15 +148,15 @@ def test_abort_asks_first_keeps_finished_blocks_and_the_dataset_resumes(qtbot, w
     qtbot.waitUntil(lambda: session_blocks() >= 2, timeout=30_000)
 
     qtbot.keyClick(window, Qt.Key.Key_F5, Qt.KeyboardModifier.ShiftModifier)
-    qtbot.waitUntil(lambda: _dialog("confirm-dialog") is not None, timeout=5_000)
-    box = _dialog("confirm-dialog")
+    qtbot.waitUntil(lambda: dialog("confirm-dialog") is not None, timeout=5_000)
+    box = dialog("confirm-dialog")
     assert "finished block stays on disk" in box.informativeText()
     qtbot.mouseClick(box.button(QMessageBox.StandardButton.Cancel), Qt.MouseButton.LeftButton)
     assert window.controller.active  # cancel changes nothing
 
     window.request_abort()
-    qtbot.waitUntil(lambda: _dialog("confirm-dialog") is not None, timeout=5_000)
-    box = _dialog("confirm-dialog")
+    qtbot.waitUntil(lambda: dialog("confirm-dialog") is not None, timeout=5_000)
+    box = dialog("confirm-dialog")
     abort = next(b for b in box.buttons() if b.text() == "Abort scan")
     qtbot.mouseClick(abort, Qt.MouseButton.LeftButton)
     wait_finished(qtbot, window)
@@ -195,8 +189,8 @@ def test_a_lost_camera_pauses_with_a_dialog_and_resume_reconnects_and_finishes(q
     window.start_scan()
     qtbot.waitUntil(lambda: window.session is not None and window.session.record.frames >= 8, timeout=30_000)
     connected.instrument.camera.close()  # the camera's cable pulled mid-scan
-    qtbot.waitUntil(lambda: _dialog("error-dialog") is not None, timeout=20_000)
-    box = _dialog("error-dialog")
+    qtbot.waitUntil(lambda: dialog("error-dialog") is not None, timeout=20_000)
+    box = dialog("error-dialog")
     assert "paused" in box.text().lower() and "Resume" in box.informativeText()
     assert window.session.state is ScanState.PAUSED
     box.accept()

@@ -360,6 +360,15 @@ class ScanRunner:
                     at = (i - rows.start, j - cols.start)
                     l_avg = self._store(frames[e], telemetry[e], at, frame, (x, y), readback, attempts)
                     self._progress(frame, (e, i, j), l_avg, attempts - 1)
+        laser = self.instrument.laser
+        # ``enabled`` may be a driver's own record; the interlock is asked of the device itself.
+        if not self._retrying("read the laser's state", lambda: laser.enabled and laser.interlock_closed()):
+            # The beam went off during the block (an interlock opened, the laser tripped): its frames are
+            # dark, so none is written; once the operator has fixed it the block is taken again.
+            off = DeviceError(laser.name, "scan", "the laser went off during the block (interlock open?)")
+            self._pause_for_error(f"block ({bi}, {bj})", off)
+            self._block(bi, bj, exposures)
+            return
         for e in exposures:
             write = functools.partial(self.dataset.write_block, e, bi, bj, frames[e], telemetry[e])
             self._retrying(f"write block ({bi}, {bj}) of exposure {e}", write)

@@ -165,6 +165,35 @@ def test_a_disconnect_pauses_with_the_error_and_resume_finishes(tmp_path: Path, 
     assert dataset.is_complete()
 
 
+def test_a_laser_that_goes_off_mid_block_pauses_and_the_block_is_taken_again(tmp_path: Path) -> None:
+    reference = _reference(tmp_path)
+    instrument, plan, dataset, calibration = _setup(tmp_path)
+    bench = instrument.laser.bench
+    paused = threading.Event()
+    messages: list[str] = []
+    frames = {"n": 0}
+
+    def listen(event: ScanEvent) -> None:
+        if event.frame is not None:
+            frames["n"] += 1
+            if frames["n"] == 6:  # inside the second block: the sphere is opened, the interlock cuts the beam
+                bench.set_interlock(False)
+        if event.state is ScanState.PAUSED:
+            messages.append(event.message)
+            paused.set()
+
+    runner = ScanRunner(instrument, plan, dataset, calibration, listener=listen)
+    runner.start()
+    assert paused.wait(30)
+    assert "laser went off during the block" in messages[0]
+    assert len(dataset.done_blocks()) == 1  # the first block only: nothing dark was written
+    bench.set_interlock(True)
+    runner.resume()
+    assert runner.wait(60) is ScanState.DONE
+    # every frame is lit: the raw data equal those of a scan that was never interrupted
+    np.testing.assert_array_equal(Dataset.open(dataset.path).frames[:], reference)
+
+
 def test_a_failed_write_pauses_and_loses_nothing(tmp_path: Path, monkeypatch) -> None:
     reference = _reference(tmp_path)
     instrument, plan, dataset, calibration = _setup(tmp_path)

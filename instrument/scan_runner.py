@@ -266,6 +266,7 @@ class ScanRunner:
                 self._cond.wait(0.1)
             if self._abort_requested:
                 raise _Aborted
+        self._frame_times.clear()  # the rate (and the time left) is the scanning's, not the pause's
 
     def _pause_for_error(self, what: str, exc: BaseException) -> None:
         while True:

@@ -94,15 +94,15 @@ def check_scan(plan: ScanPlan, instrument: Instrument, calibration: Calibration)
         raise ValueError(f"plan: {problems[0]}{more}")
 
 
-def check_new_dataset_path(out: Path) -> None:
-    """``ValueError`` saying what to do when ``out`` cannot become a new dataset."""
+def check_new_dataset_path(out: Path, *, field: str = "--out", resume: str | None = None) -> None:
+    """``ValueError`` saying what to do when ``out`` cannot become a new dataset; ``field`` names where the
+    path was given and ``resume`` how to finish an existing dataset (default: the command line's words)."""
     if not out.exists() or (out.is_dir() and not any(out.iterdir())):
         return
     if (out / "journal.jsonl").exists():
-        raise ValueError(
-            f"--out: {out} is already a dataset: choose a new --out, or dualstage scan --resume {out}"
-        )
-    raise ValueError(f"--out: {out} already exists and is not an empty directory: choose a new --out")
+        resume = resume or f"dualstage scan --resume {out}"
+        raise ValueError(f"{field}: {out} is already a dataset: choose a new {field}, or {resume}")
+    raise ValueError(f"{field}: {out} already exists and is not an empty directory: choose a new {field}")
 
 
 def scan_layout(plan: ScanPlan, instrument: Instrument) -> Layout:
@@ -141,18 +141,21 @@ def create_scan_dataset(
     *,
     instrument_name: str | None,
     options: Mapping[str, Any],
+    field: str = "--out",
+    resume: str | None = None,
 ) -> ScanSetup:
     """Check everything, then create the dataset at ``out``; ``ValueError`` says what stops it.
 
     ``instrument_name`` and ``options`` name the instrument plugin that built ``instrument`` (None: it was
-    built from galvo, camera and laser plugins, which its description records with their options)."""
-    check_new_dataset_path(out)
+    built from galvo, camera and laser plugins, which its description records with their options).
+    ``field`` and ``resume`` word the messages about ``out`` (``check_new_dataset_path``)."""
+    check_new_dataset_path(out, field=field, resume=resume)
     check_scan(plan, instrument, calibration)
     estimate = scan_estimate(plan, instrument)
     free = free_bytes(out)
     if estimate.raw_bytes > free:
         raise ValueError(
-            f"--out: {estimate.raw_bytes / 1e9:.1f} GB of raw frames will not fit in {free / 1e9:.1f} GB"
+            f"{field}: {estimate.raw_bytes / 1e9:.1f} GB of raw frames will not fit in {free / 1e9:.1f} GB"
         )
     description = instrument.describe()
     if instrument_name is not None:

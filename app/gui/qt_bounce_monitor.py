@@ -18,9 +18,10 @@ pg.setConfigOptions(imageAxisOrder="row-major")
 
 CHANNEL_PENS = ((230, 60, 60), (60, 200, 60), (70, 120, 255))
 #: Large enough to read from a step away from the screen.
-VALUE_POINT_SIZE = 18
+VALUE_POINT_SIZE = 16
 AXIS_WIDTH = 56  # pixels: room for five-digit tick labels
 NO_VALUE = "—"
+MAX_PASS_LINES = 16  # more exposure changes than this: the bracket is taken at every point
 RHO = "\N{GREEK SMALL LETTER RHO}"  # spelt out: ruff flags a literal rho as a look-alike of p
 
 
@@ -36,6 +37,26 @@ def si_value(value: float) -> str:
         if abs(value) >= scale * 0.9995:
             return f"{three_significant(value / scale)} {prefix}"
     return three_significant(value)
+
+
+def percent_text(value: float) -> str:
+    """A percentage in at most five characters: ``0``, ``<0.01``, ``0.023``, ``12.3``, ``100``."""
+    if not math.isfinite(value):
+        return NO_VALUE
+    if value == 0:
+        return "0"
+    if value < 0.01:
+        return "<0.01"
+    return f"{value:.2g}" if value < 1 else three_significant(value)
+
+
+def exposure_text(seconds: float) -> str:
+    """``2 µs``, ``500 µs``, ``4 ms``, ``1.5 s``."""
+    if seconds >= 1.0:
+        return f"{seconds:.3g} s"
+    if seconds >= 1e-3:
+        return f"{seconds * 1e3:.3g} ms"
+    return f"{seconds * 1e6:.3g} \N{MICRO SIGN}s"
 
 
 def three_significant(value: float) -> str:
@@ -109,9 +130,16 @@ class QtBounceMonitor(QWidget):
             title.setToolTip(name)
             values.addWidget(title, 0, col)
             values.addWidget(label, 1, col)
+        # Which exposure the numbers are of: the quick L_avg of a 2 us frame carries the sensor's offset
+        # noise divided by 2 us, so it sits well above that of the longer exposures of the same scene.
+        self.exposure_label = steady_label("")
+        self._pass_lines: list[pg.InfiniteLine] = []
         layout = QVBoxLayout(self)
         layout.addLayout(values)
+        layout.addWidget(self.exposure_label)
         layout.addWidget(self.graphics, 1)
+        for key in ("saturated", "fps", "dropped"):  # counts and rates: never below zero
+            self.plots[key].setLimits(yMin=0)
         self.clear()
 
     def update_series(
@@ -124,6 +152,7 @@ class QtBounceMonitor(QWidget):
         dropped: NDArray[np.number],
         rho: float | Sequence[float],
         curves: bool = True,
+        exposure: NDArray[np.floating] | None = None,
     ) -> None:
         """Replace the plotted series; all of length N (frame numbers, ``l_avg`` shape ``(N, 3)`` in DN/s,
         ``saturated`` a fraction of pixels in [0, 1], ``fps`` in frames/s, ``dropped`` cumulative counts).
@@ -132,7 +161,8 @@ class QtBounceMonitor(QWidget):
         ``rho * l_avg`` is the uniform bounce light subtracted from each frame.
         The big labels show the last values (L_avg as the mean of the channels). With ``curves`` False
         only the labels change: the plots are the costly part (about 10 ms a redraw), so a caller may
-        redraw them less often than the numbers.
+        redraw them less often than the numbers. ``exposure`` (N,) seconds, when given, names the newest
+        frame's exposure and marks where a pass of a new exposure begins (``bracket = "pass"``).
         """
         x = np.asarray(frame, dtype=np.float64)
         n = x.shape[0]
@@ -157,10 +187,28 @@ class QtBounceMonitor(QWidget):
             self.dropped_curve.setData(x, dropped_a)
         self.l_avg_label.setText(si_value(float(l_avg[-1].mean())))
         self.bounce_label.setText(si_value(float(bounce[-1].mean())))
-        self.saturated_label.setText(three_significant(float(saturated_pc[-1])))
+        self.saturated_label.setText(percent_text(float(saturated_pc[-1])))
+        if exposure is not None:
+            self._show_exposure(x, np.asarray(exposure, dtype=np.float64), curves=curves)
         self.fps_label.setText(three_significant(float(fps_a[-1])))
         last_dropped = float(dropped_a[-1])
         self.dropped_label.setText(f"{int(last_dropped)}" if math.isfinite(last_dropped) else NO_VALUE)
+
+    def _show_exposure(self, x: NDArray[np.float64], exposure: NDArray[np.float64], *, curves: bool) -> None:
+        starts = np.flatnonzero(np.diff(exposure) != 0) + 1
+        passes = len(starts) + 1
+        self.exposure_label.setText(
+            f"newest frame: exposure {exposure_text(float(exposure[-1]))}"
+            + (f", pass {passes}" if passes <= MAX_PASS_LINES + 1 else "")
+        )
+        if not curves or passes > MAX_PASS_LINES + 1:  # a bracket at every point: no passes to mark
+            return
+        while len(self._pass_lines) < len(starts):
+            line = pg.InfiniteLine(angle=90, pen=pg.mkPen((160, 160, 160), style=Qt.PenStyle.DotLine))
+            self.plots["bounce"].addItem(line)
+            self._pass_lines.append(line)
+        for line, start in zip(self._pass_lines, starts, strict=False):
+            line.setValue(float(x[start]))
 
     def clear(self) -> None:
         """Empty every plot and show no values (a new scan)."""
@@ -169,6 +217,10 @@ class QtBounceMonitor(QWidget):
             curve.setData([], [])
         for label in self._value_labels():
             label.setText(NO_VALUE)
+        self.exposure_label.setText("")
+        for line in self._pass_lines:
+            self.plots["bounce"].removeItem(line)
+        self._pass_lines = []
 
     def _value_labels(self) -> tuple[QLabel, ...]:
         return self.l_avg_label, self.bounce_label, self.saturated_label, self.fps_label, self.dropped_label

@@ -86,9 +86,14 @@ class QtInstrumentPanel(QWidget):
         self.laser_mw = QDoubleSpinBox(decimals=3, minimum=0.0, maximum=1000.0, suffix=" mW")
         self.laser_mw.setValue(1.0)
         self.laser_on = QCheckBox("laser on")
-        self.interlock_label = steady_label("interlock: ?")
+        self.interlock_label = steady_label("interlock: ? (read when the laser is switched)")
         self.galvo_x = QSpinBox(minimum=COMMAND_MIN, maximum=COMMAND_MAX)
         self.galvo_y = QSpinBox(minimum=COMMAND_MIN, maximum=COMMAND_MAX)
+        for box, axis in ((self.galvo_x, "x"), (self.galvo_y, "y")):
+            box.setToolTip(
+                f"Galvo {axis} target in command units ({COMMAND_MIN} to {COMMAND_MAX}; the plan's region "
+                "uses the same units); Go moves there"
+            )
         self.jog_step = QComboBox()
         self.jog_step.addItems(["10", "100", "1000", "4000"])
         self.jog_step.setCurrentIndex(2)
@@ -206,6 +211,11 @@ class QtInstrumentPanel(QWidget):
 
     def _disconnected(self) -> None:
         self.connected = None
+        self.laser_on.blockSignals(True)
+        self.laser_on.setChecked(False)  # closing the instrument switched it off
+        self.laser_on.blockSignals(False)
+        self.interlock_label.setText("interlock: ?")
+        self.readback_label.setText("position: -")
         self._set_states(DeviceState.DISCONNECTED)
         self._update_enabled()
         self.instrument_changed.emit(None)
@@ -254,15 +264,18 @@ class QtInstrumentPanel(QWidget):
         self.laser_on.blockSignals(True)
         self.laser_on.setChecked(bool(status["laser_enabled"]))
         self.laser_on.blockSignals(False)
-        self._show_position(tuple(status["position"]))
-
-    def _show_position(self, position: tuple[int, int]) -> None:
-        x, y = position
-        self.readback_label.setText(f"position: ({x}, {y}) read back")
-        for box, value in ((self.galvo_x, x), (self.galvo_y, y)):
+        x, y = status["position"]
+        for box, value in ((self.galvo_x, x), (self.galvo_y, y)):  # the targets start where the galvo is
             box.blockSignals(True)
             box.setValue(int(value))
             box.blockSignals(False)
+        self.readback_label.setText(f"position: ({x}, {y}) read back")
+
+    def _show_position(self, position: tuple[int, int]) -> None:
+        """The galvo's read-back; the x and y boxes keep the target (a read-back can differ by a unit)."""
+        x, y = position
+        self.readback_label.setText(f"position: ({x}, {y}) read back")
+        log.info("galvo at (%d, %d)", x, y)
 
     def _device_failed(self, exc: BaseException) -> None:
         show_error(self, "A device command failed", exc)
@@ -281,7 +294,8 @@ class QtInstrumentPanel(QWidget):
         self.tasks.submit(work, self._laser_done, self._laser_failed)
 
     def _laser_done(self, result: tuple[bool, float, bool]) -> None:
-        enabled, _, interlock = result
+        enabled, watts, interlock = result
+        log.info("laser %s at %.3g mW", "on" if enabled else "off", watts * 1e3)
         self.interlock_label.setText("interlock: closed" if interlock else "interlock: OPEN (laser blocked)")
         if enabled != self.laser_on.isChecked():
             self.laser_on.blockSignals(True)

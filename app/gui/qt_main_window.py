@@ -45,6 +45,7 @@ from .qt_scan_controller import QtScanController
 from .qt_scan_panel import QtScanPanel, default_dataset_path
 from .qt_steady_label import steady_label
 from .qt_tasks import QtTaskQueue
+from .qt_wheel_guard import guard_wheel
 from .scan_session import ScanSession
 from .shortcuts import SHORTCUTS
 
@@ -106,6 +107,9 @@ class QtMainWindow(QMainWindow):
         self._wire()
         self._timers()
         self._restore()
+        self._update_scan_actions(None)
+        guard_wheel(self.instrument_panel)
+        guard_wheel(self.scan_panel)
         # A full garbage collection walks every object the libraries made at import (60-70 ms here, with
         # the GIL held, whichever thread triggers it): an event-loop stall in the middle of a scan. Objects
         # alive now live as long as the window, so they are moved out of the collector's sight.
@@ -181,7 +185,7 @@ class QtMainWindow(QMainWindow):
         self.controller.started.connect(self._scan_started)
         self.controller.state_changed.connect(self._scan_state)
         self.controller.finished.connect(self._scan_finished)
-        self.controller.failed_to_start.connect(self._error)
+        self.controller.failed_to_start.connect(self._not_started)
         self.controller.instrument_adopted.connect(self.instrument_panel.show_connected)
         self.fisheye.direction_picked.connect(self._direction_picked)
         self.progress_image.mode_changed.connect(self._progress_mode)
@@ -266,6 +270,7 @@ class QtMainWindow(QMainWindow):
 
     # --- instrument and calibration ---------------------------------------------------------------
     def _instrument_changed(self, connected: ConnectedInstrument | None) -> None:
+        self.scan_panel.set_instrument_ready(connected is not None)
         if connected is None:
             self.instrument_status.setText("no instrument")
             self.editor.set_limits(None, None, None)
@@ -392,8 +397,14 @@ class QtMainWindow(QMainWindow):
                 on_yes=self.controller.abort,
             )
         )
+        self._dialogs[-1].setProperty("about", "abort")
+
+    def _not_started(self, what: str, exc: BaseException, todo: str) -> None:
+        self.scan_status.setText(f"not started: {what}")
+        self._error(what, exc, todo or None)
 
     def _scan_started(self, session: ScanSession) -> None:
+        self.save_settings()  # the choices that made this scan survive a crash of the application
         self.session = session
         self.finished_event = None
         self._shown_versions = {}
@@ -409,6 +420,16 @@ class QtMainWindow(QMainWindow):
     def _scan_state(self, event: ScanEvent) -> None:
         self.scan_panel.set_state(event.state, event.message)
         self.scan_panel.show_progress(event)
+        self._update_scan_actions(event.state)
+        path = self.session.setup.dataset.path if self.session else ""
+        if event.state is ScanState.PAUSED:
+            self.scan_status.setText(f"paused: {path} (F6 resumes)")
+        elif event.state is ScanState.RUNNING:
+            self.scan_status.setText(f"scanning into {path}")
+        elif event.state is ScanState.STOPPING:
+            self.scan_status.setText(f"stopping: {path}")
+        if event.state in (ScanState.PAUSED, ScanState.RUNNING) and event.message not in ("", "starting"):
+            log.info("scan %s: %s", event.state.value, event.message)
         if event.state is ScanState.PAUSED and event.message.startswith("paused:"):
             self._error(
                 "The scan paused: a device or the disk failed",
@@ -418,15 +439,20 @@ class QtMainWindow(QMainWindow):
 
     def _scan_finished(self, event: ScanEvent) -> None:
         self.finished_event = event
+        self._update_scan_actions(event.state)
+        questions = [b for b in self._dialogs if b.objectName() == "confirm-dialog" and b.isVisible()]
+        quit_pending = any(b.property("about") == "quit" for b in questions)
+        for box in questions:  # a question about the running scan has no object any more
+            box.close()
         self._record_tick(final=True)
         self.instrument_panel.set_locked(False)
         self.scan_panel.set_state(event.state, event.message)
         path = self.session.setup.dataset.path if self.session else None
+        out = self.scan_panel.output_path()
+        if out is not None and path is not None and out == path:  # that name is taken now: propose the next
+            self.scan_panel.out_edit.setText(str(default_dataset_path(out.parent)))
         if event.state is ScanState.DONE:
             self.scan_status.setText(f"complete: {path} (next: dualstage process {path})")
-            out = self.scan_panel.output_path()
-            if out is not None:
-                self.scan_panel.out_edit.setText(str(default_dataset_path(out.parent)))
         elif event.state is ScanState.FAILED:
             self.scan_status.setText(f"failed: {path}")
             self._error(
@@ -436,8 +462,15 @@ class QtMainWindow(QMainWindow):
             )
         else:
             self.scan_status.setText(f"aborted: {path} (File > Resume interrupted scan finishes it)")
-        if self._close_after_scan:
+        if self._close_after_scan or quit_pending:  # the operator asked to quit: nothing runs now
+            self._close_after_scan = False
             self.close()
+
+    def _update_scan_actions(self, state: ScanState | None) -> None:
+        running = state in (ScanState.RUNNING, ScanState.PAUSING, ScanState.PAUSED)
+        self.actions_by_key["pause"].setEnabled(state in (ScanState.RUNNING, ScanState.PAUSED))
+        self.actions_by_key["abort"].setEnabled(running)
+        self.actions_by_key["start"].setEnabled(not running and state is not ScanState.STOPPING)
 
     # --- monitors ---------------------------------------------------------------------------------
     def _display_tick(self) -> None:
@@ -490,7 +523,7 @@ class QtMainWindow(QMainWindow):
         title = "total reflected energy (L_avg, DN/s)"
         if self.progress_mode == "direction":
             title = (
-                f"value at fisheye pixel {record.picked} (DN/s)"
+                f"value at fisheye pixel {record.picked} (DN/s), filling in as frames arrive"
                 if record.picked
                 else "pick a direction on the fisheye"
             )
@@ -507,6 +540,7 @@ class QtMainWindow(QMainWindow):
             dropped=series.dropped,
             rho=self.session.setup.calibration.sphere.albedo,
             curves=curves,
+            exposure=series.exposure,
         )
 
     def _direction_picked(self, row: float, col: float) -> None:
@@ -532,7 +566,9 @@ class QtMainWindow(QMainWindow):
     # --- help, errors, closing --------------------------------------------------------------------
     def show_shortcuts(self) -> None:
         rows = "".join(
-            f"<tr><td><b>{sc}</b></td><td>{text}</td></tr>" for text, sc, _ in SHORTCUTS.values() if sc
+            f"<tr><td><b>{sc}</b></td><td>{text.replace('&', '')}</td></tr>"
+            for text, sc, _ in SHORTCUTS.values()
+            if sc
         )
         box = QMessageBox(
             QMessageBox.Icon.Information,
@@ -566,6 +602,7 @@ class QtMainWindow(QMainWindow):
                     on_yes=stop_and_quit,
                 )
             )
+            self._dialogs[-1].setProperty("about", "quit")
             return
         self.save_settings()
         for timer in (self.display_timer, self.disk_timer):

@@ -13,7 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from PySide6.QtCore import Signal
+from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import (
     QComboBox,
     QDoubleSpinBox,
@@ -120,8 +120,11 @@ class QtPlanEditor(QWidget):
         self.load_button.clicked.connect(self._load_clicked)
         self.save_button.clicked.connect(self._save_clicked)
         buttons = QHBoxLayout()
-        for widget in (self.estimate_label, self.problem_label):
+        for widget, lines in ((self.estimate_label, 3), (self.problem_label, 2)):
             widget.setWordWrap(True)
+            # room for the longest text kept always: a message coming and going must not move the form
+            widget.setMinimumHeight(lines * widget.fontMetrics().lineSpacing() + 4)
+            widget.setAlignment(Qt.AlignmentFlag.AlignTop | Qt.AlignmentFlag.AlignLeft)
             layout.addWidget(widget)
         for button in (self.load_button, self.save_button):
             buttons.addWidget(button)
@@ -262,7 +265,7 @@ class QtPlanEditor(QWidget):
         self._check = check_plan(data, unparsed=unparsed, galvo=galvo, camera=camera, laser=laser)
         self._update_estimate()
         for path, widget in self.inputs.items():
-            messages = self._check.problems.get(path.partition(".")[0])
+            messages = _messages_for(path, self._check.problems.get(path.partition(".")[0]) or [])
             _mark(widget, bool(messages))
             widget.setToolTip("\n".join(messages) if messages else FIELD_HELP[path.partition(".")[0]])
         problems = self.problems()
@@ -323,3 +326,13 @@ def _mark(widget: QWidget, problem: bool) -> None:
         widget.setProperty("problem", problem)
         widget.style().unpolish(widget)
         widget.style().polish(widget)
+
+
+def _messages_for(path: str, messages: list[str]) -> list[str]:
+    """The messages that concern the input at ``path``: of the region's, an x bound gets those about x
+    (and those about the whole region), a y bound those about y."""
+    name, _, part = path.partition(".")
+    if name != "region" or not part:
+        return messages
+    axis, other = part[0], "y" if part[0] == "x" else "x"
+    return [m for m in messages if f"{axis}_" in m or f"{other}_" not in m]

@@ -60,7 +60,7 @@ class QtPluginChooser(QWidget):
         self.options_table.setHorizontalHeaderLabels(["option", "value"])
         self.options_table.horizontalHeader().setSectionResizeMode(1, QHeaderView.ResizeMode.Stretch)
         self.options_table.verticalHeader().hide()
-        self.options_table.setMaximumHeight(150)
+        self.options_table.setMaximumHeight(190)  # the virtual stage's five options without a scroll bar
         self.broken_label = QLabel()
         self.broken_label.setObjectName("broken-plugins")
         self.broken_label.setWordWrap(True)

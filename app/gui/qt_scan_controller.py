@@ -33,7 +33,7 @@ class QtScanController(QObject):
     started = Signal(object)  # the ScanSession
     state_changed = Signal(object)  # a ScanEvent without a frame
     finished = Signal(object)  # the last ScanEvent
-    failed_to_start = Signal(str, object)  # what, the exception
+    failed_to_start = Signal(str, object, str)  # what, the exception, what to do
     instrument_adopted = Signal(object)  # ConnectedInstrument of a resumed dataset
     _from_scan = Signal(object)
 
@@ -64,11 +64,14 @@ class QtScanController(QObject):
             options = choice.options.get(choice.instrument, {}) if choice.instrument else {}
             name = choice.instrument
             setup = create_scan_dataset(
-                out, plan, connected.instrument, calibration, instrument_name=name, options=options
-            )
+                out, plan, connected.instrument, calibration, instrument_name=name, options=options,
+                field="output", resume="finish it with Resume interrupted scan",
+            )  # fmt: skip
             return self._session(setup, connected.saturation_dn)
 
-        self.tasks.submit(work, self._begin, lambda exc: self._not_started(f"Creating {out} failed", exc))
+        todo = "Choose a new output directory (or correct what the message names) and start again."
+        failed = lambda exc: self._not_started(f"Creating {out} failed", exc, todo)  # noqa: E731
+        self.tasks.submit(work, self._begin, failed)
 
     def resume_dataset(self, path: Path) -> None:
         """Reopen an interrupted dataset, connect the instrument it records, fill the progress image
@@ -92,7 +95,8 @@ class QtScanController(QObject):
             self.instrument_adopted.emit(connected)
             self._begin(session)
 
-        self.tasks.submit(work, done, lambda exc: self._not_started(f"Resuming {path} failed", exc))
+        todo = "Choose a dataset whose scan was interrupted (dualstage info DATASET says how complete it is)."
+        self.tasks.submit(work, done, lambda exc: self._not_started(f"Resuming {path} failed", exc, todo))
 
     def _session(self, setup: ScanSetup, saturation_dn: float) -> ScanSession:
         return ScanSession(setup, saturation_dn=saturation_dn, on_state=self._from_scan.emit)
@@ -106,9 +110,9 @@ class QtScanController(QObject):
         self.started.emit(session)
         session.start()
 
-    def _not_started(self, what: str, exc: BaseException) -> None:
+    def _not_started(self, what: str, exc: BaseException, todo: str) -> None:
         self.preparing = False
-        self.failed_to_start.emit(what, exc)
+        self.failed_to_start.emit(what, exc, todo if isinstance(exc, ValueError) else "")
 
     # --- steering ---------------------------------------------------------------------------------
     def pause(self) -> None:

@@ -78,7 +78,9 @@ class QtScanPanel(QWidget):
         self.abort_button.clicked.connect(self.abort_requested)
         self.resume_dataset_button.clicked.connect(self._browse_resume)
         self.progress = QProgressBar()
-        self.progress.setFormat("%v / %m frames")
+        self.progress.setFormat("%v / %m scan frames")  # dark frames are not counted here
+        self.progress.setRange(0, 1)
+        self.progress.setValue(0)
         self.progress_label = steady_label("idle")
         self.state_label = steady_label("")
 
@@ -112,6 +114,7 @@ class QtScanPanel(QWidget):
         layout.addWidget(plan_box)
         layout.addStretch()
         self._running = False
+        self._instrument_ready = False
         self.out_edit.textChanged.connect(self._out_changed)
         self.editor.plan_changed.connect(lambda _plan: self._update_start())
         self.set_state(None)
@@ -125,21 +128,28 @@ class QtScanPanel(QWidget):
         out = self.output_path()
         self.editor.set_target_directory(out.parent if out is not None else None)
 
+    def _start_folder(self) -> str:
+        """Where the folder dialogs open: the folder of the output directory, when it exists."""
+        out = self.output_path()
+        for folder in (out, out.parent) if out is not None else ():
+            if folder.is_dir():
+                return str(folder)
+        return str(Path.home())
+
     def _browse_out(self) -> None:
-        start = str(self.output_path().parent) if self.output_path() else str(Path.home())
-        folder = QFileDialog.getExistingDirectory(self, "Folder for the new dataset", start)
+        folder = QFileDialog.getExistingDirectory(self, "Folder for the new dataset", self._start_folder())
         if folder:
             self.out_edit.setText(str(default_dataset_path(Path(folder))))
 
     def _browse_calibration(self) -> None:
         name, _ = QFileDialog.getOpenFileName(
-            self, "Calibration file", str(Path.home()), "Calibration (*.json *.toml)"
+            self, "Calibration file", self._start_folder(), "Calibration (*.json *.toml)"
         )
         if name:
             self.calibration_file_requested.emit(Path(name))
 
     def _browse_resume(self) -> None:
-        folder = QFileDialog.getExistingDirectory(self, "Interrupted dataset to finish", str(Path.home()))
+        folder = QFileDialog.getExistingDirectory(self, "Interrupted dataset to finish", self._start_folder())
         if folder:
             self.resume_dataset_requested.emit(Path(folder))
 
@@ -167,15 +177,25 @@ class QtScanPanel(QWidget):
         self.calibration_button.setEnabled(not running)
         self.builtin_button.setEnabled(not running)
         if state is not None:
-            self.state_label.setText(f"{state.value}: {message}" if message else state.value)
+            shown = message if message and message != state.value else ""
+            self.state_label.setText(f"{state.value}: {shown}" if shown else state.value)
+
+    def set_instrument_ready(self, ready: bool) -> None:
+        """Whether an instrument is connected (Start needs one)."""
+        self._instrument_ready = ready
+        self._update_start()
 
     def _update_start(self) -> None:
-        """Start only for a plan that can run: otherwise its button says why (the marked fields)."""
+        """Start only for a plan that can run on a connected instrument: otherwise its button says why."""
         problems = self.editor.problems()
-        self.start_button.setEnabled(not self._running and self.editor.is_valid())
-        self.start_button.setToolTip(
-            f"Cannot start: {problems[0]}" if problems else "Start the plan into the output directory (F5)"
-        )
+        if not self._instrument_ready:
+            why = "Cannot start: no instrument is connected (Instrument tab, Connect)"
+        elif problems:
+            why = f"Cannot start: {problems[0]}"
+        else:
+            why = "Start the plan into the output directory (F5)"
+        self.start_button.setEnabled(not self._running and self._instrument_ready and self.editor.is_valid())
+        self.start_button.setToolTip(why)
 
     def show_progress(self, event: ScanEvent) -> None:
         self.progress.setMaximum(max(1, event.points_total))

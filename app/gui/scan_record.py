@@ -30,7 +30,7 @@ class ScanSeries:
     """The bounce-light monitor's data, one entry per frame in acquisition order.
 
     frame (N,) frame number in this session; l_avg (N, 3) DN/s; saturated (N,) fraction of samples;
-    fps (N,) the runner's rate; dropped (N,) cumulative frames lost and taken again.
+    fps (N,) the runner's rate; dropped (N,) cumulative frames lost and taken again; exposure (N,) s.
     """
 
     frame: NDArray[np.int64]
@@ -38,6 +38,7 @@ class ScanSeries:
     saturated: NDArray[np.float64]
     fps: NDArray[np.float64]
     dropped: NDArray[np.int64]
+    exposure: NDArray[np.float64]
 
 
 class _BestOfBracket:
@@ -70,7 +71,7 @@ class ScanRecord:
         self._lock = threading.Lock()
         self._n = 0
         self._frame = np.zeros(1024, dtype=np.int64)
-        self._values = np.zeros((1024, 6))  # l_avg (3), saturated, fps, dropped
+        self._values = np.zeros((1024, 7))  # l_avg (3), saturated, fps, dropped, exposure
         self._dropped = 0
         self._energy = _BestOfBracket(rows, cols)
         self._direction = _BestOfBracket(rows, cols)
@@ -100,7 +101,7 @@ class ScanRecord:
                 self._values = np.concatenate([self._values, np.zeros_like(self._values)])
             self._dropped += event.retakes
             self._frame[self._n] = self._n
-            self._values[self._n] = (*l_avg, saturated, event.frames_per_second, self._dropped)
+            self._values[self._n] = (*l_avg, saturated, event.frames_per_second, self._dropped, exposure)
             self._n += 1
             self._energy.offer(row, col, float(np.mean(l_avg)), exposure, saturated)
             if direction_value is not None and picked == self._picked:
@@ -140,7 +141,7 @@ class ScanRecord:
             frame = self._frame[:n].copy()
         return ScanSeries(
             frame=frame, l_avg=values[:, :3], saturated=values[:, 3], fps=values[:, 4],
-            dropped=values[:, 5].astype(np.int64),
+            dropped=values[:, 5].astype(np.int64), exposure=values[:, 6],
         )  # fmt: skip
 
     def progress_image(self, mode: str) -> NDArray[np.float64]:

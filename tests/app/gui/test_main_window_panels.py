@@ -10,14 +10,17 @@ import sys
 
 import numpy as np
 import pytest
-from PySide6.QtCore import Qt
+from PySide6.QtCore import QPoint, QPointF, Qt
+from PySide6.QtGui import QWheelEvent
+from PySide6.QtWidgets import QApplication
 
 from dualstage.app.cli import main as cli
 from dualstage.app.gui import application
 from dualstage.instrument.dataset import Dataset
 from dualstage.instrument.registry import PluginRegistry
+from dualstage.instrument.scan_runner import ScanState
 
-from .gui_helpers import SMALL_PLAN, connect, dialog, set_plan
+from .gui_helpers import SMALL_PLAN, connect, dialog, set_plan, wait_finished
 
 pytestmark = pytest.mark.gui
 
@@ -181,3 +184,65 @@ def test_gui_check_starts_the_toolkit_here():
 
 def test_small_plan_is_what_the_helpers_say():
     assert SMALL_PLAN["rows"] * SMALL_PLAN["cols"] * len(SMALL_PLAN["exposures"]) == 48
+
+
+def test_start_needs_a_connected_instrument_and_says_so(qtbot, window, tmp_path):
+    set_plan(window, tmp_path / "scan")
+    assert not window.scan_panel.start_button.isEnabled()
+    assert "no instrument is connected" in window.scan_panel.start_button.toolTip()
+    connect(qtbot, window)
+    assert window.scan_panel.start_button.isEnabled()
+
+
+def test_a_question_left_open_when_the_scan_ends_goes_away_and_quit_still_quits(qtbot, window, tmp_path):
+    connect(qtbot, window)
+    set_plan(window, tmp_path / "scan", rows=4, cols=8, block=[2, 4])
+    window.start_scan()
+    qtbot.waitUntil(lambda: window.session is not None and window.session.record.frames > 2, timeout=30_000)
+    window.request_abort()  # asked, not answered
+    qtbot.waitUntil(lambda: dialog("confirm-dialog") is not None, timeout=5_000)
+    abort_box = dialog("confirm-dialog")
+    wait_finished(qtbot, window)
+    assert window.session.state is ScanState.DONE  # nobody answered: the scan ran to its end
+    assert not abort_box.isVisible()  # and the question about it is gone
+    set_plan(window, tmp_path / "second", rows=8, cols=8, block=[2, 4])
+    window.start_scan()
+    qtbot.waitUntil(lambda: window.session is not None and window.session.record.frames > 2
+                    and window.session.setup.dataset.path.name == "second", timeout=30_000)  # fmt: skip
+    window.close()  # asked, not answered, and the scan ends meanwhile: the window closes as asked
+    qtbot.waitUntil(lambda: dialog("confirm-dialog") is not None, timeout=5_000)
+    qtbot.waitUntil(lambda: not window.isVisible(), timeout=60_000)
+    assert Dataset.open(tmp_path / "second").is_complete()
+
+
+def test_after_an_abort_the_next_start_gets_a_new_dataset(qtbot, window, tmp_path):
+    connect(qtbot, window)
+    first = tmp_path / "scans" / "first"
+    set_plan(window, first, rows=8, cols=8, block=[2, 4])
+    window.start_scan()
+    qtbot.waitUntil(lambda: window.session is not None and window.session.record.frames > 4, timeout=30_000)
+    window.controller.abort()
+    wait_finished(qtbot, window)
+    proposed = window.scan_panel.output_path()
+    assert proposed != first and proposed.parent == first.parent and not proposed.exists()
+    window.start_scan()
+    qtbot.waitUntil(lambda: window.session.setup.dataset.path == proposed, timeout=30_000)
+    wait_finished(qtbot, window)
+    assert Dataset.open(proposed).is_complete() and not Dataset.open(first).is_complete()
+
+
+def test_the_mouse_wheel_scrolls_the_panel_and_leaves_the_plan_alone(qtbot, window):
+    window.docks["scan"].raise_()
+    rows = window.editor.inputs["rows"]
+    before = rows.value()
+    qtbot.waitExposed(rows)
+    centre = rows.rect().center()
+    event = QWheelEvent(QPointF(centre), QPointF(rows.mapToGlobal(centre)), QPoint(0, 0), QPoint(0, -120),
+                        Qt.MouseButton.NoButton, Qt.KeyboardModifier.NoModifier, Qt.ScrollPhase.NoScrollPhase,
+                        False)  # fmt: skip
+    QApplication.sendEvent(rows, event)
+    assert rows.value() == before
+    rows.setFocus()
+    qtbot.waitUntil(rows.hasFocus, timeout=2_000)
+    QApplication.sendEvent(rows, event)  # focused on purpose: the wheel steps it
+    assert rows.value() == before - 1

@@ -11,7 +11,7 @@ from PySide6.QtGui import QMouseEvent
 from PySide6.QtWidgets import QApplication
 
 from dualstage.app.gui.fisheye_overlay import direction_grid, overlay_rgba, pixel_direction_readout
-from dualstage.app.gui.qt_bounce_monitor import QtBounceMonitor, si_value, three_significant
+from dualstage.app.gui.qt_bounce_monitor import QtBounceMonitor, percent_text, si_value, three_significant
 from dualstage.app.gui.qt_fisheye_monitor import LUMINANCE_WEIGHTS, QtFisheyeMonitor
 from dualstage.app.gui.qt_progress_image import UNSCANNED_RGB, QtProgressImage
 from dualstage.instrument.calibration import calibration_from_dict
@@ -207,7 +207,7 @@ def test_bounce_monitor_plots_series_and_shows_last_values_large(qtbot):
     assert widget.fps_label.text() == "19.9"
     assert widget.dropped_label.text() == "4"
     font = widget.l_avg_label.font()
-    assert font.bold() and font.pointSize() >= 18
+    assert font.bold() and font.pointSize() >= 1.6 * QApplication.font().pointSize()  # readable from afar
     np.testing.assert_array_equal(widget.l_avg_curves[1].getOriginalDataset()[1], l_avg[:, 1])
     np.testing.assert_allclose(widget.bounce_curves[2].getOriginalDataset()[1], 0.33 * l_avg[:, 2])
     widget.update_series(frame=frame, l_avg=l_avg, saturated=saturated, fps=fps, dropped=dropped,
@@ -288,3 +288,26 @@ def test_a_mono_float_frame_and_its_readout(qtbot, monitor):
     np.testing.assert_array_equal(monitor.saturation_item.image.astype(bool), frame >= SATURATION)
     text = _readout_at(qtbot, monitor, 190.5, 193.5)
     assert re.search(r"elevation -8\d\.\d°, value 5000 DN \[row 190, col 193\]$", text), text
+
+
+def test_bounce_monitor_names_the_exposure_and_marks_where_each_pass_begins(qtbot):
+    widget = QtBounceMonitor()
+    qtbot.addWidget(widget)
+    n = 30
+    exposure = np.repeat([2e-6, 5e-4, 4e-3], 10)
+    series = {"frame": np.arange(n), "l_avg": np.ones((n, 3)), "saturated": np.zeros(n), "fps": np.ones(n),
+              "dropped": np.zeros(n), "rho": 0.3}  # fmt: skip
+    widget.update_series(**series, exposure=exposure)
+    assert widget.exposure_label.text() == "newest frame: exposure 4 ms, pass 3"
+    assert [line.value() for line in widget._pass_lines] == [10.0, 20.0]
+    widget.update_series(**series, exposure=np.tile([2e-6, 5e-4, 4e-3], 10))  # a bracket at every point
+    assert widget.exposure_label.text() == "newest frame: exposure 4 ms"
+    widget.clear()
+    assert widget.exposure_label.text() == "" and widget._pass_lines == []
+
+
+@pytest.mark.parametrize(
+    ("value", "text"), [(0.0, "0"), (0.004, "<0.01"), (0.0234, "0.023"), (12.34, "12.3")]
+)
+def test_percentages_stay_short(value, text):
+    assert percent_text(value) == text

@@ -95,10 +95,11 @@ def test_an_exposure_outside_the_camera_is_flagged(editor, qtbot):
     assert editor.problems() == ["exposures[1]: 2 s is outside the camera's 1e-07..1 s"]
 
 
-def test_region_out_of_order_is_flagged_on_the_region(editor, qtbot):
+def test_region_out_of_order_is_flagged_on_the_bounds_it_names(editor, qtbot):
     type_into(qtbot, editor.inputs["region.x_min"], "13000")
     assert editor.inputs["region.x_min"].value() == 13000
-    assert marked(editor) == {"region.x_min", "region.x_max", "region.y_min", "region.y_max"}
+    assert marked(editor) == {"region.x_min", "region.x_max"}  # the y bounds are fine and say nothing
+    assert editor.inputs["region.y_min"].toolTip() != editor.inputs["region.x_min"].toolTip()
     assert editor.problems() == ["region: x_min must be below x_max"]
     assert editor.plan() is None
     type_into(qtbot, editor.inputs["region.x_min"], "-500")

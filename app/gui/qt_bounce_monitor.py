@@ -130,8 +130,8 @@ class QtBounceMonitor(QWidget):
             title.setToolTip(name)
             values.addWidget(title, 0, col)
             values.addWidget(label, 1, col)
-        # Which exposure the numbers are of: the quick L_avg of a 2 us frame carries the sensor's offset
-        # noise divided by 2 us, so it sits well above that of the longer exposures of the same scene.
+        # Which exposure the numbers are of: where the laser lights the wall directly its spot clips in all
+        # but the shortest exposure, so the quick L_avg of that pass is higher there than of the others.
         self.exposure_label = steady_label("")
         self._pass_lines: list[pg.InfiniteLine] = []
         layout = QVBoxLayout(self)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 
 import numpy as np
 import pyqtgraph as pg
@@ -96,6 +96,7 @@ class QtBounceMonitor(QWidget):
             plot.setClipToView(True)
             if row:
                 plot.setXLink(self.plots["bounce"])
+            plot.enableAutoRange(axis="x", enable=False)  # the frame axis is set in steps (_frame_range)
             self.plots[key] = plot
         self.plots["dropped"].setLabel("bottom", "frame")
         for key in ("bounce", "saturated", "fps"):  # x is linked: one frame axis, at the bottom, is enough
@@ -119,15 +120,18 @@ class QtBounceMonitor(QWidget):
         self.dropped_label = QLabel()
         values = QGridLayout()
         values.setHorizontalSpacing(VALUE_POINT_SIZE // 2)
-        names = ("L_avg, DN/s", f"{RHO}·L_avg, DN/s", "saturated, %", "frames/s", "dropped")
+        names = (
+            "L_avg\nDN/s", f"{RHO}·L_avg\nDN/s", "saturated\n%", "frame rate\nframes/s", "dropped\nframes",
+        )  # fmt: skip
         for col, (name, label) in enumerate(zip(names, self._value_labels(), strict=True)):
             label.setFont(font)
             label.setAlignment(Qt.AlignmentFlag.AlignCenter)
             make_steady(label)  # a new value must not re-lay out the plots below
             label.setMinimumWidth(label.fontMetrics().horizontalAdvance("888 k"))
             title = steady_label(name)
+            title.setMinimumHeight(2 * title.fontMetrics().lineSpacing() + 2)  # two lines: name, unit
             title.setAlignment(Qt.AlignmentFlag.AlignCenter)
-            title.setToolTip(name)
+            title.setToolTip(name.replace("\n", ", "))
             values.addWidget(title, 0, col)
             values.addWidget(label, 1, col)
         # Which exposure the numbers are of: where the laser lights the wall directly its spot clips in all
@@ -153,6 +157,7 @@ class QtBounceMonitor(QWidget):
         rho: float | Sequence[float],
         curves: bool = True,
         exposure: NDArray[np.floating] | None = None,
+        plots: Collection[str] | None = None,
     ) -> None:
         """Replace the plotted series; all of length N (frame numbers, ``l_avg`` shape ``(N, 3)`` in DN/s,
         ``saturated`` a fraction of pixels in [0, 1], ``fps`` in frames/s, ``dropped`` cumulative counts).
@@ -163,6 +168,9 @@ class QtBounceMonitor(QWidget):
         only the labels change: the plots are the costly part (about 10 ms a redraw), so a caller may
         redraw them less often than the numbers. ``exposure`` (N,) seconds, when given, names the newest
         frame's exposure and marks where a pass of a new exposure begins (``bracket = "pass"``).
+        ``plots`` (keys of ``self.plots``) redraws only those: a caller can spread the plots over several
+        event-loop turns. The frame axis grows in steps of 1, 2, 5 x 10^k, so that redrawing one plot
+        does not move (and repaint) the others it is linked to.
         """
         x = np.asarray(frame, dtype=np.float64)
         n = x.shape[0]
@@ -179,12 +187,19 @@ class QtBounceMonitor(QWidget):
             return
         bounce = l_avg * albedo
         if curves:
-            for c in range(3):
-                self.l_avg_curves[c].setData(x, l_avg[:, c])
-                self.bounce_curves[c].setData(x, bounce[:, c])
-            self.saturated_curve.setData(x, saturated_pc)
-            self.fps_curve.setData(x, fps_a)
-            self.dropped_curve.setData(x, dropped_a)
+            chosen = set(self.plots) if plots is None else set(plots)
+            self._frame_range(x)
+            if "bounce" in chosen:
+                for c in range(3):
+                    self.l_avg_curves[c].setData(x, l_avg[:, c])
+                    self.bounce_curves[c].setData(x, bounce[:, c])
+            for key, curve, series in (
+                ("saturated", self.saturated_curve, saturated_pc),
+                ("fps", self.fps_curve, fps_a),
+                ("dropped", self.dropped_curve, dropped_a),
+            ):
+                if key in chosen:
+                    curve.setData(x, series)  # fmt: skip
         self.l_avg_label.setText(si_value(float(l_avg[-1].mean())))
         self.bounce_label.setText(si_value(float(bounce[-1].mean())))
         self.saturated_label.setText(percent_text(float(saturated_pc[-1])))
@@ -210,6 +225,14 @@ class QtBounceMonitor(QWidget):
         for line, start in zip(self._pass_lines, starts, strict=False):
             line.setValue(float(x[start]))
 
+    def _frame_range(self, x: NDArray[np.float64]) -> None:
+        end = float(x[-1]) + 1.0 if x.size else 1.0
+        step = 10.0 ** math.floor(math.log10(end))
+        nice = next(m * step for m in (1.0, 2.0, 5.0, 10.0) if m * step >= end)
+        if nice != self._frame_end:
+            self._frame_end = nice
+            self.plots["bounce"].setXRange(0.0, nice, padding=0.0)  # linked: every plot follows
+
     def clear(self) -> None:
         """Empty every plot and show no values (a new scan)."""
         for curve in (*self.l_avg_curves, *self.bounce_curves, self.saturated_curve, self.fps_curve,
@@ -218,6 +241,7 @@ class QtBounceMonitor(QWidget):
         for label in self._value_labels():
             label.setText(NO_VALUE)
         self.exposure_label.setText("")
+        self._frame_end = 0.0
         for line in self._pass_lines:
             self.plots["bounce"].removeItem(line)
         self._pass_lines = []

@@ -53,8 +53,11 @@ log = logging.getLogger(__name__)
 
 DISPLAY_INTERVAL_MS = 50  # 20 frames/s on the fisheye monitor: enough to aim by, cheap enough not to stall
 RECORD_EVERY = 5  # display ticks per redraw of the progress image and the bounce-light numbers: 4 a second
-CURVES_EVERY = 20  # display ticks per redraw of the bounce-light plots (about 10 ms each): once a second
+CURVES_EVERY = (
+    5  # display ticks per redraw of one bounce-light plot (the four take 10-14 ms): each once a second
+)
 DISK_INTERVAL_MS = 10_000
+PLOT_ORDER = ("bounce", "saturated", "fps", "dropped")
 
 
 class QtMainWindow(QMainWindow):
@@ -101,6 +104,7 @@ class QtMainWindow(QMainWindow):
         self.tabifyDockWidget(self.docks["instrument"], self.docks["scan"])
         self.docks["instrument"].raise_()
         self.resizeDocks([self.docks["log"]], [110], Qt.Orientation.Vertical)  # the monitors get the room
+        self.resizeDocks([self.docks["bounce"]], [440], Qt.Orientation.Horizontal)
         self.resizeDocks([self.docks["progress"], self.docks["bounce"]], [300, 520], Qt.Orientation.Vertical)
         self._status_widgets()
         self._actions()
@@ -428,8 +432,12 @@ class QtMainWindow(QMainWindow):
             self.scan_status.setText(f"scanning into {path}")
         elif event.state is ScanState.STOPPING:
             self.scan_status.setText(f"stopping: {path}")
-        if event.state in (ScanState.PAUSED, ScanState.RUNNING) and event.message not in ("", "starting"):
-            log.info("scan %s: %s", event.state.value, event.message)
+        if (
+            event.state in (ScanState.PAUSED, ScanState.RUNNING, ScanState.STOPPING)
+            and event.message != "starting"
+        ):
+            detail = event.message if event.message not in ("", event.state.value) else ""
+            log.info("scan %s%s", event.state.value, f": {detail}" if detail else "")
         if event.state is ScanState.PAUSED and event.message.startswith("paused:"):
             self._error(
                 "The scan paused: a device or the disk failed",
@@ -479,7 +487,7 @@ class QtMainWindow(QMainWindow):
         ``CURVES_EVERY``-th (each costs 5-15 ms of GUI thread; together they would stall the loop)."""
         self._ticks += 1
         if self._ticks % CURVES_EVERY == CURVES_EVERY // 2:
-            self._record_tick(curves=True)
+            self._record_tick(curves=True, plot=PLOT_ORDER[(self._ticks // CURVES_EVERY) % len(PLOT_ORDER)])
         elif self._ticks % RECORD_EVERY == 0:
             self._record_tick(curves=False)
         else:
@@ -502,7 +510,7 @@ class QtMainWindow(QMainWindow):
             frame.image, exposure_s=frame.meta.exposure, black_dn=black, saturation_dn=saturation
         )
 
-    def _record_tick(self, *, curves: bool = False, final: bool = False) -> None:
+    def _record_tick(self, *, curves: bool = False, final: bool = False, plot: str | None = None) -> None:
         """Redraw from the scan record what changed since the last redraw (``final``: everything)."""
         if self.session is None:
             return
@@ -511,9 +519,10 @@ class QtMainWindow(QMainWindow):
         if final:
             self._shown_versions = {}
         if curves or final:
-            if self._shown_versions.get("curves") != version:
-                self._shown_versions["curves"] = version
-                self._show_series(curves=True)
+            key = f"curves-{plot}" if plot and not final else "curves"
+            if self._shown_versions.get(key) != version:
+                self._shown_versions[key] = version
+                self._show_series(curves=True, plots=None if final else (plot,) if plot else None)
             if not final:
                 return
         if self._shown_versions.get("record") == version:
@@ -529,7 +538,7 @@ class QtMainWindow(QMainWindow):
             )
         self.progress_image.update_image(record.progress_image(self.progress_mode), title=title)
 
-    def _show_series(self, *, curves: bool) -> None:
+    def _show_series(self, *, curves: bool, plots: tuple[str, ...] | None = None) -> None:
         assert self.session is not None
         series = self.session.record.series()
         self.bounce.update_series(
@@ -540,6 +549,7 @@ class QtMainWindow(QMainWindow):
             dropped=series.dropped,
             rho=self.session.setup.calibration.sphere.albedo,
             curves=curves,
+            plots=plots,
             exposure=series.exposure,
         )
 

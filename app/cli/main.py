@@ -23,6 +23,7 @@ from dualstage.instrument.registry import PluginError
 
 from . import (
     bench_command,
+    calibrate_command,
     demo_command,
     envmap_command,
     gui_command,
@@ -36,7 +37,8 @@ from . import (
 
 COMMANDS = (
     envmap_command, demo_command, plugins_command, bench_command,
-    scan_command, process_command, render_command, truth_command, info_command, gui_command,
+    scan_command, process_command, render_command, truth_command, calibrate_command, info_command,
+    gui_command,
 )  # fmt: skip
 
 #: Exit status for bad input (file unreadable, field invalid): the message says which and why.

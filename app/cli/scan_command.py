@@ -13,10 +13,8 @@ acquires exactly what is missing. The virtual stage is scanned with its true cal
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
-from typing import Any
 
 from tqdm import tqdm
 
@@ -37,6 +35,8 @@ from dualstage.instrument.scan_setup import (
     scan_estimate,
 )
 
+from .instrument_options import add_instrument_arguments, instrument_options
+
 EXIT_DEVICE = 3
 EXIT_INTERRUPTED = 130
 
@@ -50,20 +50,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument("plan", nargs="?", type=Path, help="scan plan (TOML); default: the built-in plan")
     parser.add_argument("--out", type=Path, help="new dataset directory")
     parser.add_argument("--resume", type=Path, metavar="DATASET", help="finish an interrupted scan")
-    parser.add_argument(
-        "--instrument", default="virtual-stage", help="instrument plugin (default virtual-stage)"
-    )
-    parser.add_argument("--scene", help="virtual stage: the scene (default glossy-sphere)")
-    parser.add_argument("--seed", type=int, help="virtual stage: the noise seed")
+    add_instrument_arguments(parser)
     parser.add_argument("--grid", help="scan pixels, WIDTHxHEIGHT (overrides the plan)")
     parser.add_argument("--calibration", type=Path, help="calibration file (.toml or .json)")
     parser.add_argument(
         "--dry-run", action="store_true",
         help="check the plan, calibration and limits, print the estimate; move nothing",
-    )  # fmt: skip
-    parser.add_argument(
-        "--option", action="append", default=[], metavar="KEY=VALUE",
-        help="instrument plugin option (repeatable); VALUE is parsed as JSON when it can be",
     )  # fmt: skip
     parser.set_defaults(func=run)
 
@@ -74,23 +66,6 @@ def _grid(text: str) -> dict[str, int]:
     except ValueError:
         raise ValueError(f"--grid: expected WIDTHxHEIGHT such as 32x32, got {text!r}") from None
     return {"cols": width, "rows": height}
-
-
-def _options(args: argparse.Namespace) -> dict[str, Any]:
-    options: dict[str, Any] = {}
-    for item in args.option:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--option: expected KEY=VALUE, got {item!r}")
-        try:
-            options[key] = json.loads(value)
-        except json.JSONDecodeError:
-            options[key] = value
-    if args.scene is not None:
-        options["scene"] = args.scene
-    if args.seed is not None:
-        options["seed"] = args.seed
-    return options
 
 
 def _calibration(
@@ -109,7 +84,7 @@ def _new_setup(args: argparse.Namespace) -> ScanSetup | None:
     overrides = _grid(args.grid) if args.grid else {}
     plan = load_plan(args.plan, overrides) if args.plan else plan_from_dict(overrides)
     registry = PluginRegistry()
-    options = _options(args)
+    options = instrument_options(args)
     instrument = registry.build_instrument(args.instrument, options={args.instrument: options})
     calibration = _calibration(registry, args.instrument, instrument, args.calibration)
     check_scan(plan, instrument, calibration)

@@ -7,7 +7,9 @@ wall. ``--nominal`` is the rig's design (or last) calibration: it gives what is 
 (ports, object region, sensor constants) and the laser frame's starting guess; for an instrument plugin
 with a built-in calibration (the virtual stage) the default is the plugin's own, at its default options.
 Measured now: the black level, the fisheye image circle and roll, and the laser frame (the two-mirror
-galvo model and its pose). Each step prints its figures; the file is written only when all succeed.
+galvo model and its pose). The lens's radial correction is the nominal one: a lens that deviates from it
+puts its distortion into the laser frame (docs/operator-guide.md). Each step prints its figures; the file
+is written only when all succeed.
 """
 
 from __future__ import annotations

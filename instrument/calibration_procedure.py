@@ -10,7 +10,10 @@ Steps (the order matters: each uses what the earlier ones measured):
 1. ``dark``: laser off, frames at each exposure of the calibration's own shots: the black level.
 2. ``fisheye``: the evenly lit empty sphere (the laser on the wall; the bounce light is uniform), several
    frames averaged: the image circle (centre, radius) and the roll from the laser port.
-3. ``laser_frame``: on the empty sphere a grid of galvo commands at a short exposure and low power; each
+3. ``sphere``: the evenly lit sphere at a long exposure (the vignetting) and in an HDR bracket whose short
+   frames hold the direct spot unclipped: the albedo (the uniform floor against L_avg) and the radiometric
+   scale (the spot's integral per watt).
+4. ``laser_frame``: on the empty sphere a grid of galvo commands at a short exposure and low power; each
    laser spot found to a fraction of a pixel becomes a wall direction through the fitted fisheye, and the
    two-mirror model is fitted to them by angular residuals.
 """
@@ -27,8 +30,11 @@ from numpy.typing import NDArray
 from dualstage.processing import fisheye
 from dualstage.processing.fisheye_fit import CircleFit, fit_image_circle
 from dualstage.processing.fisheye_roll_fit import fit_roll
+from dualstage.processing.hdr import merge_linear
 from dualstage.processing.laser_frame_fit import LaserFrameFit, fit_laser_frame
 from dualstage.processing.laser_spot import find_laser_spot
+from dualstage.processing.radiometric_fit import black_level, fit_flat_field, flat_field_map
+from dualstage.processing.sphere_fit import fit_albedo, fit_direct_scale, spot_neighbourhood
 
 from .calibration import Calibration, calibration_from_dict
 from .instrument_bundle import Instrument
@@ -100,18 +106,22 @@ class CalibrationRun:
 
     # --- 1. dark frames ---------------------------------------------------------------------------
     def dark(self) -> StepResult:
-        """Laser off: the black level (median DN) and the read noise of laser-off frames."""
+        """Laser off: the black level and the read noise of laser-off frames (``black_level``)."""
         self.instrument.laser.set_enabled(False)
         camera = self.instrument.camera
         camera.set_exposure(self.settings.lit_exposure_s)
-        frames = np.stack([camera.grab().image.astype(np.float64) for _ in range(self.settings.dark_frames)])
-        black = float(np.median(frames))
-        noise = float(np.median(np.std(frames, axis=0))) if len(frames) > 1 else 0.0
+        frames = np.stack([camera.grab().image for _ in range(self.settings.dark_frames)])
+        level = black_level(frames)
         result = StepResult(
-            "dark", {"black_level_dn": black}, {"black_level_dn": black, "noise_dn": noise},
-            (f"black level {black:.2f} DN, frame-to-frame noise {noise:.2f} DN",),
-            image=frames[0] - black,
-        )  # fmt: skip
+            "dark",
+            {"black_level_dn": level.dn, "read_noise_dn": level.noise_dn},
+            {"black_level_dn": level.dn, "noise_dn": level.noise_dn, "uncertainty_dn": level.uncertainty_dn},
+            (
+                f"black level {level.dn:.3f} DN (+-{level.uncertainty_dn:.4f}), "
+                f"read noise {level.noise_dn:.3f} DN",
+            ),
+            image=frames[0].astype(np.float64) - level.dn,
+        )
         self.results["dark"] = result
         return result
 
@@ -133,17 +143,107 @@ class CalibrationRun:
         result = StepResult(
             "fisheye",
             {"cx": circle.cx, "cy": circle.cy, "radius": circle.radius, "roll_deg": roll.roll_deg},
-            {"edge_residual_px": circle.residual_rms_px, "edge_points": float(len(circle.points)),
-             "roll_spread_deg": roll.residual_deg},
-            (f"image circle centre ({circle.cx:.2f}, {circle.cy:.2f}) px, radius {circle.radius:.2f} px "
-             f"(edge residual {circle.residual_rms_px:.3f} px rms over {len(circle.points)} points)",
-             f"roll {roll.roll_deg:.3f} deg from {len(roll.sightings)} port(s)"),
-            image=image, features=features,
-        )  # fmt: skip
+            {
+                "edge_residual_px": circle.residual_rms_px,
+                "edge_points": float(len(circle.points)),
+                "roll_spread_deg": roll.residual_deg,
+            },
+            (
+                f"image circle centre ({circle.cx:.2f}, {circle.cy:.2f}) px, radius {circle.radius:.2f} px "
+                f"(edge residual {circle.residual_rms_px:.3f} px rms over {len(circle.points)} points)",
+                f"roll {roll.roll_deg:.3f} deg from {len(roll.sightings)} port(s)",
+            ),
+            image=image,
+            features=features,
+        )
         self.results["fisheye"] = result
         return result
 
-    # --- 3. the laser frame -----------------------------------------------------------------------
+    # --- 3. the sphere: flat field, albedo, radiometric scale --------------------------------------
+    def sphere(self) -> StepResult:
+        """The evenly lit empty sphere at two exposures: the vignetting from the long frames (the indirect
+        light is uniform), then, from an HDR bracket whose short frames hold the direct spot unclipped,
+        the albedo (floor against L_avg) and the radiometric scale (the spot's integral)."""
+        laser, camera, galvo = self.instrument.laser, self.instrument.camera, self.instrument.galvo
+        calib, ports = self.fisheye_calibration(), self.nominal.ports()
+        black = self._black()
+        clip = self.nominal.camera.saturation_dn - black
+        wall = fisheye.valid_mask(calib) & ~fisheye.port_mask(calib, ports)
+        laser.set_enabled(True)
+        galvo.move(*self.settings.lit_command)
+        galvo.wait_settled()
+        shortest = camera.limits.exposure_min
+        power = laser.power
+        for _ in range(
+            8
+        ):  # the spot must not clip at the shortest exposure: lower the power until it does not
+            probe = self._grab(shortest, 1) - black
+            if probe.max() < 0.6 * clip:
+                break
+            power = laser.set_power(power / 2)
+        else:
+            raise ValueError(
+                "sphere: the laser spot clips at the shortest exposure even at 1/256 of the power"
+            )
+        spot = find_laser_spot(probe, valid=wall)
+        if spot is None:
+            raise ValueError("sphere: no laser spot on the wall: check that the sphere is empty and closed")
+        t_short = max(shortest, shortest * 0.5 * clip / float(probe.max()))
+        floor = float(np.median((self._grab(1e-4, 1) - black)[wall], axis=0).max())
+        t_long = min(camera.limits.exposure_max, 1e-4 * 0.45 * clip / max(floor, 1e-9))
+        near = spot_neighbourhood(calib, spot.row, spot.col, radius_px=6.0)
+        long = np.stack([self._grab(t_long, 1) - black for _ in range(2)])
+        flat_fit = fit_flat_field(long, calib, mask=wall & ~near, saturation=clip)
+        times = [t_short] * 8 + [math.sqrt(t_short * t_long), t_long]
+        bracket = []
+        for t in times:
+            camera.set_exposure(t)
+            bracket.append(camera.grab().image)
+        noise = (
+            float(self.results["dark"].values["read_noise_dn"])
+            if "dark" in self.results
+            else (self.nominal.camera.read_noise_dn)
+        )
+        hdr = merge_linear(
+            np.stack(bracket),
+            times,
+            black_level=black,
+            saturation=self.nominal.camera.saturation_dn,
+            gain=self.nominal.camera.electrons_per_dn,
+            read_noise=noise,
+        )
+        flat = flat_field_map(calib, flat_fit.radial)
+        albedo = fit_albedo(hdr.radiance, hdr.variance, calib, ports, flat_field=flat, spot_mask=near)
+        scale = fit_direct_scale(
+            albedo,
+            power_w=power,
+            reference_power_w=self.nominal.radiometry.reference_power_w,
+            gain=camera.gain,
+        )
+        result = StepResult(
+            "sphere",
+            {
+                "albedo": [float(v) for v in albedo.albedo],
+                "flat_field": [float(c) for c in flat_fit.radial],
+                "direct_scale": [float(v) for v in scale.direct_scale],
+            },
+            {
+                "albedo_uncertainty": float(np.max(albedo.uncertainty)),
+                "flat_residual_rel": flat_fit.residual_rel,
+                "laser_power_w": power,
+            },
+            (
+                f"albedo {_join(albedo.albedo, '.4f')} (+-{np.max(albedo.uncertainty):.4f})",
+                f"flat field {_join(flat_fit.radial, '.4f')} (residual {flat_fit.residual_rel:.2%})",
+                f"radiometric scale {_join(scale.direct_scale, '.4g')} DN/s per unit reflectance",
+            ),
+            image=np.asarray(hdr.radiance, dtype=np.float64),
+            features=((spot.row, spot.col, "spot"),),
+        )
+        self.results["sphere"] = result
+        return result
+
+    # --- 4. the laser frame -----------------------------------------------------------------------
     def spot_commands(self) -> NDArray[np.int64]:
         """The grid of galvo commands the laser-frame step visits, shape (N, 2)."""
         s = self.settings
@@ -181,13 +281,20 @@ class CalibrationRun:
         self.laser = fit
         total = len(self.spot_commands())
         result = StepResult(
-            "laser_frame", fit.scanner.to_dict(),
-            {"rms_deg": fit.rms_deg, "max_deg": fit.max_deg, "spots": float(fit.n_used),
-             "coverage": len(found_commands) / total},
-            (f"{fit.n_used} of {total} spots fitted; residuals {fit.rms_deg:.4f} deg rms, "
-             f"{fit.max_deg:.4f} deg max",),
+            "laser_frame",
+            fit.scanner.to_dict(),
+            {
+                "rms_deg": fit.rms_deg,
+                "max_deg": fit.max_deg,
+                "spots": float(fit.n_used),
+                "coverage": len(found_commands) / total,
+            },
+            (
+                f"{fit.n_used} of {total} spots fitted; residuals {fit.rms_deg:.4f} deg rms, "
+                f"{fit.max_deg:.4f} deg max",
+            ),
             features=tuple((r, c, "") for r, c in zip(rows, cols, strict=True)),
-        )  # fmt: skip
+        )
         self.results["laser_frame"] = result
         return result
 
@@ -198,8 +305,18 @@ class CalibrationRun:
         data["source"] = source
         if "dark" in self.results:
             data["camera"]["black_level_dn"] = self.results["dark"].values["black_level_dn"]
+            data["camera"]["read_noise_dn"] = self.results["dark"].values["read_noise_dn"]
         if "fisheye" in self.results:
             data["fisheye"].update(self.results["fisheye"].values)
+        if "sphere" in self.results:
+            values = self.results["sphere"].values
+            data["sphere"]["albedo"] = values["albedo"]
+            data["flat_field"] = {"radial": values["flat_field"]}
+            data["radiometry"]["direct_scale"] = values["direct_scale"]
         if "laser_frame" in self.results:
             data["laser_frame"] = self.results["laser_frame"].values
         return calibration_from_dict(data, source=source)
+
+
+def _join(values: Any, spec: str) -> str:
+    return ", ".join(format(float(v), spec) for v in values)

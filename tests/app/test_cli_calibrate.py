@@ -34,7 +34,7 @@ def test_calibrate_writes_a_file_that_recovers_the_stage_and_scans_use_it(tmp_pa
     options = ["--scene", "empty", "--option", f"overrides={json.dumps(OVERRIDES)}"]
     done = _dualstage("calibrate", *options, "--out", str(out))
     assert done.returncode == 0, done.stderr
-    assert "[3/3] laser_frame: 225 of 225 spots fitted" in done.stderr
+    assert "[4/4] laser_frame: 225 of 225 spots fitted" in done.stderr
     measured = load_calibration(out)
     truth = calibration_from_dict(
         calibration_for(build_virtual_stage(stage_config({"scene": "empty", **OVERRIDES})))

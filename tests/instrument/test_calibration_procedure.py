@@ -25,6 +25,7 @@ def _perturbed(seed: int) -> dict:
     rng = np.random.default_rng(100 + seed)
     return {
         "scene": "empty", "seed": seed,
+        "sphere": {"albedo": [rng.uniform(0.25, 0.5) for _ in range(3)]},
         "camera": {"cx": 193.6 + rng.uniform(-3, 3), "cy": 190.8 + rng.uniform(-3, 3),
                    "radius": rng.uniform(182, 188), "roll_deg": rng.uniform(-6, 6)},
         "galvo": {"standoff": rng.uniform(0.03, 0.07), "mirror_separation_m": rng.uniform(0.009, 0.016),
@@ -46,6 +47,7 @@ def test_the_fisheye_and_laser_frame_steps_recover_a_perturbed_stage(seed):
         run = CalibrationRun(instrument, nominal)
         dark = run.dark()
         fish = run.fisheye()
+        sphere = run.sphere()
         laser = run.laser_frame()
     finally:
         instrument.close()
@@ -65,3 +67,13 @@ def test_the_fisheye_and_laser_frame_steps_recover_a_perturbed_stage(seed):
     assert np.sqrt(np.mean(rays.direction_deg**2)) < 0.05
     assert rays.direction_deg.max() < 0.1
     assert laser.figures["coverage"] > 0.9
+    albedo_error = np.abs(np.asarray(sphere.values["albedo"]) / np.asarray(truth.sphere.albedo) - 1.0)
+    print(f"seed {seed}: albedo error {albedo_error}, {sphere.lines}")
+    assert albedo_error.max() < 0.02
+    # the flat field's coefficient and the radiometric scale, within 5 sigma of what the helpers' own tests
+    # measured (6e-5 and 0.3 %): 3e-4 and 1.5 %
+    assert abs(sphere.values["flat_field"][0] - truth.flat_field.radial[0]) < 3e-4
+    scale_error = np.abs(
+        np.asarray(sphere.values["direct_scale"]) / np.asarray(truth.radiometry.direct_scale) - 1
+    )
+    assert scale_error.max() < 0.015

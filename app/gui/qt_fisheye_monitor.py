@@ -24,6 +24,7 @@ LUMINANCE_WEIGHTS = np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
 HISTOGRAM_INTERVAL_MS = 500
 HISTOGRAM_STRIDE = 3
 _SATURATED_LUT = np.array([[0, 0, 0, 0], [255, 0, 0, 255]], dtype=np.uint8)  # mask 0/1 -> clear / red
+NO_FRAME = "no frame yet: connect the instrument (Ctrl+K) and tick live view, or start a scan"
 READOUT_HINT = "point: direction and value; click: pick that direction for the progress image"
 _INV_LN10 = np.float32(1.0 / math.log(10.0))
 
@@ -71,7 +72,7 @@ class QtFisheyeMonitor(QWidget):
         for box in (self.saturation_box, self.masks_box, self.grid_box):
             box.setChecked(True)
         self.auto_levels_button = QPushButton("auto levels")
-        self.readout_label = steady_label("no frame yet")
+        self.readout_label = steady_label(NO_FRAME)
         self.exposure_label = QLabel("exposure 00.000 ms")
         self.exposure_label.setMinimumWidth(self.exposure_label.sizeHint().width())  # no re-layout per frame
         self.exposure_label.setText("")
@@ -288,7 +289,7 @@ class QtFisheyeMonitor(QWidget):
     def _on_mouse_moved(self, scene_pos: QPointF) -> None:
         position = self._image_position(scene_pos)
         if position is None or self._raw is None:
-            self.readout_label.setText(READOUT_HINT if self._raw is not None else "no frame yet")
+            self.readout_label.setText(READOUT_HINT if self._raw is not None else NO_FRAME)
             return
         row, col = position
         pixel = self._raw[int(row), int(col)]

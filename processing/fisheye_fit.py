@@ -67,7 +67,7 @@ class CircleFit:
         )  # fmt: skip
 
 
-def _gray(image: ArrayLike) -> FloatArray:
+def summed_channels(image: ArrayLike) -> FloatArray:
     """(H, W) or (H, W, 3) -> (H, W) float64, channels summed (their relative gains do not matter here)."""
     a = np.asarray(image, dtype=np.float64)
     if a.ndim == 3 and a.shape[2] in (1, 3):
@@ -183,7 +183,7 @@ def fit_image_circle(
     low contrast (ports, occluders, the laser spot at the rim) are dropped; points more than
     ``max(1 px, 4 sigma)`` off the fitted circle are rejected and the circle refitted.
     """
-    gray = _gray(image)
+    gray = summed_channels(image)
     if rays < 16 or iterations < 1:
         raise InputError(f"rays must be >= 16 and iterations >= 1, got {rays} and {iterations}")
     scale = port_edge_scale(camera_port_half_angle, radial)

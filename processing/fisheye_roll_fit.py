@@ -18,7 +18,7 @@ from scipy import ndimage
 from . import fisheye
 from .errors import InputError
 from .fisheye import FisheyeCalibration, Port
-from .fisheye_fit import CircleFit, FloatArray, _gray
+from .fisheye_fit import CircleFit, FloatArray, summed_channels
 
 
 @dataclass(frozen=True)
@@ -145,7 +145,7 @@ def fit_roll(
     mirror-symmetric about it), so ``roll = world azimuth - atan2(v, u)`` of the centroid. With several
     ports the rolls are averaged with weights ``r^2`` (an azimuth error shrinks with the lever arm ``r``).
     """
-    gray = _gray(image)
+    gray = summed_channels(image)
     coeffs = tuple(float(c) for c in radial)
     usable = [
         p for p in ports

@@ -41,6 +41,21 @@ def _setup(tmp_path: Path, name: str = "scan", camera: dict[str, Any] | None = N
     return instrument, plan, dataset, calibration
 
 
+def _pause_listener(also=None):
+    """(paused event, pause messages, listener): the listener records each pause, after ``also(event)``."""
+    paused = threading.Event()
+    messages: list[str] = []
+
+    def listen(event: ScanEvent) -> None:
+        if also is not None:
+            also(event)
+        if event.state is ScanState.PAUSED:
+            messages.append(event.message)
+            paused.set()
+
+    return paused, messages, listen
+
+
 def _run(instrument, plan, dataset, calibration, listener=None) -> ScanRunner:
     runner = ScanRunner(instrument, plan, dataset, calibration, listener=listener)
     runner.start()
@@ -148,14 +163,7 @@ def test_a_disconnect_pauses_with_the_error_and_resume_finishes(tmp_path: Path, 
         return original(**kwargs)
 
     monkeypatch.setattr(camera, "grab", flaky)
-    paused = threading.Event()
-    messages: list[str] = []
-
-    def listen(event: ScanEvent) -> None:
-        if event.state is ScanState.PAUSED:
-            messages.append(event.message)
-            paused.set()
-
+    paused, messages, listen = _pause_listener()
     runner = ScanRunner(instrument, plan, dataset, calibration, listener=listen)
     runner.start()
     assert paused.wait(30)
@@ -169,19 +177,15 @@ def test_a_laser_that_goes_off_mid_block_pauses_and_the_block_is_taken_again(tmp
     reference = _reference(tmp_path)
     instrument, plan, dataset, calibration = _setup(tmp_path)
     bench = instrument.laser.bench
-    paused = threading.Event()
-    messages: list[str] = []
     frames = {"n": 0}
 
-    def listen(event: ScanEvent) -> None:
+    def open_sphere(event: ScanEvent) -> None:
         if event.frame is not None:
             frames["n"] += 1
             if frames["n"] == 6:  # inside the second block: the sphere is opened, the interlock cuts the beam
                 bench.set_interlock(False)
-        if event.state is ScanState.PAUSED:
-            messages.append(event.message)
-            paused.set()
 
+    paused, messages, listen = _pause_listener(open_sphere)
     runner = ScanRunner(instrument, plan, dataset, calibration, listener=listen)
     runner.start()
     assert paused.wait(30)

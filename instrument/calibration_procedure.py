@@ -69,6 +69,43 @@ class StepResult:
     features: tuple[tuple[float, float, str], ...] = ()
 
 
+@dataclass(frozen=True)
+class CalibrationStep:
+    """One step as an operator sees it: ``name`` (the ``CalibrationRun`` method and the key of
+    ``results``), a short ``title``, and what to do to the rig before it runs (``instructions``)."""
+
+    name: str
+    title: str
+    instructions: str
+
+
+#: Every step in the order they run; ``CalibrationRun.steps()`` leaves out those a camera does not need.
+STEPS = (
+    CalibrationStep(
+        "dark", "Dark frames",
+        "Remove the object and close the sphere. The laser is switched off while the camera takes frames "
+        "at the scan exposure: they give the black level and the read noise.",
+    ),
+    CalibrationStep(
+        "fisheye", "Fisheye image circle",
+        "Keep the sphere empty and closed. The laser rests on the wall and lights the sphere evenly; the "
+        "image circle (centre and radius) is fitted to the lit edge and the roll to the laser port.",
+    ),
+    CalibrationStep(
+        "sphere", "Sphere: flat field, albedo, radiometric scale",
+        "Keep the sphere empty and closed. Frames of the evenly lit sphere give the vignetting; a bracket "
+        "that holds the laser spot unclipped gives the wall's albedo and the scale of the direct spot. "
+        "The laser power may be lowered.",
+    ),
+    CalibrationStep(
+        "laser_frame", "Laser frame",
+        "Keep the sphere empty and closed. The galvo visits a grid of commands wider than any scan; each "
+        "laser spot on the wall is found to a fraction of a pixel, and the two-mirror model and its pose "
+        "are fitted to them.",
+    ),
+)  # fmt: skip
+
+
 @dataclass
 class CalibrationRun:
     """See the module docstring; ``instrument`` must be connected."""
@@ -80,6 +117,18 @@ class CalibrationRun:
     circle: CircleFit | None = None
     roll_deg: float | None = None
     laser: LaserFrameFit | None = None
+
+    # --- the steps --------------------------------------------------------------------------------
+    def steps(self) -> tuple[CalibrationStep, ...]:
+        """The steps this instrument needs, in order."""
+        return STEPS
+
+    def run_step(self, name: str) -> StepResult:
+        """Run (or run again: redo) the step called ``name``; later steps use its result."""
+        if name not in {step.name for step in self.steps()}:
+            raise ValueError(f"calibration step {name!r}: not one of {', '.join(s.name for s in self.steps())}")
+        result: StepResult = getattr(self, name)()
+        return result
 
     # --- helpers ----------------------------------------------------------------------------------
     def _grab(self, exposure: float, frames: int) -> FloatArray:

@@ -26,9 +26,6 @@ from dualstage.instrument.scan_setup import default_calibration
 
 from .instrument_options import add_instrument_arguments, instrument_options
 
-STEPS = ("dark", "fisheye", "sphere", "laser_frame")
-
-
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``calibrate`` command."""
     parser = subparsers.add_parser(
@@ -64,13 +61,14 @@ def run(args: argparse.Namespace) -> int:
     instrument.connect()
     try:
         calibration = CalibrationRun(instrument, nominal)
-        for k, step in enumerate(STEPS, start=1):
-            print(f"calibrate: [{k}/{len(STEPS)}] {step} ...", file=sys.stderr, flush=True)
-            for line in getattr(calibration, step)().lines:
-                print(f"calibrate: [{k}/{len(STEPS)}] {step}: {line}", file=sys.stderr)
+        steps = [step.name for step in calibration.steps()]
+        for k, step in enumerate(steps, start=1):
+            print(f"calibrate: [{k}/{len(steps)}] {step} ...", file=sys.stderr, flush=True)
+            for line in calibration.run_step(step).lines:
+                print(f"calibrate: [{k}/{len(steps)}] {step}: {line}", file=sys.stderr)
     finally:
         instrument.close()
     measured = calibration.calibration(source=f"dualstage calibrate on {args.instrument}")
     save_calibration(measured, args.out)
-    print(f"{args.out}: calibration written (measured: {', '.join(STEPS)})", file=sys.stderr)
+    print(f"{args.out}: calibration written (measured: {', '.join(steps)})", file=sys.stderr)
     return 0

@@ -125,8 +125,9 @@ class CalibrationRun:
 
     def run_step(self, name: str) -> StepResult:
         """Run (or run again: redo) the step called ``name``; later steps use its result."""
-        if name not in {step.name for step in self.steps()}:
-            raise ValueError(f"calibration step {name!r}: not one of {', '.join(s.name for s in self.steps())}")
+        names = [step.name for step in self.steps()]
+        if name not in names:
+            raise ValueError(f"calibration step {name!r}: not one of {', '.join(names)}")
         result: StepResult = getattr(self, name)()
         return result
 

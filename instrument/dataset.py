@@ -127,7 +127,9 @@ class Dataset:
             group.update_attributes(
                 {
                     "dualstage": {
-                        "format": FORMAT, "software_version": software_version(), "created": utc_now(),
+                        "format": FORMAT,
+                        "software_version": software_version(),
+                        "created": utc_now(),
                     },
                     **attrs,
                 }

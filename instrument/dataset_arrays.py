@@ -38,6 +38,7 @@ def frame_codecs(dtype: str) -> BloscCodec | None:
     for a quarter of the write time (``dualstage bench ingest``); lz4 for 12/16-bit data (ratio 1.7)."""
     return None if dtype == "uint8" else RAW_CODEC
 
+
 #: Every chunk is written even when it equals the fill value, so a block's chunk files always exist.
 #: A runtime setting, not stored: every array is opened with it.
 WRITE_ALL: ArrayConfigParams = {"write_empty_chunks": True}

@@ -92,4 +92,3 @@ class EnvironmentMap:
                 self.image, self.layout, calib, rotation=self.rotation
             )
         return self._fisheye[calib]
-

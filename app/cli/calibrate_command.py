@@ -26,6 +26,7 @@ from dualstage.instrument.scan_setup import default_calibration
 
 from .instrument_options import add_instrument_arguments, instrument_options
 
+
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``calibrate`` command."""
     parser = subparsers.add_parser(

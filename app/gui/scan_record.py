@@ -122,8 +122,13 @@ class ScanRecord:
         with self._lock:
             return self._picked
 
-    def seed_energy(self, l_avg: NDArray[np.float64], exposure: NDArray[np.float64],
-                    saturated: NDArray[np.float64], done: NDArray[np.bool_]) -> None:
+    def seed_energy(
+        self,
+        l_avg: NDArray[np.float64],
+        exposure: NDArray[np.float64],
+        saturated: NDArray[np.float64],
+        done: NDArray[np.bool_],
+    ) -> None:
         """Fill the energy image from a dataset's telemetry (a resumed scan): arrays (E, rows, cols[, 3]),
         ``done`` (E, rows, cols) marks the frames that were written."""
         with self._lock:

@@ -21,6 +21,7 @@ Steps (the order matters: each uses what the earlier ones measured):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -59,7 +60,9 @@ class CalibrationSettings:
 @dataclass(frozen=True)
 class StepResult:
     """What a step measured: ``values`` (for the file), ``figures`` (residuals, counts), a picture
-    (``image``, the frame the step fitted, black-subtracted) and its features ``(row, col, label)``."""
+    (``image``, the frame the step fitted, black-subtracted, (H, W, 3)), its features ``(row, col,
+    label)`` in continuous pixel coordinates, and the fit's residuals per feature (``residuals``, (K,),
+    in ``residual_unit``) for a plot."""
 
     name: str
     values: dict[str, Any]
@@ -67,6 +70,8 @@ class StepResult:
     lines: tuple[str, ...]
     image: FloatArray | None = None
     features: tuple[tuple[float, float, str], ...] = ()
+    residuals: FloatArray | None = None
+    residual_unit: str = ""
 
 
 @dataclass(frozen=True)
@@ -108,11 +113,13 @@ STEPS = (
 
 @dataclass
 class CalibrationRun:
-    """See the module docstring; ``instrument`` must be connected."""
+    """See the module docstring; ``instrument`` must be connected. ``on_frame`` sees every raw frame
+    the steps take (in the thread that runs them): the wizard's live view."""
 
     instrument: Instrument
     nominal: Calibration
     settings: CalibrationSettings = field(default_factory=CalibrationSettings)
+    on_frame: Callable[[NDArray[Any]], None] | None = None
     results: dict[str, StepResult] = field(default_factory=dict)
     circle: CircleFit | None = None
     roll_deg: float | None = None
@@ -132,10 +139,16 @@ class CalibrationRun:
         return result
 
     # --- helpers ----------------------------------------------------------------------------------
+    def _frame(self) -> NDArray[Any]:
+        """One raw frame at the camera's present settings (every step's frames come through here)."""
+        image = self.instrument.camera.grab().image
+        if self.on_frame is not None:
+            self.on_frame(image)
+        return image
+
     def _grab(self, exposure: float, frames: int) -> FloatArray:
-        camera = self.instrument.camera
-        camera.set_exposure(exposure)
-        stack = [camera.grab().image.astype(np.float64) for _ in range(frames)]
+        self.instrument.camera.set_exposure(exposure)
+        stack = [self._frame().astype(np.float64) for _ in range(frames)]
         return np.asarray(np.mean(stack, axis=0), dtype=np.float64)
 
     def _black(self) -> float:
@@ -160,7 +173,7 @@ class CalibrationRun:
         self.instrument.laser.set_enabled(False)
         camera = self.instrument.camera
         camera.set_exposure(self.settings.lit_exposure_s)
-        frames = np.stack([camera.grab().image for _ in range(self.settings.dark_frames)])
+        frames = np.stack([self._frame() for _ in range(self.settings.dark_frames)])
         level = black_level(frames)
         result = StepResult(
             "dark",
@@ -205,6 +218,9 @@ class CalibrationRun:
             ),
             image=image,
             features=features,
+            residuals=np.hypot(circle.points[:, 0] - circle.cy, circle.points[:, 1] - circle.cx)
+            - circle.edge_radius,
+            residual_unit="edge point's distance from the fitted circle, px",
         )
         self.results["fisheye"] = result
         return result
@@ -248,7 +264,7 @@ class CalibrationRun:
         bracket = []
         for t in times:
             camera.set_exposure(t)
-            bracket.append(camera.grab().image)
+            bracket.append(self._frame())
         noise = (
             float(self.results["dark"].values["read_noise_dn"])
             if "dark" in self.results
@@ -263,6 +279,9 @@ class CalibrationRun:
             read_noise=noise,
         )
         flat = flat_field_map(calib, flat_fit.radial)
+        rings = _ring_residuals(
+            long.mean(axis=0), flat[..., None] * flat_fit.level.mean(axis=0), calib, wall & ~near
+        )
         albedo = fit_albedo(hdr.radiance, hdr.variance, calib, ports, flat_field=flat, spot_mask=near)
         scale = fit_direct_scale(
             albedo,
@@ -289,6 +308,8 @@ class CalibrationRun:
             ),
             image=np.asarray(hdr.radiance, dtype=np.float64),
             features=((spot.row, spot.col, "spot"),),
+            residuals=rings,
+            residual_unit="flat field: mean of frame / fit - 1 per ring of image radius, %",
         )
         self.results["sphere"] = result
         return result
@@ -312,10 +333,13 @@ class CalibrationRun:
         valid = fisheye.valid_mask(calib) & ~fisheye.port_mask(calib, self.nominal.ports())
         black = self._black()
         found_commands, rows, cols = [], [], []
+        brightest: FloatArray | None = None  # every spot in one picture
         for x, y in self.spot_commands():
             galvo.move(int(x), int(y))
             galvo.wait_settled()
-            spot = find_laser_spot(camera.grab().image.astype(np.float64) - black, valid=valid)
+            frame = self._frame().astype(np.float64) - black
+            brightest = frame if brightest is None else np.maximum(brightest, frame)
+            spot = find_laser_spot(frame, valid=valid)
             if spot is not None:
                 found_commands.append((x, y))
                 rows.append(spot.row)
@@ -343,7 +367,10 @@ class CalibrationRun:
                 f"{fit.n_used} of {total} spots fitted; residuals {fit.rms_deg:.4f} deg rms, "
                 f"{fit.max_deg:.4f} deg max",
             ),
+            image=brightest,
             features=tuple((r, c, "") for r, c in zip(rows, cols, strict=True)),
+            residuals=fit.residuals_deg,
+            residual_unit="angle between the seen and the fitted spot, deg",
         )
         self.results["laser_frame"] = result
         return result
@@ -370,3 +397,18 @@ class CalibrationRun:
 
 def _join(values: Any, spec: str) -> str:
     return ", ".join(format(float(v), spec) for v in values)
+
+
+def _ring_residuals(
+    image: FloatArray, model: FloatArray, calib: fisheye.FisheyeCalibration, mask: NDArray[np.bool_]
+) -> FloatArray:
+    """Mean of ``image / model - 1`` (both (H, W, 3)) over ``mask`` in 16 rings of image radius, %, (16,)
+    (NaN where a ring holds no pixel)."""
+    rows, cols = fisheye.pixel_centres(calib)
+    r = np.hypot(cols - calib.cx, rows - calib.cy) / calib.radius
+    ring = np.minimum((r * 16).astype(np.int64), 15)
+    ratio = (image / np.maximum(model, 1e-12) - 1.0).mean(axis=2)
+    sums = np.bincount(ring[mask], weights=ratio[mask], minlength=16)
+    counts = np.bincount(ring[mask], minlength=16)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.asarray(100.0 * sums / counts, dtype=np.float64)

@@ -77,8 +77,9 @@ class FieldKernel:
         self.flat = calib.flat_field_map()
         self.albedo = np.asarray(calib.sphere.albedo, dtype=np.float64)
         self.scale = calib.reflectance_scale(gain=recipe.gain, power_w=recipe.power_w)
-        #: (N,) texels in ``fisheye.valid_mask`` order that see the wall (not a port, not hidden).
-        self.measured = (self.valid & ~self.port & ~self.hidden)[self.valid]
+        #: (N,) texels in ``fisheye.valid_mask`` order that see only wall: no part in a port (a pixel on a
+        #: port's edge records part of its black), not hidden by the object.
+        self.measured = (fisheye.wall_mask(fish, ports) & ~self.hidden)[self.valid]
         cam = calib.camera
         g = recipe.gain
         self.black_level = float(cam.black_level_dn)

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
 
 from .errors import InputError
 
@@ -248,9 +249,7 @@ def direction_to_pixel(calib: FisheyeCalibration, directions: ArrayLike) -> tupl
 
 def pixel_centres(calib: FisheyeCalibration) -> tuple[FloatArray, FloatArray]:
     """Continuous coordinates of every pixel centre, two arrays of shape ``(height, width)``."""
-    rows, cols = np.meshgrid(
-        np.arange(calib.height) + 0.5, np.arange(calib.width) + 0.5, indexing="ij"
-    )
+    rows, cols = np.meshgrid(np.arange(calib.height) + 0.5, np.arange(calib.width) + 0.5, indexing="ij")
     return rows, cols
 
 
@@ -348,6 +347,40 @@ def port_mask(calib: FisheyeCalibration, ports: tuple[Port, ...] | list[Port]) -
     for port in ports:
         mask |= dirs @ np.asarray(port.direction) >= math.cos(port.half_angle)
     return mask & (solid_angle_map(calib) > 0)
+
+
+def port_coverage(
+    calib: FisheyeCalibration, ports: tuple[Port, ...] | list[Port], *, samples: int = 8
+) -> NDArray[np.float32]:
+    """Share of each pixel's area that looks into any of ``ports``, shape ``(height, width)``, 0 to 1:
+    ``samples`` x ``samples`` points per pixel within two pixels of a port's edge (of a change of
+    ``port_mask``), the pixel centre elsewhere."""
+    centre_mask = port_mask(calib, ports)
+    cover = centre_mask.astype(np.float32)
+    if not ports:
+        return cover
+    edge = ndimage.binary_dilation(centre_mask, iterations=2) & ~ndimage.binary_erosion(
+        centre_mask, iterations=2, border_value=1
+    )
+    rows, cols = np.nonzero(edge)
+    offsets = (np.arange(samples) + 0.5) / samples
+    dr, dc = (a.ravel() for a in np.meshgrid(offsets, offsets, indexing="ij"))
+    sub_rows, sub_cols = rows[:, None] + dr[None, :], cols[:, None] + dc[None, :]
+    dirs = pixel_to_direction(calib, sub_rows, sub_cols)
+    outside = ~np.all(np.isfinite(dirs), axis=-1)
+    dirs[outside] = (0.0, 0.0, 1.0)  # past the rim: the zenith, as port_mask has it
+    inside = np.zeros(sub_rows.shape, dtype=bool)
+    for port in ports:
+        inside |= dirs @ np.asarray(port.direction) >= math.cos(port.half_angle)
+    cover[rows, cols] = inside.mean(axis=1)
+    return cover
+
+
+def wall_mask(calib: FisheyeCalibration, ports: tuple[Port, ...] | list[Port]) -> NDArray[np.bool_]:
+    """Pixels that see wall only, shape ``(height, width)``: inside the image circle and no part in a
+    port. A pixel straddling a port's edge records part of the port's black (a sensor integrates over its
+    area): it measures neither the wall's brightness (the flat field) nor a reflectance function."""
+    return valid_mask(calib) & (port_coverage(calib, ports) == 0)
 
 
 def object_mask(calib: FisheyeCalibration, object_radius: float) -> NDArray[np.bool_]:

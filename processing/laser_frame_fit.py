@@ -150,8 +150,9 @@ def _tangent_basis(m: FloatArray) -> tuple[FloatArray, FloatArray]:
     return e1, np.cross(m, e1)
 
 
-class _Model:
-    """The parameter vector <-> scanner, with the rotation as a rotation vector about the start pose."""
+class ScannerParameters:
+    """The fitted parameter vector (``names``) <-> scanner, the rotation as small turns about the y' and z'
+    axes of ``initial``'s pose; nonlinearity kept at ``initial``'s when ``fix_nonlinearity``."""
 
     def __init__(self, initial: TwoMirrorScanner, *, fix_nonlinearity: bool) -> None:
         self.base_rotation = initial.rotation
@@ -248,10 +249,10 @@ def fit_laser_frame(
     if c.shape[0] < MIN_POINTS:
         raise InputError(f"laser frame fit needs at least {MIN_POINTS} spots, got {c.shape[0]}")
     start = _prealign(initial, c, m)
-    model = _Model(start, fix_nonlinearity=fix_nonlinearity)
+    model = ScannerParameters(start, fix_nonlinearity=fix_nonlinearity)
     e1, e2 = _tangent_basis(m)
 
-    def residuals_of(mod: _Model, q: FloatArray, keep: NDArray[np.bool_]) -> FloatArray:
+    def residuals_of(mod: ScannerParameters, q: FloatArray, keep: NDArray[np.bool_]) -> FloatArray:
         # Tangent-plane components of the predicted point's offset: radians for small errors.
         d = predicted_wall_points(mod.scanner(q), c[keep]) - m[keep]
         return np.concatenate([np.einsum("ij,ij->i", d, e1[keep]), np.einsum("ij,ij->i", d, e2[keep])])
@@ -277,9 +278,9 @@ def fit_laser_frame(
     angle = angles_deg(predicted_wall_points(scanner, c), m)
     used = angle[keep]
     # Covariance about the fitted scanner (a model centred there), scaled by the residual scatter.
-    final = _Model(scanner, fix_nonlinearity=fix_nonlinearity)
+    final = ScannerParameters(scanner, fix_nonlinearity=fix_nonlinearity)
     q0 = final.vector(scanner)
-    jac = _jacobian(lambda q: residuals_of(final, q, keep), q0)
+    jac = numerical_jacobian(lambda q: residuals_of(final, q, keep), q0)
     dof = max(1, jac.shape[0] - q0.size)
     variance = float(np.sum(residuals_of(final, q0, keep) ** 2)) / dof
     return LaserFrameFit(
@@ -294,7 +295,7 @@ def fit_laser_frame(
     )
 
 
-def _jacobian(fn: Callable[[FloatArray], FloatArray], q0: FloatArray) -> FloatArray:
+def numerical_jacobian(fn: Callable[[FloatArray], FloatArray], q0: FloatArray) -> FloatArray:
     """Central differences of ``fn`` at ``q0``; steps suit radians and sphere radii alike."""
     step = 1e-6
     cols = [(fn(q0 + step * e) - fn(q0 - step * e)) / (2 * step) for e in np.eye(q0.size)]
@@ -308,12 +309,12 @@ def ray_uncertainty_deg(fit: LaserFrameFit, commands: ArrayLike) -> FloatArray:
     grid, can promise about its rays (the acceptance figure), without knowing the truth.
     """
     c = _commands(commands)
-    model = _Model(fit.scanner, fix_nonlinearity=len(fit.parameter_names) < len(PARAMETER_NAMES))
+    model = ScannerParameters(fit.scanner, fix_nonlinearity=len(fit.parameter_names) < len(PARAMETER_NAMES))
     q0 = model.vector(fit.scanner)
 
     def directions(q: FloatArray) -> FloatArray:
         return model.scanner(q).rays(c[:, 0], c[:, 1])[1].ravel()
 
-    jac = _jacobian(directions, q0).reshape(c.shape[0], 3, q0.size)
+    jac = numerical_jacobian(directions, q0).reshape(c.shape[0], 3, q0.size)
     var = np.einsum("nip,pq,niq->n", jac, fit.covariance, jac)
     return np.asarray(np.degrees(np.sqrt(np.clip(var, 0.0, None))), dtype=np.float64)

@@ -8,7 +8,9 @@ over the laser power (DESIGN "Units"): from a scattering point ``x`` with intens
 
 (lengths in sphere radii, ``cos(theta_P) = w . P`` at the wall), zero where another object blocks the path.
 Light that leaves the scene after mirrors and glass lands as a spot (``splat``): its power, spread by a
-Gaussian of ``psf_sigma`` pixels (the lens's blur) and divided by each pixel's solid angle. Ports are black.
+Gaussian of ``psf_sigma`` pixels (the lens's blur) and divided by each pixel's solid angle. Ports are black:
+zero where the pixel's centre looks into one; the camera's frame (``sphere_optics``) darkens pixels that
+straddle a port's edge by their covered share.
 At ``x = 0`` the formula is ``f_r cos``, the reflectance function of DESIGN; the difference for ``x != 0`` is
 the parallax of a finite sphere, which the real stage records too.
 """
@@ -51,7 +53,8 @@ class PixelGeometry:
     valid: NDArray[np.bool_]  # (H, W) pixel centre inside the image circle
     walls: FloatArray  # (N, 3) wall point = lighting direction
     solid_angle: FloatArray  # (N,) steradians of sphere
-    port: NDArray[np.bool_]  # (N,) looks into a port (black)
+    port: NDArray[np.bool_]  # (N,) the pixel centre looks into a port
+    port_cover: NDArray[np.float32]  # (N,) share of the pixel's area that looks into a port, 0..1
     seen_object: NDArray[np.intp]  # (N,) index of the object the camera sees instead of the wall, or -1
     index_map: NDArray[np.intp]  # (H, W) position in the N pixels, or -1 outside the circle
 
@@ -61,15 +64,25 @@ class PixelGeometry:
         rows, cols = np.nonzero(valid)
         walls = fisheye.pixel_to_direction(calib, rows + 0.5, cols + 0.5)
         omega = fisheye.solid_angle_map(calib)[valid]
-        port = fisheye.port_mask(calib, ports)[valid] if ports else np.zeros(rows.shape, dtype=bool)
+        centre_mask = fisheye.port_mask(calib, ports) if ports else np.zeros(valid.shape, dtype=bool)
+        cover = fisheye.port_coverage(calib, ports)[valid]
         index_map = np.full(valid.shape, -1, dtype=np.intp)
         index_map[valid] = np.arange(rows.size)
-        return cls(calib, valid, walls, omega, port, camera_occlusion(scene, walls), index_map)
+        return cls(
+            calib, valid, walls, omega, centre_mask[valid], cover, camera_occlusion(scene, walls), index_map
+        )
+
+    def darken_ports(self, values: NDArray[np.float32]) -> None:
+        """Scale ``values`` (N, 3) in place by the share of each pixel that sees the wall, not a port: a
+        sensor integrates over the pixel (sampling the centre alone would bias where a port's edge and
+        centroid appear, and the roll comes from the laser port's centroid)."""
+        edge = self.port_cover > 0
+        values[edge] *= (1.0 - self.port_cover[edge])[:, None]
 
     @property
     def wall_visible(self) -> NDArray[np.bool_]:
-        """(N,) the camera sees this pixel's wall point, and it is not a port."""
-        return (self.seen_object < 0) & ~self.port
+        """(N,) the camera sees only wall in this pixel: no object, and no part of it in a port."""
+        return (self.seen_object < 0) & (self.port_cover == 0)
 
 
 def camera_occlusion(scene: Scene, walls: FloatArray) -> NDArray[np.intp]:
@@ -219,7 +232,7 @@ class ReflectanceRenderer:
             list(pool().map(gather_part, range(len(self._parts))))
         if escapes.walls.shape[0]:
             out += self._splat(escapes)
-        out[self.pixels.port] = 0.0
+        out[self.pixels.port] = 0.0  # the light that leaves through a port is never reflected
         return out
 
     def first_material(self, origin: FloatArray, direction: FloatArray) -> object:

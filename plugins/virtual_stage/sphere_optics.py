@@ -94,7 +94,7 @@ class IntegratingSphere:
         if self.config.wall_gloss:
             out *= self.gloss[:, None]
         out += (self.albedo * l_avg).astype(np.float32)[None, :]
-        out[self.pixels.port] = 0.0
+        self.pixels.darken_ports(out)
         seen = self.pixels.seen_object
         hidden = seen >= 0
         if hidden.any():

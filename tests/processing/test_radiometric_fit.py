@@ -292,7 +292,7 @@ def measured(request):
     inst.laser.set_enabled(True)
     inst.galvo.move(0, 0)
     inst.galvo.wait_settled()
-    wall = fisheye.valid_mask(calib) & ~fisheye.port_mask(calib, ports)
+    wall = fisheye.wall_mask(calib, ports)
     clip = truth.camera.saturation_dn
     shortest = camera.limits.exposure_min
     probe = grab(shortest)[0] - level.dn

@@ -5,6 +5,14 @@ Every dataset embeds the calibration it was scanned with. Sections:
 
 - ``fisheye``: the image circle (``processing.fisheye.FisheyeCalibration``; roll in degrees here).
 - ``camera``: black level, electrons per DN, read noise and clip level at gain 1 (the HDR noise model).
+  ``camera.response``, for an 8-bit camera (``bit_depth = 8``) with a non-linear response: the inverse
+  response, 256 rows (one per code) of 3 values (one per channel), as ``processing.response``'s
+  ``calibrate_response`` gives it (value 1 at code 128), finite, non-negative and non-decreasing. Its frames
+  are linear only through it, in "code-128 units": ``direct_scale`` is then in those units per second, the
+  black level is 0 (code 0 is the response's own) and ``electrons_per_dn`` and ``read_noise_dn`` are not
+  used. Empty (the default) for a linear camera, and then left out of ``to_dict``: files written before it
+  existed read unchanged and a linear camera's files are written as before, so the version stays 1.
+  Processing an 8-bit dataset needs it (``Calibration.camera_response``); a design calibration may lack it.
 - ``sphere``: wall albedo per channel, the black ports, and the object's bounding radius (what it hides).
 - ``flat_field``: relative sensitivity ``V(r) = 1 - sum_k c_k r^(2k)`` over the normalised image radius ``r``.
 - ``radiometry``: ``direct_scale``, DN per second above black at the image centre per unit reflectance
@@ -22,7 +30,7 @@ from typing import Annotated, Any
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
 from dualstage.processing.errors import InputError
 from dualstage.processing.fisheye import FisheyeCalibration, Port
@@ -32,6 +40,8 @@ from .validation import read_settings, validated
 
 #: The file format this version reads and writes.
 CALIBRATION_VERSION = 1
+#: Rows of ``camera.response``: the codes of an 8-bit camera.
+RESPONSE_CODES = 256
 
 Positive = Annotated[float, Field(gt=0.0)]
 Albedo = Annotated[float, Field(gt=0.0, lt=1.0)]
@@ -57,6 +67,38 @@ class CameraSection(_Section):
     electrons_per_dn: Positive
     read_noise_dn: Annotated[float, Field(ge=0.0)]
     saturation_dn: Positive
+    response: tuple[tuple[float, float, float], ...] = ()
+
+    @field_validator("response")
+    @classmethod
+    def _inverse_response(
+        cls, value: tuple[tuple[float, float, float], ...], info: ValidationInfo
+    ) -> tuple[tuple[float, float, float], ...]:
+        if not value:
+            return value
+        if info.data.get("bit_depth", 8) != 8:
+            raise ValueError(
+                f"a response of 256 codes is for 8-bit cameras; this camera's bit_depth is "
+                f"{info.data['bit_depth']} (a linear camera needs none)"
+            )
+        if len(value) != RESPONSE_CODES:
+            raise ValueError(f"must have {RESPONSE_CODES} rows, one per 8-bit code (got {len(value)})")
+        table = np.asarray(value, dtype=np.float64)
+        bad = ~np.isfinite(table) | (table < 0)
+        if bad.any():
+            code, channel = (int(i) for i in np.argwhere(bad)[0])
+            raise ValueError(
+                f"must be finite and non-negative; code {code}, channel {channel} is not "
+                f"(got {float(table[code, channel])!r})"
+            )
+        falls = np.diff(table, axis=0) < 0
+        if falls.any():
+            code, channel = (int(i) for i in np.argwhere(falls)[0])
+            raise ValueError(
+                f"must not decrease from code to code; channel {channel} falls from code {code} to "
+                f"{code + 1} (got {table[code, channel]:.6g} then {table[code + 1, channel]:.6g})"
+            )
+        return value
 
 
 class PortSection(_Section):
@@ -109,7 +151,10 @@ class Calibration(_Section):
         return value
 
     def to_dict(self) -> dict[str, Any]:
-        return self.model_dump(mode="json")
+        data = self.model_dump(mode="json")
+        if not data["camera"]["response"]:
+            del data["camera"]["response"]  # a linear camera's file stays as it was before the field
+        return data
 
     # --- views for processing ---------------------------------------------------------------------
     def fisheye_calibration(self) -> FisheyeCalibration:
@@ -135,6 +180,19 @@ class Calibration(_Section):
         for k, c in enumerate(self.flat_field.radial, start=1):
             value -= c * r2**k
         return np.asarray(np.clip(value, 1e-6, None), dtype=np.float64)
+
+    def camera_response(self) -> NDArray[np.float32] | None:
+        """The inverse response, shape (256, 3), that makes an 8-bit camera's codes linear; None for a
+        linear camera. ``InputError`` naming ``camera.response`` for an 8-bit camera without one."""
+        if self.camera.bit_depth != 8:
+            return None
+        if not self.camera.response:
+            raise InputError(
+                "calibration: camera.response: an 8-bit camera's codes are linear only through its "
+                "response, and this calibration has none; measure it with the calibration's response step "
+                "(`dualstage calibrate`, or the calibration wizard) and use that calibration"
+            )
+        return np.asarray(self.camera.response, dtype=np.float32)
 
     def scanner(self) -> TwoMirrorScanner:
         return TwoMirrorScanner.from_dict(self.laser_frame.model_dump(mode="python"))

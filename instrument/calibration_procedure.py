@@ -10,17 +10,29 @@ Steps (the order matters: each uses what the earlier ones measured):
 1. ``dark``: laser off, frames at each exposure of the calibration's own shots: the black level.
 2. ``fisheye``: the evenly lit empty sphere (the laser on the wall; the bounce light is uniform), several
    frames averaged: the image circle (centre, radius) and the roll from the laser port.
-3. ``sphere``: the evenly lit sphere at a long exposure (the vignetting) and in an HDR bracket whose short
+4. ``laser_frame``: on the empty sphere a grid of galvo commands at a short exposure; each laser spot is
+   found to a fraction of a pixel, and the two-mirror model and the lens's radial correction (with the
+   image radius it implies) are fitted to their pixels together (``fit_laser_frame_and_lens``).
+5. ``sphere``: the evenly lit sphere at a long exposure (the vignetting) and in an HDR bracket whose short
    frames hold the direct spot unclipped: the albedo (the uniform floor against L_avg) and the radiometric
-   scale (the spot's integral per watt).
-4. ``laser_frame``: on the empty sphere a grid of galvo commands at a short exposure and low power; each
-   laser spot found to a fraction of a pixel becomes a wall direction through the fitted fisheye, and the
-   two-mirror model is fitted to them by angular residuals.
+   scale (the spot's integral per watt), through the lens as step 4 fitted it.
+
+Running a step again (redo) forgets the steps after it: they used its result and must run again.
+
+An 8-bit camera (``camera.bit_depth`` as the device reports it) has a non-linear response, and its run
+has a ``response`` step right after ``dark`` (``steps()`` leaves it out for linear cameras): an exposure
+sweep of the evenly lit empty sphere, from mostly dark to mostly clipped frames, gives the inverse
+response (``response_sweep``). From then on every frame a step sees is linearised through it
+(``_frame``), in "code-128 units" (``f^-1(128) = 1``) with black 0, clip ``f^-1(255)``, and HDR brackets
+are merged with ``merge_nonlinear_hdr``: the radiometric scale is in those units per second, which
+processing reproduces by linearising the same way. Until it has run, the nominal calibration's
+``camera.response`` (the last one) serves, if it has one. An 8-bit camera's black level is 0 by definition.
 """
 
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -31,84 +43,22 @@ from numpy.typing import NDArray
 from dualstage.processing import fisheye
 from dualstage.processing.fisheye_fit import CircleFit, fit_image_circle
 from dualstage.processing.fisheye_roll_fit import fit_roll
-from dualstage.processing.hdr import merge_linear
-from dualstage.processing.laser_frame_fit import LaserFrameFit, fit_laser_frame
+from dualstage.processing.hdr import HdrMerge, merge_linear
+from dualstage.processing.laser_lens_fit import LaserLensFit, fit_laser_frame_and_lens
 from dualstage.processing.laser_spot import find_laser_spot
 from dualstage.processing.radiometric_fit import black_level, fit_flat_field, flat_field_map
+from dualstage.processing.response import linearize, merge_nonlinear_hdr
 from dualstage.processing.sphere_fit import fit_albedo, fit_direct_scale, spot_neighbourhood
 
 from .calibration import Calibration, calibration_from_dict
+from .calibration_steps import STEPS, CalibrationCancelled, CalibrationSettings, CalibrationStep, StepResult
 from .instrument_bundle import Instrument
+from .response_sweep import CHECKED_CODES, exposure_sweep, fit_response, sweep_wall
 
 FloatArray = NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class CalibrationSettings:
-    """How the steps take their frames (seconds, watts, command units)."""
-
-    dark_frames: int = 4
-    lit_exposure_s: float = 0.02
-    lit_frames: int = 4
-    lit_command: tuple[int, int] = (0, 0)  # the resting beam: its spot is far from the laser port
-    spot_exposure_s: float = 3e-7
-    spot_power_w: float | None = None  # None: the laser's present power
-    grid: int = 15
-    grid_extent: int = 28000  # wider than the scan region: the fit's gains need the wall's curvature
-
-
-@dataclass(frozen=True)
-class StepResult:
-    """What a step measured: ``values`` (for the file), ``figures`` (residuals, counts), a picture
-    (``image``, the frame the step fitted, black-subtracted, (H, W, 3)), its features ``(row, col,
-    label)`` in continuous pixel coordinates, and the fit's residuals per feature (``residuals``, (K,),
-    in ``residual_unit``) for a plot."""
-
-    name: str
-    values: dict[str, Any]
-    figures: dict[str, float]
-    lines: tuple[str, ...]
-    image: FloatArray | None = None
-    features: tuple[tuple[float, float, str], ...] = ()
-    residuals: FloatArray | None = None
-    residual_unit: str = ""
-
-
-@dataclass(frozen=True)
-class CalibrationStep:
-    """One step as an operator sees it: ``name`` (the ``CalibrationRun`` method and the key of
-    ``results``), a short ``title``, and what to do to the rig before it runs (``instructions``)."""
-
-    name: str
-    title: str
-    instructions: str
-
-
-#: Every step in the order they run; ``CalibrationRun.steps()`` leaves out those a camera does not need.
-STEPS = (
-    CalibrationStep(
-        "dark", "Dark frames",
-        "Remove the object and close the sphere. The laser is switched off while the camera takes frames "
-        "at the scan exposure: they give the black level and the read noise.",
-    ),
-    CalibrationStep(
-        "fisheye", "Fisheye image circle",
-        "Keep the sphere empty and closed. The laser rests on the wall and lights the sphere evenly; the "
-        "image circle (centre and radius) is fitted to the lit edge and the roll to the laser port.",
-    ),
-    CalibrationStep(
-        "sphere", "Sphere: flat field, albedo, radiometric scale",
-        "Keep the sphere empty and closed. Frames of the evenly lit sphere give the vignetting; a bracket "
-        "that holds the laser spot unclipped gives the wall's albedo and the scale of the direct spot. "
-        "The laser power may be lowered.",
-    ),
-    CalibrationStep(
-        "laser_frame", "Laser frame",
-        "Keep the sphere empty and closed. The galvo visits a grid of commands wider than any scan; each "
-        "laser spot on the wall is found to a fraction of a pixel, and the two-mirror model and its pose "
-        "are fitted to them.",
-    ),
-)  # fmt: skip
+#: Below this share of the grid's spots seen, the laser frame step says the wall may be hidden (an empty
+#: perturbed stage shows all of them; a glossy ball in the sphere hides 12 %).
+COVERAGE_WARNING = 0.95
 
 
 @dataclass
@@ -120,15 +70,32 @@ class CalibrationRun:
     nominal: Calibration
     settings: CalibrationSettings = field(default_factory=CalibrationSettings)
     on_frame: Callable[[NDArray[Any]], None] | None = None
+    _cancelled: threading.Event = field(default_factory=threading.Event, repr=False)
     results: dict[str, StepResult] = field(default_factory=dict)
     circle: CircleFit | None = None
     roll_deg: float | None = None
-    laser: LaserFrameFit | None = None
+    laser: LaserLensFit | None = None
 
     # --- the steps --------------------------------------------------------------------------------
     def steps(self) -> tuple[CalibrationStep, ...]:
-        """The steps this instrument needs, in order."""
-        return STEPS
+        """The steps this instrument needs, in order (``response`` only for an 8-bit camera)."""
+        return tuple(step for step in STEPS if step.name != "response" or self.nonlinear)
+
+    @property
+    def nonlinear(self) -> bool:
+        """Whether the camera delivers 8-bit codes, linear only through a response (its reported depth)."""
+        return self.instrument.camera.bit_depth == 8
+
+    def camera_response(self) -> NDArray[np.float32] | None:
+        """The inverse response (256, 3) that linearises the frames: the response step's, else the nominal
+        calibration's; None for a linear camera or before any is known."""
+        if not self.nonlinear:
+            return None
+        if "response" in self.results:
+            return np.asarray(self.results["response"].values["response"], dtype=np.float32)
+        if self.nominal.camera.bit_depth == 8 and self.nominal.camera.response:
+            return np.asarray(self.nominal.camera.response, dtype=np.float32)
+        return None
 
     def run_step(self, name: str) -> StepResult:
         """Run (or run again: redo) the step called ``name``; later steps use its result."""
@@ -136,24 +103,90 @@ class CalibrationRun:
         if name not in names:
             raise ValueError(f"calibration step {name!r}: not one of {', '.join(names)}")
         result: StepResult = getattr(self, name)()
+        self._forget_after(name)
         return result
 
+    def _forget_after(self, name: str) -> None:
+        """Drop the results of the steps after ``name``: they were measured with what it replaced."""
+        names = [step.name for step in self.steps()]
+        for later in names[names.index(name) + 1 :]:
+            self.results.pop(later, None)
+            if later == "laser_frame":
+                self.laser = None
+
     # --- helpers ----------------------------------------------------------------------------------
-    def _frame(self) -> NDArray[Any]:
+    def cancel(self) -> None:
+        """Stop the step that runs (from any thread): its next frame raises ``CalibrationCancelled``."""
+        self._cancelled.set()
+
+    def _raw(self) -> NDArray[Any]:
         """One raw frame at the camera's present settings (every step's frames come through here)."""
+        if self._cancelled.is_set():
+            raise CalibrationCancelled("calibration: cancelled")
         image = self.instrument.camera.grab().image
         if self.on_frame is not None:
             self.on_frame(image)
         return image
+
+    def _frame(self) -> NDArray[Any]:
+        """One frame in linear values: raw DN for a linear camera; an 8-bit camera's codes through its
+        response (code-128 units, black 0)."""
+        image = self._raw()
+        if not self.nonlinear:
+            return image
+        response = self.camera_response()
+        if response is None:
+            raise ValueError(
+                "this 8-bit camera's frames are linear only through its response: run the response step "
+                "first (or start from a calibration that has camera.response)"
+            )
+        return linearize(image, response)
 
     def _grab(self, exposure: float, frames: int) -> FloatArray:
         self.instrument.camera.set_exposure(exposure)
         stack = [self._frame().astype(np.float64) for _ in range(frames)]
         return np.asarray(np.mean(stack, axis=0), dtype=np.float64)
 
+    def _raw_at(self, exposure: float) -> NDArray[Any]:
+        self.instrument.camera.set_exposure(exposure)
+        return self._raw()
+
     def _black(self) -> float:
+        if self.nonlinear:
+            return 0.0
         dark = self.results.get("dark")
         return float(dark.values["black_level_dn"]) if dark else self.nominal.camera.black_level_dn
+
+    def _clip(self) -> float:
+        """Where the values of ``_frame`` less ``_black`` clip: the response at code 255 (its lowest
+        channel) for an 8-bit camera, the saturation above black for a linear one."""
+        response = self.camera_response()
+        if response is not None:
+            return float(response[-1].min())
+        return self.nominal.camera.saturation_dn - self._black()
+
+    def _unit(self) -> str:
+        return "code-128 units" if self.nonlinear else "DN"
+
+    def _merge(self, bracket: NDArray[Any], times: list[float]) -> HdrMerge:
+        """HDR merge of raw frames ``(K, H, W, 3)``: ``merge_linear`` with the noise model of a linear
+        camera, ``merge_nonlinear_hdr`` through an 8-bit camera's response (its variance: the rounding)."""
+        response = self.camera_response()
+        if response is not None:
+            return merge_nonlinear_hdr(bracket, times, response)
+        noise = (
+            float(self.results["dark"].values["read_noise_dn"])
+            if "dark" in self.results
+            else (self.nominal.camera.read_noise_dn)
+        )
+        return merge_linear(
+            bracket,
+            times,
+            black_level=self._black(),
+            saturation=self.nominal.camera.saturation_dn,
+            gain=self.nominal.camera.electrons_per_dn,
+            read_noise=noise,
+        )
 
     def _camera_port_half_angle(self) -> float:
         for port in self.nominal.ports():
@@ -162,7 +195,10 @@ class CalibrationRun:
         return 0.0
 
     def fisheye_calibration(self) -> fisheye.FisheyeCalibration:
-        """The fisheye as measured so far (the nominal one before the fisheye step)."""
+        """The fisheye as measured so far: nominal before the fisheye step, with the nominal lens until
+        the laser frame step has fitted it."""
+        if self.laser is not None:
+            return self.laser.fisheye
         if self.circle is None or self.roll_deg is None:
             return self.nominal.fisheye_calibration()
         return self.circle.calibration(roll=math.radians(self.roll_deg), radial=self.nominal.fisheye.radial)
@@ -173,7 +209,10 @@ class CalibrationRun:
         self.instrument.laser.set_enabled(False)
         camera = self.instrument.camera
         camera.set_exposure(self.settings.lit_exposure_s)
-        frames = np.stack([self._frame() for _ in range(self.settings.dark_frames)])
+        frames = np.stack([self._raw() for _ in range(self.settings.dark_frames)])
+        if self.nonlinear:
+            self.results["dark"] = _dark_codes(frames)
+            return self.results["dark"]
         level = black_level(frames)
         result = StepResult(
             "dark",
@@ -186,6 +225,62 @@ class CalibrationRun:
             image=frames[0].astype(np.float64) - level.dn,
         )
         self.results["dark"] = result
+        return result
+
+    # --- 8-bit cameras: the response --------------------------------------------------------------
+    def response(self) -> StepResult:
+        """8-bit cameras: the inverse response from an exposure sweep of the evenly lit empty sphere."""
+        if not self.nonlinear:
+            raise ValueError("response: the camera's frames are linear; only 8-bit cameras need a response")
+        laser, galvo, camera = self.instrument.laser, self.instrument.galvo, self.instrument.camera
+        laser.set_enabled(True)
+        galvo.move(*self.settings.lit_command)
+        galvo.wait_settled()
+        wall = sweep_wall(self.fisheye_calibration(), self.nominal.ports())
+        sweep = exposure_sweep(
+            self._raw_at, wall, start=self.settings.lit_exposure_s, exposure_min=camera.limits.exposure_min,
+            exposure_max=camera.limits.exposure_max, ratio=self.settings.response_ratio,
+        )  # fmt: skip
+        fit = fit_response(sweep, wall, smoothness=self.settings.response_smoothness)
+        checked = fit.checked[np.isfinite(fit.checked)]
+        rms = float(np.sqrt(np.mean(checked**2))) if checked.size else math.nan
+        worst = float(np.max(np.abs(checked))) if checked.size else math.nan
+        seen = checked.size / fit.checked.size
+        middle = int(np.argmin([abs(np.median(im[wall]) - 128.0) for im in sweep.images]))
+        lines = [
+            f"{sweep.times.size} exposures from {sweep.times[0]:.3g} to {sweep.times[-1]:.3g} s; "
+            f"f^-1 at codes 32, 64, 192, 255: {_join(fit.response[[32, 64, 192, 255]].mean(axis=1), '.4g')} "
+            "(1 at code 128)",
+            f"linearised sweep: per code {rms:.2%} rms, {worst:.2%} max over codes "
+            f"{CHECKED_CODES.start}-{CHECKED_CODES.stop - 1} ({seen:.0%} of them seen); "
+            + (f"{fit.raised} codes raised to keep it non-decreasing" if fit.raised else "non-decreasing"),
+        ]
+        if self.nominal.camera.bit_depth != 8:
+            lines.append(
+                f"the nominal calibration says bit_depth {self.nominal.camera.bit_depth}; the camera "
+                "delivers 8-bit codes, and the file will say 8"
+            )
+        result = StepResult(
+            "response",
+            {
+                "bit_depth": 8, "black_level_dn": 0.0, "saturation_dn": 255.0,
+                "response": [[float(v) for v in row] for row in fit.response],
+            },
+            {
+                "exposures": float(sweep.times.size),
+                "shortest_s": float(sweep.times[0]),
+                "longest_s": float(sweep.times[-1]),
+                "linearity_rms_rel": rms,
+                "linearity_max_rel": worst,
+                "codes_seen": seen,
+                "codes_raised": float(fit.raised),
+            },
+            tuple(lines),
+            image=np.asarray(linearize(sweep.images[middle], fit.response), dtype=np.float64),
+            residuals=100.0 * fit.linearity,
+            residual_unit="linearised sweep per code: mean of f^-1(z) / (exposure x merged radiance) - 1, %",
+        )  # fmt: skip
+        self.results["response"] = result
         return result
 
     # --- 2. the fisheye ---------------------------------------------------------------------------
@@ -233,8 +328,8 @@ class CalibrationRun:
         laser, camera, galvo = self.instrument.laser, self.instrument.camera, self.instrument.galvo
         calib, ports = self.fisheye_calibration(), self.nominal.ports()
         black = self._black()
-        clip = self.nominal.camera.saturation_dn - black
-        wall = fisheye.valid_mask(calib) & ~fisheye.port_mask(calib, ports)
+        clip = self._clip()
+        wall = fisheye.wall_mask(calib, ports)
         laser.set_enabled(True)
         galvo.move(*self.settings.lit_command)
         galvo.wait_settled()
@@ -261,23 +356,7 @@ class CalibrationRun:
         long = np.stack([self._grab(t_long, 1) - black for _ in range(2)])
         flat_fit = fit_flat_field(long, calib, mask=wall & ~near, saturation=clip)
         times = [t_short] * 8 + [math.sqrt(t_short * t_long), t_long]
-        bracket = []
-        for t in times:
-            camera.set_exposure(t)
-            bracket.append(self._frame())
-        noise = (
-            float(self.results["dark"].values["read_noise_dn"])
-            if "dark" in self.results
-            else (self.nominal.camera.read_noise_dn)
-        )
-        hdr = merge_linear(
-            np.stack(bracket),
-            times,
-            black_level=black,
-            saturation=self.nominal.camera.saturation_dn,
-            gain=self.nominal.camera.electrons_per_dn,
-            read_noise=noise,
-        )
+        hdr = self._merge(np.stack([self._raw_at(t) for t in times]), times)
         flat = flat_field_map(calib, flat_fit.radial)
         rings = _ring_residuals(
             long.mean(axis=0), flat[..., None] * flat_fit.level.mean(axis=0), calib, wall & ~near
@@ -304,7 +383,7 @@ class CalibrationRun:
             (
                 f"albedo {_join(albedo.albedo, '.4f')} (+-{np.max(albedo.uncertainty):.4f})",
                 f"flat field {_join(flat_fit.radial, '.4f')} (residual {flat_fit.residual_rel:.2%})",
-                f"radiometric scale {_join(scale.direct_scale, '.4g')} DN/s per unit reflectance",
+                f"radiometric scale {_join(scale.direct_scale, '.4g')} {self._unit()}/s per unit reflectance",
             ),
             image=np.asarray(hdr.radiance, dtype=np.float64),
             features=((spot.row, spot.col, "spot"),),
@@ -323,12 +402,16 @@ class CalibrationRun:
         return np.stack([x.ravel(), y.ravel()], axis=1)
 
     def laser_frame(self) -> StepResult:
-        """Spots on the empty sphere's wall over a grid of commands, fitted by the two-mirror model."""
+        """Spots on the empty sphere's wall over a grid of commands, fitted by the two-mirror model and
+        the lens's radial correction together."""
         laser, galvo, camera = self.instrument.laser, self.instrument.galvo, self.instrument.camera
         if self.settings.spot_power_w is not None:
             laser.set_power(self.settings.spot_power_w)
         laser.set_enabled(True)
         camera.set_exposure(self.settings.spot_exposure_s)
+        if self.circle is None or self.roll_deg is None:
+            raise ValueError("laser frame: run the fisheye step first (the spots are fitted in its circle)")
+        self.laser = None  # a redo starts from the nominal lens
         calib = self.fisheye_calibration()
         valid = fisheye.valid_mask(calib) & ~fisheye.port_mask(calib, self.nominal.ports())
         black = self._black()
@@ -349,23 +432,43 @@ class CalibrationRun:
                 f"laser frame: only {len(found_commands)} laser spots found on the wall (at least 20 needed):"
                 " check that the sphere is empty and closed, and the exposure and laser power"
             )
-        commands = np.asarray(found_commands, dtype=np.float64)
-        wall = fisheye.pixel_to_direction(calib, np.asarray(rows), np.asarray(cols))
-        fit = fit_laser_frame(commands, wall, initial=self.nominal.scanner())
-        self.laser = fit
+        joint = fit_laser_frame_and_lens(
+            np.asarray(found_commands, dtype=np.float64), rows, cols, self.circle,
+            roll=math.radians(self.roll_deg), initial=self.nominal.scanner(),
+            radial=self.nominal.fisheye.radial, terms=self.settings.radial_terms,
+            camera_port_half_angle=self._camera_port_half_angle(),
+        )  # fmt: skip
+        self.laser = joint
+        fit, lens = joint.laser, joint.fisheye
         total = len(self.spot_commands())
         result = StepResult(
             "laser_frame",
-            fit.scanner.to_dict(),
+            {
+                "laser_frame": fit.scanner.to_dict(),
+                "fisheye": {"radius": lens.radius, "radial": list(lens.radial)},
+            },
             {
                 "rms_deg": fit.rms_deg,
                 "max_deg": fit.max_deg,
+                "rms_px": joint.residual_rms_px,
+                "nominal_lens_rms_deg": joint.nominal_rms_deg,
                 "spots": float(fit.n_used),
                 "coverage": len(found_commands) / total,
             },
             (
                 f"{fit.n_used} of {total} spots fitted; residuals {fit.rms_deg:.4f} deg rms, "
-                f"{fit.max_deg:.4f} deg max",
+                f"{fit.max_deg:.4f} deg max ({joint.residual_rms_px:.4f} px rms)",
+                f"lens radial correction {_join(lens.radial, '.5f')} "
+                f"(+-{_join(joint.radial_uncertainty, '.5f')}), image radius {lens.radius:.2f} px; "
+                f"with the nominal lens the residuals were {joint.nominal_rms_deg:.4f} deg rms",
+                *(
+                    ()
+                    if len(found_commands) >= COVERAGE_WARNING * total
+                    else (
+                        f"only {len(found_commands)} of {total} spots were seen: if something in the sphere "
+                        "hides part of the wall, remove it and run this step again",
+                    )
+                ),
             ),
             image=brightest,
             features=tuple((r, c, "") for r, c in zip(rows, cols, strict=True)),
@@ -381,8 +484,9 @@ class CalibrationRun:
         data = self.nominal.to_dict()
         data["source"] = source
         if "dark" in self.results:
-            data["camera"]["black_level_dn"] = self.results["dark"].values["black_level_dn"]
-            data["camera"]["read_noise_dn"] = self.results["dark"].values["read_noise_dn"]
+            data["camera"].update(self.results["dark"].values)  # an 8-bit camera's: black 0 only
+        if "response" in self.results:
+            data["camera"].update(self.results["response"].values)
         if "fisheye" in self.results:
             data["fisheye"].update(self.results["fisheye"].values)
         if "sphere" in self.results:
@@ -391,12 +495,31 @@ class CalibrationRun:
             data["flat_field"] = {"radial": values["flat_field"]}
             data["radiometry"]["direct_scale"] = values["direct_scale"]
         if "laser_frame" in self.results:
-            data["laser_frame"] = self.results["laser_frame"].values
+            data["laser_frame"] = self.results["laser_frame"].values["laser_frame"]
+            data["fisheye"].update(self.results["laser_frame"].values["fisheye"])
         return calibration_from_dict(data, source=source)
 
 
 def _join(values: Any, spec: str) -> str:
     return ", ".join(format(float(v), spec) for v in values)
+
+
+def _dark_codes(frames: NDArray[Any]) -> StepResult:
+    """An 8-bit camera's dark frames (D, H, W, 3): its black level is 0 by definition (the response starts
+    at code 0, and what read noise leaves above it is in the response's lowest codes); they show stray
+    light."""
+    mean = float(frames.mean())
+    above = float(np.mean(frames > 0))
+    return StepResult(
+        "dark",
+        {"black_level_dn": 0.0},
+        {"black_level_dn": 0.0, "mean_code": mean, "above_zero": above},
+        (
+            f"8-bit camera: black level 0 by definition; the dark frames read code {mean:.2f} on average, "
+            f"{above:.1%} of samples above 0",
+        ),
+        image=frames[0].astype(np.float64),
+    )
 
 
 def _ring_residuals(

@@ -6,6 +6,8 @@ For each scan pixel, in the order of docs/radiometry.md:
    dataset has dark frames; otherwise the calibration's black level is used as it is;
 2. HDR merge (``hdr.merge_linear``) with the calibration's noise model at the plan's gain: electrons per DN
    ``g_1 / gain``, read noise ``sigma_1 * gain`` DN, clip ``min(2^bits - 1, black + gain (clip_1 - black))``;
+   an 8-bit camera's codes are merged through the calibration's ``camera.response`` instead
+   (``response.merge_nonlinear_hdr``, code-128 units per second; black 0, so dark frames are not used);
 3. division by the flat field (``Calibration.flat_field_map``);
 4. ``L_avg`` over the whole sphere (``bounce_light.average_radiance``; ports are holes, the region the object
    hides, ``fisheye.object_mask``, is filled from its ring) and ``R = L - rho L_avg``;
@@ -26,7 +28,7 @@ import numpy as np
 import zarr
 from numpy.typing import NDArray
 
-from dualstage.processing import bounce_light, fisheye, hdr
+from dualstage.processing import bounce_light, fisheye, hdr, response
 from dualstage.processing.errors import InputError
 
 from .calibration import Calibration, calibration_from_dict
@@ -81,6 +83,8 @@ class FieldKernel:
         #: port's edge records part of its black), not hidden by the object.
         self.measured = (fisheye.wall_mask(fish, ports) & ~self.hidden)[self.valid]
         cam = calib.camera
+        #: (256, 3) for an 8-bit camera, whose codes are linear only through it; None for a linear one.
+        self.response = calib.camera_response()
         g = recipe.gain
         self.black_level = float(cam.black_level_dn)
         self.saturation = float(
@@ -96,7 +100,9 @@ class FieldKernel:
     def merge(
         self, frames: NDArray[Any], exposure_times: NDArray[np.float64], dark: NDArray[np.float32] | None
     ) -> hdr.HdrMerge:
-        """HDR merge of one scan pixel's bracket ``(E, H, W, 3)`` raw DN."""
+        """HDR merge of one scan pixel's bracket ``(E, H, W, 3)`` raw DN (or 8-bit codes)."""
+        if self.response is not None:
+            return response.merge_nonlinear_hdr(frames, exposure_times, self.response)
         raw: NDArray[Any] = frames
         if dark is not None:
             raw = hdr.subtract_dark(frames, dark, black_level=self.black_level, saturation=self.saturation)

@@ -50,7 +50,8 @@ def process_dataset(
     Parameters
     ----------
     path : path-like
-        A complete dataset (docs/dataset.md) with 16-bit (linear) raw frames.
+        A complete dataset (docs/dataset.md): 16-bit (linear) raw frames, or 8-bit codes with a calibration
+        that holds the camera's response (``camera.response``).
     scheduler : str, optional
         None (or ``"threads"``): Dask's threaded scheduler; ``"sync"``: one thread. A ``dask.distributed``
         scheduler address (``"tcp://host:8786"``): run on that cluster.
@@ -66,7 +67,8 @@ def process_dataset(
     Raises
     ------
     InputError
-        An incomplete or 8-bit dataset, a bad calibration or plan, an unreachable scheduler.
+        An incomplete dataset, an 8-bit one whose calibration has no response, a bad calibration or plan,
+        an unreachable scheduler.
     """
     dataset = Dataset.open(Path(path))
     _check_processable(dataset)
@@ -102,14 +104,24 @@ def process_dataset(
 
 def _check_processable(dataset: Dataset) -> None:
     layout = dataset.layout
-    if np.dtype(layout.dtype) == np.uint8:
+    if np.dtype(layout.dtype) not in (np.uint8, np.uint16):
         raise InputError(
-            f"{dataset.path}: 8-bit frames come from a camera with a non-linear response; processing them "
-            "needs that camera's response calibration, which the calibration wizard will provide "
-            "(scan with a linear 12- or 16-bit camera until then)"
+            f"{dataset.path}: raw frames of dtype {layout.dtype} cannot be processed (uint8 or uint16)"
         )
-    if np.dtype(layout.dtype) != np.uint16:
-        raise InputError(f"{dataset.path}: raw frames of dtype {layout.dtype} cannot be processed (uint16)")
+    eight_bit = np.dtype(layout.dtype) == np.uint8
+    depth = dataset.calibration.get("camera", {}).get("bit_depth")
+    if eight_bit != (depth == 8):
+        raise InputError(
+            f"{dataset.path}: the raw frames are {'8' if eight_bit else '16'}-bit but the calibration's "
+            f"camera.bit_depth is {depth}: they do not come from the same camera"
+        )
+    if eight_bit and not dataset.calibration["camera"].get("response"):
+        raise InputError(
+            f"{dataset.path}: 8-bit frames come from a camera with a non-linear response, and the dataset's "
+            "calibration has none (camera.response): measure it with the calibration's response step "
+            "(`dualstage calibrate`, or the calibration wizard) and scan with that calibration "
+            "(`dualstage scan --calibration FILE`)"
+        )
     if not dataset.is_complete():
         nbr, nbc = layout.blocks
         total = layout.exposures * nbr * nbc
@@ -120,6 +132,12 @@ def _check_processable(dataset: Dataset) -> None:
             f"{dataset.path}: the scan is incomplete ({missing} of {total} blocks{also} missing); "
             f"finish it with `dualstage scan --resume {dataset.path}`"
         )
+
+
+def _dark_use(dataset: Dataset, kernel: FieldKernel) -> str:
+    if kernel.response is not None:
+        return "not used: 8-bit codes are linear through camera.response, black 0"
+    return "subtracted (mean per exposure)" if dataset.dark is not None else "none: black level"
 
 
 def _check_geometry(kernel: FieldKernel, height: int, width: int) -> None:
@@ -220,7 +238,7 @@ def _field_attrs(
         "calibration": calib.to_dict(),
         "gain": float(dataset.plan.get("gain", 1.0)),
         "laser_power_w": float(dataset.plan["laser_power_w"]),
-        "dark_frames": "subtracted (mean per exposure)" if dataset.dark is not None else "none: black level",
+        "dark_frames": _dark_use(dataset, kernel),
         "masks": {
             "texels": "fisheye.valid_mask of the calibration's fisheye, row-major",
             "ports": [p.name for p in calib.ports()],

@@ -25,9 +25,9 @@ from .fisheye import FisheyeCalibration
 Material = Literal["diffuse", "mirror"]
 
 
-def ball_view(size: int, *, ball_radius: float, extent: float = 0.6) -> tuple[
-    NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]
-]:
+def ball_view(
+    size: int, *, ball_radius: float, extent: float = 0.6
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """Virtual-camera geometry of a ball: per scan pixel the wall hit point and the ball normal.
 
     Parameters
@@ -65,18 +65,25 @@ def ball_view(size: int, *, ball_radius: float, extent: float = 0.6) -> tuple[
     return wall, normal, hits
 
 
-def _spot(calib: FisheyeCalibration, solid_angle: NDArray[np.float64], direction: NDArray[np.float64]) -> (
-    NDArray[np.float64]
-):
+def _spot(
+    calib: FisheyeCalibration, solid_angle: NDArray[np.float64], direction: NDArray[np.float64]
+) -> NDArray[np.float64]:
     """A reflectance function of unit integral at ``direction``, spread bilinearly over four texels."""
     row, col = fisheye.direction_to_pixel(calib, direction)
     r0, c0 = math.floor(row - 0.5), math.floor(col - 0.5)
     fr, fc = row - 0.5 - r0, col - 0.5 - c0
     out = np.zeros((calib.height, calib.width))
-    weights = {(r0, c0): (1 - fr) * (1 - fc), (r0, c0 + 1): (1 - fr) * fc,
-               (r0 + 1, c0): fr * (1 - fc), (r0 + 1, c0 + 1): fr * fc}
-    kept = {k: w for k, w in weights.items()
-            if 0 <= k[0] < calib.height and 0 <= k[1] < calib.width and solid_angle[k] > 0}
+    weights = {
+        (r0, c0): (1 - fr) * (1 - fc),
+        (r0, c0 + 1): (1 - fr) * fc,
+        (r0 + 1, c0): fr * (1 - fc),
+        (r0 + 1, c0 + 1): fr * fc,
+    }
+    kept = {
+        k: w
+        for k, w in weights.items()
+        if 0 <= k[0] < calib.height and 0 <= k[1] < calib.width and solid_angle[k] > 0
+    }
     norm = sum(kept.values())
     for (r, c), w in kept.items():
         out[r, c] = w / norm / solid_angle[r, c]

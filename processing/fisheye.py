@@ -380,7 +380,7 @@ def wall_mask(calib: FisheyeCalibration, ports: tuple[Port, ...] | list[Port]) -
     """Pixels that see wall only, shape ``(height, width)``: inside the image circle and no part in a
     port. A pixel straddling a port's edge records part of the port's black (a sensor integrates over its
     area): it measures neither the wall's brightness (the flat field) nor a reflectance function."""
-    return valid_mask(calib) & (port_coverage(calib, ports) == 0)
+    return np.asarray(valid_mask(calib) & (port_coverage(calib, ports) == 0), dtype=bool)
 
 
 def object_mask(calib: FisheyeCalibration, object_radius: float) -> NDArray[np.bool_]:

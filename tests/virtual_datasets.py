@@ -43,14 +43,22 @@ def record(
     seed: int = 3,
     camera: dict[str, Any] | None = None,
     skip: tuple[tuple[int, int, int], ...] = (),
+    stage: dict[str, Any] | None = None,
+    calibration: dict[str, Any] | None = None,
 ) -> tuple[Dataset, StageTruth]:
-    """Record a scan into a new dataset at ``path``; returns it and the stage's ground truth."""
+    """Record a scan into a new dataset at ``path``; returns it and the stage's ground truth.
+
+    ``stage`` holds further virtual-stage keys (its ``camera`` and ``galvo`` tables merged over the ones
+    here); ``calibration`` is embedded instead of the stage's true one (a measured calibration)."""
+    extra = dict(stage or {})
     config = stage_config(
         {
+            **extra,
             "scene": scene,
             "seed": seed,
-            "camera": {**CAMERA, **(camera or {})},
-            "galvo": {"jitter_units": 0.0},  # the truth is evaluated at the commands themselves
+            "camera": {**CAMERA, **(camera or {}), **extra.get("camera", {})},
+            # the truth is evaluated at the commands themselves
+            "galvo": {**extra.get("galvo", {}), "jitter_units": 0.0},
         }
     )
     instrument = build_virtual_stage(config)
@@ -60,7 +68,8 @@ def record(
             "laser_power_w": power_w, "gain": gain, "dark_frames": dark_frames, "block": block,
         }
     )  # fmt: skip
-    calibration = calibration_for(instrument)
+    if calibration is None:
+        calibration = calibration_for(instrument)
     commands = plan.commands()
     rays = calibration_from_dict(calibration).rays(commands[..., 0], commands[..., 1])
     description = instrument.describe()

@@ -6,8 +6,9 @@ Put the instrument in calibration state first: the sphere empty and closed, the 
 wall. ``--nominal`` is the rig's design (or last) calibration: it gives what is entered, not measured
 (ports, object region, sensor constants) and the laser frame's starting guess; for an instrument plugin
 with a built-in calibration (the virtual stage) the default is the plugin's own, at its default options.
-Measured now: the black level and read noise, the fisheye image circle and roll, the flat field, the
-sphere's albedo and the radiometric scale, and the laser frame (the two-mirror galvo model and its pose).
+Measured now: the black level and read noise (an 8-bit camera: its response, from an exposure sweep, instead),
+the fisheye image circle and roll, the flat field, the sphere's albedo and the radiometric scale, and the
+laser frame (the two-mirror galvo model and its pose).
 The lens's radial correction is the nominal one: a lens that deviates from it puts its distortion into the
 laser frame (docs/operator-guide.md). Each step prints its figures; the file is written only when all
 succeed.

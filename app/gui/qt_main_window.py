@@ -36,6 +36,7 @@ from dualstage.instrument.scan_setup import free_bytes
 from .device_session import ConnectedInstrument, DeviceSession, InstrumentChoice
 from .fisheye_overlay import overlay_rgba
 from .qt_bounce_monitor import QtBounceMonitor
+from .qt_calibration_wizard import QtCalibrationWizard
 from .qt_fisheye_monitor import QtFisheyeMonitor
 from .qt_instrument_panel import QtInstrumentPanel
 from .qt_log_panel import QtLogPanel
@@ -72,6 +73,8 @@ class QtMainWindow(QMainWindow):
         self.devices = DeviceSession(registry or PluginRegistry())
         self.calibration: Calibration | None = None
         self.calibration_file: Path | None = None
+        self.calibration_source = ""  # what the scan panel says the active calibration is
+        self.calibration_wizard: QtCalibrationWizard | None = None  # while it is open
         self.session: ScanSession | None = None
         self.finished_event: ScanEvent | None = None  # the last scan's end, once the window has shown it
         self.picked: tuple[int, int] | None = None
@@ -160,13 +163,16 @@ class QtMainWindow(QMainWindow):
             self.addAction(act)
             return act
 
-        menus = {name: self.menuBar().addMenu(name) for name in ("&File", "&Scan", "&View", "&Help")}
+        menus = {
+            name: self.menuBar().addMenu(name) for name in ("&File", "&Instrument", "&Scan", "&View", "&Help")
+        }
         self.actions_by_key = {
             "load_plan": action("&File", "load_plan", self.editor.load_button.click),
             "save_plan": action("&File", "save_plan", self.editor.save_button.click),
             "load_calibration": action("&File", "load_calibration", self.scan_panel.calibration_button.click),
             "resume_dataset": action("&File", "resume_dataset", self.scan_panel.resume_dataset_button.click),
             "quit": action("&File", "quit", self.close),
+            "calibrate": action("&Instrument", "calibrate", self.open_calibration_wizard),
             "connect": action("&Scan", "connect", self.instrument_panel.connect_button.click),
             "start": action("&Scan", "start", self.start_scan),
             "pause": action("&Scan", "pause", self.toggle_pause),
@@ -275,6 +281,7 @@ class QtMainWindow(QMainWindow):
     # --- instrument and calibration ---------------------------------------------------------------
     def _instrument_changed(self, connected: ConnectedInstrument | None) -> None:
         self.scan_panel.set_instrument_ready(connected is not None)
+        self._update_calibrate_action()
         if connected is None:
             self.instrument_status.setText("no instrument")
             self.editor.set_limits(None, None, None)
@@ -319,7 +326,7 @@ class QtMainWindow(QMainWindow):
         self.disk_tasks.submit(lambda: load_calibration(path), loaded, failed)
 
     def _set_calibration(self, calibration: Calibration, source: str) -> None:
-        self.calibration = calibration
+        self.calibration, self.calibration_source = calibration, source
         self.scan_panel.set_calibration_text(source)
         log.info("calibration: %s", source)
 
@@ -362,6 +369,12 @@ class QtMainWindow(QMainWindow):
                 "no calibration is active",
                 "Load a calibration file (File > Load calibration).",
             )
+        elif self.calibration_wizard is not None:
+            self._error(
+                "The scan did not start",
+                "the calibration wizard is using the instrument",
+                "Finish or cancel the calibration wizard first.",
+            )
         else:
             try:
                 self.controller.start_new(plan, out, connected, self.calibration)
@@ -369,12 +382,14 @@ class QtMainWindow(QMainWindow):
                 self._error("The scan did not start", exc)
                 return
             self.scan_status.setText(f"creating {out}")
+            self._update_calibrate_action()
 
     def resume_dataset(self, path: Path) -> None:
-        if self.controller.active:
+        if self.controller.active or self.calibration_wizard is not None:
             return
         self.scan_status.setText(f"reopening {path}")
         self.controller.resume_dataset(path)
+        self._update_calibrate_action()
 
     def toggle_pause(self) -> None:
         if self.session is None or not self.controller.active:
@@ -405,6 +420,7 @@ class QtMainWindow(QMainWindow):
 
     def _not_started(self, what: str, exc: BaseException, todo: str) -> None:
         self.scan_status.setText(f"not started: {what}")
+        self._update_calibrate_action()
         self._error(what, exc, todo or None)
 
     def _scan_started(self, session: ScanSession) -> None:
@@ -479,6 +495,57 @@ class QtMainWindow(QMainWindow):
         self.actions_by_key["pause"].setEnabled(state in (ScanState.RUNNING, ScanState.PAUSED))
         self.actions_by_key["abort"].setEnabled(running)
         self.actions_by_key["start"].setEnabled(not running and state is not ScanState.STOPPING)
+        self._update_calibrate_action()
+
+    # --- calibration wizard -----------------------------------------------------------------------
+    def _update_calibrate_action(self) -> None:
+        """Calibrate needs a connected instrument that no scan and no other wizard is using."""
+        free = self.instrument_panel.connected is not None and not self.controller.active
+        self.actions_by_key["calibrate"].setEnabled(free and self.calibration_wizard is None)
+
+    def open_calibration_wizard(self) -> None:
+        """Calibrate the connected instrument step by step, starting from the active calibration.
+
+        The wizard is window-modal (no scan can start meanwhile) and turns the live view off: its steps
+        own the camera. Only its last page changes the active calibration (``use_calibration``).
+        """
+        connected = self.instrument_panel.connected
+        if connected is None or self.controller.active or self.calibration_wizard is not None:
+            return
+        nominal, source = self.calibration, self.calibration_source
+        if nominal is None and connected.builtin_calibration is not None:
+            nominal, source = (
+                connected.builtin_calibration,
+                f"built-in calibration of {connected.choice.describe()}",
+            )
+        if nominal is None:
+            self._error(
+                "The calibration wizard did not open",
+                "there is no calibration to start from",
+                "Load the rig's design calibration (File > Load calibration): it gives the ports, the "
+                "sensor's constants and the laser frame's first guess.",
+            )
+            return
+        self.instrument_panel.live_box.setChecked(False)
+        out = self.scan_panel.output_path()
+        wizard = QtCalibrationWizard(
+            connected.instrument, nominal, device_tasks=self.device_tasks, disk_tasks=self.disk_tasks,
+            instrument_name=connected.choice.describe(), nominal_source=source,
+            saturation_dn=connected.saturation_dn,
+            folder=out.parent if out is not None else Path.home() / "dualstage-scans",
+            use_calibration=self.use_calibration, parent=self,
+        )  # fmt: skip
+        wizard.finished.connect(lambda _result: self._calibration_wizard_closed(wizard))
+        self.calibration_wizard = wizard
+        self._update_calibrate_action()
+        wizard.open()
+
+    def _calibration_wizard_closed(self, wizard: QtCalibrationWizard) -> None:
+        self.calibration_wizard = None
+        self._update_calibrate_action()
+        if self.instrument_panel.connected is not None:
+            self.instrument_panel.refresh_status()  # queued after the wizard's restore of the settings
+        wizard.deleteLater()
 
     # --- monitors ---------------------------------------------------------------------------------
     def _display_tick(self) -> None:

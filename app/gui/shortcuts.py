@@ -17,6 +17,11 @@ SHORTCUTS: dict[str, tuple[str, str, str]] = {
         "Finish a dataset whose journal is incomplete",
     ),
     "quit": ("&Quit", "Ctrl+Q", "Close the application (asks first while a scan runs)"),
+    "calibrate": (
+        "&Calibrate\u2026",
+        "Ctrl+Shift+K",
+        "Measure a new calibration of the connected instrument, step by step",
+    ),
     "connect": ("&Connect / disconnect", "Ctrl+K", "Connect the instrument chosen in the Instrument panel"),
     "start": ("S&tart scan", "F5", "Start the plan into the output directory"),
     "pause": ("&Pause / resume scan", "F6", "Pause after the current point, or resume"),

@@ -82,7 +82,7 @@ class PixelGeometry:
     @property
     def wall_visible(self) -> NDArray[np.bool_]:
         """(N,) the camera sees only wall in this pixel: no object, and no part of it in a port."""
-        return (self.seen_object < 0) & (self.port_cover == 0)
+        return np.asarray((self.seen_object < 0) & (self.port_cover == 0), dtype=bool)
 
 
 def camera_occlusion(scene: Scene, walls: FloatArray) -> NDArray[np.intp]:

@@ -3,6 +3,11 @@
 Until the calibration wizard (issue 6) measures them, simulated scans are processed with the simulator's
 own parameters: the true fisheye, sensor constants, albedo, ports, vignetting, the radiometric scale and the
 scanner model. ``dualstage scan`` uses this when no ``--calibration`` is given for the virtual stage.
+
+In 8-bit mode the sensor writes ``z = round(255 x^(1 / gamma))`` for ``x = e gain / full_well`` (clipped at
+1), so its inverse response is ``(z / 255)^gamma`` in units of ``x``; scaled as ``calibrate_response``
+scales it (1 at code 128), ``camera.response`` is ``(z / 128)^gamma`` and one linear unit is
+``full_well (128 / 255)^gamma`` electrons at gain 1: the unit of ``direct_scale`` there.
 """
 
 from __future__ import annotations
@@ -12,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from dualstage.instrument.calibration import CALIBRATION_VERSION
+from dualstage.instrument.calibration import CALIBRATION_VERSION, RESPONSE_CODES
 from dualstage.instrument.instrument_bundle import Instrument
 
 from .bench import Bench, Optics
@@ -25,13 +30,14 @@ def true_calibration_dict(optics: Optics) -> dict[str, Any]:
     """The calibration file contents that describe ``optics`` exactly."""
     config = optics.config
     cam = config.camera
+    eight_bit = cam.bit_depth == 8
     scale = (
         np.asarray(config.sphere.albedo)
         * np.asarray(config.laser.rgb_weights)
         * config.laser.power_w
         / (math.pi * config.sphere.radius_m**2)
         * cam.responsivity
-        * cam.dn_per_electron
+        * (1.0 / (cam.full_well_e * (128 / 255) ** cam.response_gamma) if eight_bit else cam.dn_per_electron)
     )
     return {
         "version": CALIBRATION_VERSION,
@@ -46,6 +52,7 @@ def true_calibration_dict(optics: Optics) -> dict[str, Any]:
             "electrons_per_dn": 1.0 / cam.dn_per_electron,
             "read_noise_dn": cam.read_noise_e * cam.dn_per_electron,
             "saturation_dn": optics.sensor.saturation_dn(1.0),
+            **({"response": true_response(cam.response_gamma)} if eight_bit else {}),
         },
         "sphere": {
             "albedo": list(config.sphere.albedo),
@@ -59,6 +66,13 @@ def true_calibration_dict(optics: Optics) -> dict[str, Any]:
         "radiometry": {"direct_scale": scale.tolist(), "reference_power_w": config.laser.power_w},
         "laser_frame": optics.galvo.to_dict(),
     }  # fmt: skip
+
+
+def true_response(gamma: float) -> list[list[float]]:
+    """The 8-bit sensor's inverse response ``(z / 128)^gamma``: 256 rows of 3 channels (see above)."""
+    codes = np.arange(RESPONSE_CODES, dtype=np.float64)
+    values = (codes / 128.0) ** gamma
+    return [[float(v)] * 3 for v in values]
 
 
 def calibration_for(instrument: Instrument) -> dict[str, Any]:

@@ -192,13 +192,46 @@ def test_incomplete_scans_are_refused(tmp_path) -> None:
     assert "field" not in zarr.open_group(dataset.path, mode="r")
 
 
-def test_eight_bit_scans_are_refused(tmp_path) -> None:
+def test_eight_bit_scans_without_the_camera_response_are_refused(tmp_path) -> None:
     dataset, _ = record(
         tmp_path / "scan", rows=1, cols=1, block=(1, 1), dark_frames=0,
         camera={"bit_depth": 8, "black_level_dn": 0},
     )  # fmt: skip
-    with pytest.raises(InputError, match="8-bit frames come from a camera with a non-linear response"):
+    calibration = dataset.calibration
+    calibration["camera"]["response"] = []  # as a design calibration, before the response step
+    zarr.open_group(dataset.path, mode="r+").attrs["calibration"] = calibration
+    with pytest.raises(
+        InputError, match=r"non-linear response, .* has none \(camera\.response\): .*`dualstage calibrate`"
+    ):
         process_dataset(dataset.path)
+    assert "field" not in zarr.open_group(dataset.path, mode="r")
+
+
+def test_an_eight_bit_scan_agrees_with_the_same_scan_on_a_linear_camera(noisy, tmp_path) -> None:
+    # The same stage, seed and rays on an 8-bit camera (gamma 2.2), processed through the true response.
+    linear, truth, _ = noisy
+    dataset, _ = record(tmp_path / "scan", dark_frames=0, camera={"bit_depth": 8, "black_level_dn": 0})
+    process_dataset(dataset.path)
+    kernel = _kernel(dataset)
+    field, clipped = (np.asarray(a, dtype=np.float64) for a in _field(dataset))
+    reference = np.asarray(_field(linear)[0], dtype=np.float64)
+    expected = _truth_field(dataset, truth, kernel)
+    m = kernel.measured
+    assert not clipped.any()
+    assert zarr.open_group(dataset.path, mode="r")["field"].attrs["dark_frames"].startswith("not used")
+    for i in range(3):
+        for j in range(3):
+            error = np.linalg.norm(field[i, j][m] - expected[i, j][m]) / np.linalg.norm(expected[i, j][m])
+            assert error < 0.03, (i, j, error)  # as for the linear camera: its noise (0.9-2.1 % measured)
+            # Both cameras see the same electrons (same seed), so they differ by the 8-bit camera's rounding
+            # to codes, which its merge predicts, and by the shared shot noise that the two merges weigh
+            # differently (by the noise model, by the rounding): within twice the rounding (measured 0.90 to
+            # 1.57 times it; a relative difference of 0.50-0.85 %).
+            times = np.asarray(dataset.telemetry("exposure")[:, i, j], dtype=np.float64)
+            merged = kernel.merge(np.asarray(dataset.frames[:, i, j]), times, None)
+            rounding = (merged.variance / kernel.flat[..., None] ** 2 / kernel.scale**2)[kernel.valid][m]
+            difference = np.sum((field[i, j][m] - reference[i, j][m]) ** 2)
+            assert difference < 4.0 * rounding.sum(), (i, j, math.sqrt(difference / rounding.sum()))
 
 
 def test_a_bad_scheduler_is_a_clear_error(noiseless) -> None:

@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 
 from dualstage.processing.errors import InputError
-from dualstage.processing.response import calibrate_response, linearize, merge_nonlinear
+from dualstage.processing.response import (
+    calibrate_response,
+    linearity_per_code,
+    linearize,
+    merge_nonlinear,
+    merge_nonlinear_hdr,
+)
 
 TIMES = np.array([1 / 64, 1 / 16, 1 / 4, 1.0, 4.0, 16.0])
 CHECKED = slice(16, 241)  # codes whose hat weight is at least 1/8 of the peak: the solver's data live here
@@ -133,3 +139,52 @@ def test_bad_response_is_refused():
         linearize(np.zeros((2, 2, 3), np.uint8), np.ones((255, 3)))
     with pytest.raises(InputError, match="image"):
         linearize(np.zeros((2, 2, 3), np.int16), np.ones((256, 3)))
+
+
+def test_the_noise_robust_merge_is_unbiased_where_noise_decides_the_dark_codes():
+    # A gamma-2.2 sensor of 20000 e full well with Poisson shot noise and 3 e read noise, cut off at code 0:
+    # four exposures see 1-2 electrons (codes 0-8), two see 100-200 and 5000-10000.
+    rng = np.random.default_rng(5)
+    gamma_, full_well = 2.2, 20000.0
+    x = rng.uniform(0.4, 1.0, (200, 200, 3))
+    times = np.array([1e-4] * 4 + [1e-2, 0.5])
+
+    def expose(mean):
+        electrons = rng.poisson(mean) + 3.0 * rng.standard_normal(mean.shape)
+        return np.round(255 * np.clip(electrons / full_well, 0, 1) ** (1 / gamma_)).astype(np.uint8)
+
+    images = np.stack([expose(x * t * full_well) for t in times])
+    response = np.tile(((np.arange(256) / 128.0) ** gamma_)[:, None], (1, 3))
+    truth = x / (128 / 255) ** gamma_
+    merged = merge_nonlinear_hdr(images, times, response)
+    error = merged.radiance / truth - 1.0
+    # Unbiased within 5 standard errors of the mean (measured: 2e-6, standard error 4e-5) ...
+    assert abs(error.mean()) < 5 * error.std() / np.sqrt(error.size)
+    # ... where the hat weight of a sample's own code favours the dark samples that noise pushed up.
+    assert (merge_nonlinear(images, times, response) / truth - 1.0).mean() > 0.05
+    # The variance counts the rounding only: below the shot noise, never above the total spread.
+    assert np.all(np.sqrt(merged.variance) / truth < error.std())
+    assert not merged.clipped.any() and not merged.underexposed.any()
+
+
+def test_the_noise_robust_merge_flags_clipped_and_dark_pixels():
+    response = np.tile(np.linspace(0.0, 2.0, 256)[:, None], (1, 3))
+    images = np.zeros((3, 1, 2, 3), dtype=np.uint8)
+    images[:, 0, 0] = 255
+    merged = merge_nonlinear_hdr(images, [0.5, 1.0, 2.0], response)
+    assert merged.clipped[0, 0].all() and np.isinf(merged.variance[0, 0]).all()
+    np.testing.assert_allclose(merged.radiance[0, 0], 2.0 / 0.5)
+    assert merged.underexposed[0, 1].all() and not merged.clipped[0, 1].any()
+
+
+def test_linearity_per_code_is_zero_for_the_true_response_of_a_noiseless_sweep(camera):
+    _, images, log_inv, _ = camera
+    true = np.tile(np.exp(log_inv - log_inv[128])[:, None], (1, 3))
+    deviation = linearity_per_code(images, TIMES, true)
+    assert deviation.shape == (256,) and np.isnan(deviation[[0, 255]]).all()
+    # Each sample is off by the rounding of its code, half a bin hb(z) at most, and the merged radiance
+    # it is compared with by much less (a weighted mean over codes): within hb(z) (measured: 0.56 of it).
+    codes = np.arange(256)[CHECKED]
+    seen = codes[np.isfinite(deviation[CHECKED])]
+    assert seen.size > 200
+    assert np.all(np.abs(np.log1p(deviation[seen])) <= _half_bin(log_inv)[seen])

@@ -279,6 +279,7 @@ class CalibrationRun:
             image=np.asarray(linearize(sweep.images[middle], fit.response), dtype=np.float64),
             residuals=100.0 * fit.linearity,
             residual_unit="linearised sweep per code: mean of f^-1(z) / (exposure x merged radiance) - 1, %",
+            residual_axis="8-bit code z",
         )  # fmt: skip
         self.results["response"] = result
         return result
@@ -316,6 +317,7 @@ class CalibrationRun:
             residuals=np.hypot(circle.points[:, 0] - circle.cy, circle.points[:, 1] - circle.cx)
             - circle.edge_radius,
             residual_unit="edge point's distance from the fitted circle, px",
+            residual_axis="edge point, in order of azimuth",
         )
         self.results["fisheye"] = result
         return result
@@ -389,6 +391,7 @@ class CalibrationRun:
             features=((spot.row, spot.col, "spot"),),
             residuals=rings,
             residual_unit="flat field: mean of frame / fit - 1 per ring of image radius, %",
+            residual_axis="ring of image radius, centre (0) to rim (15)",
         )
         self.results["sphere"] = result
         return result

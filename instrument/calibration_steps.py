@@ -41,7 +41,7 @@ class StepResult:
     """What a step measured: ``values`` (for the file), ``figures`` (residuals, counts), a picture
     (``image``, the frame the step fitted, black-subtracted, (H, W, 3)), its features ``(row, col,
     label)`` in continuous pixel coordinates, and the fit's residuals per feature (``residuals``, (K,),
-    in ``residual_unit``) for a plot."""
+    in ``residual_unit``, over ``residual_axis``) for a plot."""
 
     name: str
     values: dict[str, Any]
@@ -51,6 +51,7 @@ class StepResult:
     features: tuple[tuple[float, float, str], ...] = ()
     residuals: FloatArray | None = None
     residual_unit: str = ""
+    residual_axis: str = "index, in the order the step measured them"  # what the residuals run over
 
 
 @dataclass(frozen=True)

@@ -243,6 +243,7 @@ class QtCalibrationStepPage(QWizardPage):
         if summary is not None:
             self.residuals.setData(summary.index, summary.values)
             self.plot.setLabel("left", result.residual_unit)
+            self.plot.setLabel("bottom", result.residual_axis)
             self.plot.enableAutoRange()
 
     def _replace_hint(self, *_: object) -> None:

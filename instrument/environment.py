@@ -63,6 +63,11 @@ class EnvironmentMap:
         loaded = envmap.load_envmap(os.fspath(spec), size=size, layout=layout)
         return cls(loaded.image, loaded.layout, rotation=rotation)
 
+    def rotated(self, rotation: ArrayLike) -> EnvironmentMap:
+        """The same map turned further by ``rotation`` (3, 3): a light at ``d`` ends up at ``rotation @
+        self.rotation @ d``."""
+        return EnvironmentMap(self.image, self.layout, rotation=check_rotation(rotation) @ self.rotation)
+
     def latlong(self) -> FloatArray:
         """The rotated environment as a lat-long map, float64 ``(h, 2h, 3)`` (resampled once)."""
         if self._latlong is None:

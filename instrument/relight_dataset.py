@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -87,26 +87,50 @@ def relight_dataset(
     ndarray of float64, shape (R, C, 3)
         Relit pixels, row 0 at the top, in the environment's radiance units times ``2 ** exposure_ev``.
     """
+    env = _environment(environment, rotation)  # a map given as an object carries its own rotation
+    return relight_dataset_frames(path, env, [None], exposure_ev=exposure_ev, progress=progress)[0]
+
+
+def relight_dataset_frames(
+    path: str | os.PathLike[str],
+    environment: str | os.PathLike[str] | EnvironmentMap,
+    rotations: Sequence[ArrayLike | None],
+    *,
+    exposure_ev: float = 0.0,
+    progress: Progress | None = None,
+) -> FloatArray:
+    """The field relit under ``environment`` turned by each of ``rotations`` (3 x 3, or None: as loaded,
+    composed after a map's own rotation), shape (E, R, C, 3), as ``relight_dataset`` for each; the field is
+    read once for all of them (an animation's batch). ``progress(done, total)`` counts field blocks.
+    """
     scale = _check_exposure(exposure_ev)
+    if not rotations:
+        raise InputError("rotations: at least one is needed")
     dataset = Dataset.open(Path(path))
     calib = field_fisheye(dataset)
-    env = _environment(environment, rotation)
+    base = _environment(environment, None)
     store = os.fspath(dataset.path)
     texels = np.asarray(field_array(store, "texels")[:])
     omega = np.asarray(field_array(store, "solid_angle")[:], dtype=np.float64)
-    radiance = env.fisheye_radiance(calib)
-    lighting = radiance[texels[:, 0], texels[:, 1]] * omega[:, None]
+    lighting = np.stack(
+        [
+            (base if rotation is None else base.rotated(rotation)).fisheye_radiance(calib)[
+                texels[:, 0], texels[:, 1]
+            ]
+            * omega[:, None]
+            for rotation in rotations
+        ]
+    )
     field = field_array(store, "reflectance")
     rows, cols, n, _ = field.shape
     br, bc = field.chunks[:2]
-    out = np.zeros((rows, cols, 3))
+    out = np.zeros((len(rotations), rows, cols, 3))
     blocks = [(r, c) for r in range(0, rows, br) for c in range(0, cols, bc)]
     for done, (r, c) in enumerate(blocks, start=1):
-        block = np.asarray(field[r : r + br, c : c + bc])  # one chunk: decompressed once
+        block = np.asarray(field[r : r + br, c : c + bc])  # one chunk: decompressed once for every frame
         h, w = block.shape[:2]
-        out[r : r + h, c : c + w] = relight_with_lighting(block.reshape(h * w, n, 3), lighting).reshape(
-            h, w, 3
-        )
+        relit = relight_with_lighting(block.reshape(h * w, n, 3), lighting)
+        out[:, r : r + h, c : c + w] = relit.reshape(len(rotations), h, w, 3)
         if progress is not None:
             progress(done, len(blocks))
     return out * scale

@@ -4,13 +4,20 @@ Relights a processed dataset (``dualstage process``) under an environment map: e
 summed against the environment resampled into the calibration's fisheye, energy kept (docs/radiometry.md).
 The image is the view along the scan rays, row 0 at the top; EXR is linear radiance in the map's units,
 PNG is 8-bit sRGB.
+
+``--turntable FRAMES`` writes an animation instead: the environment turned about +z through 360 degrees
+(from ``--rotate``), every frame an exact relight, ``--batch`` frames per pass over the field; ``--out``
+``NAME.mp4`` or a sequence ``NAME_%04d.exr`` / ``.png``.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 
-from .relight_options import add_relight_options, render_image
+from tqdm import tqdm
+
+from .relight_options import add_relight_options, render_image, rotation_matrix
 
 METHODS = ("exact",)
 
@@ -28,10 +35,39 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--method", choices=METHODS, default="exact",
         help="exact: the full dot product of every reflectance function with the environment (default)",
     )  # fmt: skip
+    parser.add_argument(
+        "--turntable", type=int, metavar="FRAMES",
+        help="write a turntable animation of FRAMES exact frames (the environment turned once about +z) "
+        "to --out NAME.mp4 or NAME_%%04d.exr|png",
+    )  # fmt: skip
+    parser.add_argument("--fps", type=float, default=24.0, help="turntable: frames per second of the MP4")
+    parser.add_argument(
+        "--batch", type=int, default=12, help="turntable: frames rendered per pass over the field (memory)"
+    )
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.turntable is not None:
+        return _turntable(args)
     from dualstage.instrument.relight_dataset import relight_dataset  # noqa: PLC0415 (dask: 1 s to load)
 
     return render_image(args, relight_dataset, unit="block", desc="relighting", what="relit")
+
+
+def _turntable(args: argparse.Namespace) -> int:
+    from dualstage.app.turntable import check_animation_output, write_turntable  # noqa: PLC0415
+
+    out = check_animation_output(args.out)
+    with tqdm(total=args.turntable, unit="frame", desc="turntable", file=sys.stderr, delay=0.5) as bar:
+
+        def progress(done: int, total: int) -> None:
+            bar.n = done
+            bar.refresh()
+
+        write_turntable(
+            args.dataset, args.env, out, frames=args.turntable, start=rotation_matrix(args),
+            exposure_ev=args.exposure, fps=args.fps, batch=args.batch, progress=progress,
+        )  # fmt: skip
+    print(f"{out}: turntable of {args.turntable} exact frames under {args.env}")
+    return 0

@@ -11,7 +11,8 @@ Reflectance functions are stored as float16 (1/sr; 11 significant bits, about 3 
 below the sensor noise). If any value would overflow float16 (65504: a very small, very bright spot), the
 field is processed again as float32 and the attributes say why.
 
-After the field is written, every function in :data:`PREVIEW_WRITERS` is called with the dataset.
+After the field is written, every function in :data:`PREVIEW_WRITERS` is called with the dataset: the
+preview cache (``preview_cache.write_preview``, docs/preview.md).
 """
 
 from __future__ import annotations
@@ -32,11 +33,12 @@ from dualstage.processing.errors import InputError
 from .dataset import Dataset
 from .field_graph import Progress, Scheduler, block_graph
 from .field_kernel import FieldKernel, FieldRecipe, FieldTarget, kernel_for
+from .preview_cache import write_preview
 
 #: Called in order with the (reopened) dataset after its field is written: the extension point for
-#: representations derived from the field, such as the preview cache (issue 7 registers its writer here).
+#: representations derived from the field, such as the preview cache (``preview_cache.write_preview``).
 #: A writer reads ``field/`` and writes its own group; an exception stops ``process`` with its message.
-PREVIEW_WRITERS: list[Callable[[Dataset], None]] = []
+PREVIEW_WRITERS: list[Callable[[Dataset], None]] = [write_preview]
 
 #: Largest finite float16.
 FLOAT16_MAX = float(np.finfo(np.float16).max)

@@ -88,7 +88,8 @@ def relight_dataset(
         Relit pixels, row 0 at the top, in the environment's radiance units times ``2 ** exposure_ev``.
     """
     env = _environment(environment, rotation)  # a map given as an object carries its own rotation
-    return relight_dataset_frames(path, env, [None], exposure_ev=exposure_ev, progress=progress)[0]
+    frames = relight_dataset_frames(path, env, [None], exposure_ev=exposure_ev, progress=progress)
+    return np.asarray(frames[0])
 
 
 def relight_dataset_frames(

@@ -12,10 +12,12 @@ stored in the Mallat layout: block ``(i, j)``'s scaling at ``[i, j]`` of the top
 ``[s/2 + i, j]``, diagonal at ``[s/2 + i, s/2 + j]``. After ``log2 S`` levels ``[0, 0]`` holds the image
 sum over ``S``. The transform is orthonormal, so dot products are kept: ``sum(a * b) ==
 sum(haar2(a) * haar2(b))``, which is what lets a relit pixel be summed in the wavelet domain. The GPU's
-lighting pass (``resources/shaders/haar_level.frag``) computes the same layout.
+Haar pass (``resources/shaders/haar_level.frag``) computes the same layout.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -38,26 +40,45 @@ def _check(a: NDArray[np.floating], axes: tuple[int, int]) -> int:
     return int(s)
 
 
-def haar2(image: ArrayLike, *, axes: tuple[int, int] = (-2, -1)) -> FloatArray:
-    """Forward transform of the ``S x S`` images along ``axes`` (rows, cols) of ``image``, float64.
+def _axes(ndim: int, axes: tuple[int, int]) -> tuple[int, int]:
+    first, second = (a % ndim for a in axes)
+    if first == second:
+        raise InputError(f"Haar transform: axes must be two different axes, got {axes}")
+    return first, second
+
+
+def haar2(
+    image: ArrayLike, *, axes: tuple[int, int] = (-2, -1), dtype: type[np.floating[Any]] = np.float64
+) -> NDArray[np.floating[Any]]:
+    """Forward transform of the ``S x S`` images along ``axes`` (rows, cols) of ``image``.
 
     Leading and trailing axes are batched: ``(P, S, S)`` and ``(S, S, 3)`` both work (give ``axes``).
+    The result is a new array of ``dtype`` (float64 by default; float32 halves the time and memory of a
+    large batch, with a relative error near 1e-7) in the input's axis order.
     """
-    out = np.moveaxis(np.array(image, dtype=np.float64), axes, (-2, -1)).copy()
-    s = _check(out, (-2, -1))
+    out = np.array(image, dtype=dtype)
+    if out.ndim < 2:
+        raise InputError(f"Haar transform: the image must be S x S with S a power of two, got {out.shape}")
+    ax = _axes(out.ndim, axes)
+    s = _check(out, ax)
+
+    def view(rows: slice, cols: slice) -> NDArray[np.floating[Any]]:
+        index: list[slice] = [slice(None)] * out.ndim
+        index[ax[0]], index[ax[1]] = rows, cols
+        return out[tuple(index)]
+
     while s > 1:
-        block = out[..., :s, :s]
-        a, b = block[..., 0::2, 0::2], block[..., 0::2, 1::2]
-        c, d = block[..., 1::2, 0::2], block[..., 1::2, 1::2]
         h = s // 2
-        level = np.empty_like(block)
-        level[..., :h, :h] = (a + b + c + d) / 2
-        level[..., :h, h:] = (a - b + c - d) / 2
-        level[..., h:, :h] = (a + b - c - d) / 2
-        level[..., h:, h:] = (a - b - c + d) / 2
-        out[..., :s, :s] = level
+        a, b = view(slice(0, s, 2), slice(0, s, 2)), view(slice(0, s, 2), slice(1, s, 2))
+        c, d = view(slice(1, s, 2), slice(0, s, 2)), view(slice(1, s, 2), slice(1, s, 2))
+        top, top_diff = (a + b) * 0.5, (a - b) * 0.5  # new arrays: the block is free to overwrite
+        bottom, bottom_diff = (c + d) * 0.5, (c - d) * 0.5
+        view(slice(0, h), slice(0, h))[...] = top + bottom
+        view(slice(0, h), slice(h, s))[...] = top_diff + bottom_diff
+        view(slice(h, s), slice(0, h))[...] = top - bottom
+        view(slice(h, s), slice(h, s))[...] = top_diff - bottom_diff
         s = h
-    return np.moveaxis(out, (-2, -1), axes)
+    return out
 
 
 def inverse_haar2(coefficients: ArrayLike, *, axes: tuple[int, int] = (-2, -1)) -> FloatArray:

@@ -93,8 +93,11 @@ def relight_transport(transport: PreviewTransport, lighting: ArrayLike, texels: 
     ``texels`` (N, 2) their fisheye ``(row, col)``.
     """
     coefficients = haar2(lighting_image(lighting, texels, transport.size), axes=(0, 1)).reshape(-1, 3)
-    terms = transport.values.astype(np.float64) * coefficients[transport.index.astype(np.int64)]
-    pixel = np.repeat(np.arange(transport.rows * transport.cols), np.diff(transport.offsets))
-    out = np.zeros((transport.rows * transport.cols, 3))
-    np.add.at(out, pixel, terms)
+    pixels = transport.rows * transport.cols
+    pixel = np.repeat(np.arange(pixels), np.diff(transport.offsets))
+    index = transport.index.astype(np.int64)
+    out = np.empty((pixels, 3))
+    for c in range(3):  # a channel at a time: a third of the temporaries for a many-million-term transport
+        terms = transport.values[:, c].astype(np.float64) * coefficients[index, c]
+        out[:, c] = np.bincount(pixel, weights=terms, minlength=pixels)
     return out.reshape(transport.rows, transport.cols, 3)

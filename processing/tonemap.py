@@ -1,4 +1,5 @@
-"""Display encodings of linear radiance: exposure in EV and the sRGB transfer curve, for PNG output."""
+"""Display encodings of linear radiance: exposure in EV, the sRGB transfer curve and a filmic curve, for PNG
+output and the preview (the GPU's ``resources/shaders/tonemap.frag`` computes the same curves)."""
 
 from __future__ import annotations
 
@@ -18,6 +19,19 @@ def srgb_decode(encoded: ArrayLike) -> NDArray[np.float64]:
     """Inverse of ``srgb_encode``: sRGB-encoded values in [0, 1] to linear."""
     y = np.clip(np.asarray(encoded, dtype=np.float64), 0.0, 1.0)
     return np.where(y <= 0.04045, y / 12.92, np.power((y + 0.055) / 1.055, 2.4))
+
+
+def aces_filmic(linear: ArrayLike) -> NDArray[np.float64]:
+    """Narkowicz's fit of the ACES reference tone curve (2015), ``x (2.51 x + 0.03) / (x (2.43 x + 0.59) +
+    0.14)`` for ``x >= 0``, clipped to [0, 1]: display-linear values that roll highlights off smoothly
+    (``x = 1`` gives 0.80; the curve reaches 1 at ``x`` of about 7.24)."""
+    x = np.maximum(np.asarray(linear, dtype=np.float64), 0.0)
+    return np.clip(x * (2.51 * x + 0.03) / (x * (2.43 * x + 0.59) + 0.14), 0.0, 1.0)
+
+
+def filmic_encode(linear: ArrayLike) -> NDArray[np.float64]:
+    """``srgb_encode(aces_filmic(linear))``: the preview's "filmic" display curve."""
+    return srgb_encode(aces_filmic(linear))
 
 
 def to_display_8bit(image: ArrayLike, *, exposure_ev: float = 0.0) -> NDArray[np.uint8]:

@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from dualstage.instrument.registry import PluginRegistry
 
-from . import bench_ingest, bench_process
+from . import bench_ingest, bench_process, bench_relight
 
 SIMULATE_SPAN = 12000  # command units: +-12000 spans the default 0.16-radius ball
 
@@ -55,6 +55,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     simulate.set_defaults(func=run_simulate)
     bench_ingest.add_parser(names)
     bench_process.register(names)
+    bench_relight.register(names)
 
 
 def _exposures(text: str) -> list[float]:

@@ -1,9 +1,11 @@
 """dualstage gui: the desktop application (also what `dualstage` with no command opens).
 
-    dualstage gui [--settings FILE] [--check]
+    dualstage gui [--settings FILE] [--check] [--relight DATASET]
 
 It starts on the virtual stage unless the Instrument panel (remembered in the settings) names other
-plugins. Qt is imported only here, so every other command runs where no display libraries exist.
+plugins. ``--relight DATASET`` also opens the real-time relighting window on a processed dataset (File >
+Relight a dataset in the window). Qt is imported only here, so every other command runs where no display
+libraries exist.
 """
 
 from __future__ import annotations
@@ -25,6 +27,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     parser.add_argument(
         "--check", action="store_true", help="check that the application can start here, then exit"
+    )
+    parser.add_argument(
+        "--relight", type=Path, metavar="DATASET", help="also open the relighting window on this dataset"
     )
     parser.set_defaults(func=run)
 
@@ -52,4 +57,6 @@ def run(args: argparse.Namespace) -> int:
         application.application()
         print("dualstage gui: ready", file=sys.stderr)
         return 0
-    return application.run(args.settings)
+    if args.relight is not None and not args.relight.is_dir():
+        raise ValueError(f"--relight {args.relight}: no such dataset directory")
+    return application.run(args.settings, relight=args.relight)

@@ -1,7 +1,9 @@
 """``dualstage render DATASET --env FILE|builtin:NAME [--rotate Y,P,R] [--exposure EV] --out FILE``.
 
-Relights a processed dataset (``dualstage process``) under an environment map: every reflectance function
-summed against the environment resampled into the calibration's fisheye, energy kept (docs/radiometry.md).
+Relights a processed dataset (``dualstage process``) under an environment map. ``--method exact`` (the
+default): every reflectance function summed against the environment resampled into the calibration's
+fisheye, energy kept (docs/radiometry.md). ``--method preview``: one frame of the real-time preview, the
+dataset's preview cache relit on the GPU through OpenGL in a headless EGL context (docs/preview.md).
 The image is the view along the scan rays, row 0 at the top; EXR is linear radiance in the map's units,
 PNG is 8-bit sRGB.
 
@@ -17,9 +19,11 @@ import sys
 
 from tqdm import tqdm
 
+from dualstage.processing.errors import InputError
+
 from .relight_options import add_relight_options, render_image, rotation_matrix
 
-METHODS = ("exact",)
+METHODS = ("exact", "preview")
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -33,7 +37,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     add_relight_options(parser)
     parser.add_argument(
         "--method", choices=METHODS, default="exact",
-        help="exact: the full dot product of every reflectance function with the environment (default)",
+        help="exact: the full dot product of every reflectance function with the environment (default); "
+        "preview: the GPU preview's compressed transport, one frame through OpenGL (EGL, no display)",
     )  # fmt: skip
     parser.add_argument(
         "--turntable", type=int, metavar="FRAMES",
@@ -49,7 +54,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 def run(args: argparse.Namespace) -> int:
     if args.turntable is not None:
+        if args.method == "preview":
+            raise InputError("--turntable renders exact frames; leave out --method preview")
         return _turntable(args)
+    if args.method == "preview":
+        from dualstage.app.preview.headless import render_preview  # noqa: PLC0415 (OpenGL: only when asked)
+
+        return render_image(args, render_preview, unit="frame", desc="preview", what="relit (preview)")
     from dualstage.instrument.relight_dataset import relight_dataset  # noqa: PLC0415 (dask: 1 s to load)
 
     return render_image(args, relight_dataset, unit="block", desc="relighting", what="relit")

@@ -25,8 +25,15 @@ def settings_path() -> Path:
     return Path(folder or Path.home() / ".config") / "dualstage" / "dualstage.ini"
 
 
+#: Qt's OpenGL on X11 through EGL, the API the headless preview and exports use: one process that made
+#: an EGL context (an export) and then a GLX one (the preview window) fails to make the GLX one current
+#: with Mesa. Set before the QApplication exists; an explicit choice in the environment wins.
+GL_INTEGRATION = ("QT_XCB_GL_INTEGRATION", "xcb_egl")
+
+
 def application() -> QApplication:
     """The process's QApplication (made once)."""
+    os.environ.setdefault(*GL_INTEGRATION)
     app = QApplication.instance()
     if app is None:
         app = QApplication(sys.argv[:1])
@@ -43,9 +50,12 @@ def main_window(settings_file: Path | None = None) -> QtMainWindow:
     return QtMainWindow(settings)
 
 
-def run(settings_file: Path | None = None) -> int:
-    """Open the main window and run until it closes; returns the exit status."""
+def run(settings_file: Path | None = None, *, relight: Path | None = None) -> int:
+    """Open the main window (and a relighting window on ``relight``) and run until it closes; returns the
+    exit status."""
     app = application()
     window = main_window(settings_file)
     window.show()
+    if relight is not None:
+        window.open_relight_window(relight)
     return int(app.exec())

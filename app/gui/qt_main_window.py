@@ -20,6 +20,7 @@ from PySide6.QtWidgets import (
     QCheckBox,
     QComboBox,
     QDockWidget,
+    QFileDialog,
     QLabel,
     QMainWindow,
     QMessageBox,
@@ -41,6 +42,7 @@ from .qt_fisheye_monitor import QtFisheyeMonitor
 from .qt_instrument_panel import QtInstrumentPanel
 from .qt_log_panel import QtLogPanel
 from .qt_messages import confirm, show_error
+from .qt_preview_window import QtPreviewWindow
 from .qt_progress_image import QtProgressImage
 from .qt_scan_controller import QtScanController
 from .qt_scan_panel import QtScanPanel, default_dataset_path
@@ -75,6 +77,7 @@ class QtMainWindow(QMainWindow):
         self.calibration_file: Path | None = None
         self.calibration_source = ""  # what the scan panel says the active calibration is
         self.calibration_wizard: QtCalibrationWizard | None = None  # while it is open
+        self.relight_windows: list[QtPreviewWindow] = []
         self.session: ScanSession | None = None
         self.finished_event: ScanEvent | None = None  # the last scan's end, once the window has shown it
         self.picked: tuple[int, int] | None = None
@@ -171,6 +174,7 @@ class QtMainWindow(QMainWindow):
             "save_plan": action("&File", "save_plan", self.editor.save_button.click),
             "load_calibration": action("&File", "load_calibration", self.scan_panel.calibration_button.click),
             "resume_dataset": action("&File", "resume_dataset", self.scan_panel.resume_dataset_button.click),
+            "relight": action("&File", "relight", self.choose_dataset_to_relight),
             "quit": action("&File", "quit", self.close),
             "calibrate": action("&Instrument", "calibrate", self.open_calibration_wizard),
             "connect": action("&Scan", "connect", self.instrument_panel.connect_button.click),
@@ -496,6 +500,23 @@ class QtMainWindow(QMainWindow):
         self.actions_by_key["abort"].setEnabled(running)
         self.actions_by_key["start"].setEnabled(not running and state is not ScanState.STOPPING)
         self._update_calibrate_action()
+
+    # --- relighting -------------------------------------------------------------------------------
+    def choose_dataset_to_relight(self) -> None:
+        folder = self.scan_panel.output_path()
+        start = str(folder.parent) if folder is not None else str(Path.home())
+        chosen = QFileDialog.getExistingDirectory(self, "A processed dataset to relight", start)
+        if chosen:
+            self.open_relight_window(Path(chosen))
+
+    def open_relight_window(self, dataset: Path) -> QtPreviewWindow:
+        """A relighting window on ``dataset`` (it says what is wrong if the dataset has no preview)."""
+        window = QtPreviewWindow(dataset)
+        window.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
+        self.relight_windows.append(window)
+        window.destroyed.connect(lambda: self.relight_windows.remove(window))
+        window.show()
+        return window
 
     # --- calibration wizard -----------------------------------------------------------------------
     def _update_calibrate_action(self) -> None:

@@ -16,6 +16,11 @@ SHORTCUTS: dict[str, tuple[str, str, str]] = {
         "Ctrl+Shift+O",
         "Finish a dataset whose journal is incomplete",
     ),
+    "relight": (
+        "Re&light a dataset…",
+        "Ctrl+R",
+        "Open a processed dataset in the real-time relighting window",
+    ),
     "quit": ("&Quit", "Ctrl+Q", "Close the application (asks first while a scan runs)"),
     "calibrate": (
         "&Calibrate\u2026",

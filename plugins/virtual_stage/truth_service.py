@@ -38,6 +38,11 @@ class DatasetTruth:
         self.grid = grid
         self.calib = self.truth.calibration
 
+    def reflectance_function(self, x: float, y: float) -> NDArray[np.float32]:
+        """The exact reflectance function of galvo command (x, y), (H, W, 3) 1/sr over the stage's
+        fisheye, as a noiseless scan would record it (``StageTruth.reflectance_function``)."""
+        return self.truth.reflectance_function(x, y)
+
     def render(self, origins: ArrayLike, directions: ArrayLike, environment: Environment) -> FloatArray:
         """Radiance (P, 3) along rays (P, 3) in world coordinates, in the environment's units."""
         texels = environment.fisheye_radiance(self.calib)

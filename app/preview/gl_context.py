@@ -1,0 +1,55 @@
+"""OpenGL contexts for the preview renderer: a headless one of its own (EGL), or the one a Qt widget made.
+
+The renderer needs OpenGL 4.3 core (shader storage buffers and image stores). Headless uses (tests,
+``dualstage render --method preview``, exports) make a standalone context through EGL, which needs no
+display: Mesa's EGL (Debian's ``libegl1``, ``libegl-mesa0``, ``libgl1-mesa-dri``; ``make system-packages``
+installs them) or a GPU driver's. A ``QOpenGLWidget`` makes its own context; ``wrap_current_context``
+adopts it from inside ``initializeGL``.
+"""
+
+from __future__ import annotations
+
+import moderngl
+
+#: OpenGL version the shaders are written for (``#version 430 core``).
+REQUIRED_VERSION = 430
+
+INSTALL_HINT = (
+    "install Mesa's EGL (Debian/Ubuntu: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri, "
+    "or `make system-packages` as root) or a GPU driver with EGL"
+)
+
+
+class GlUnavailableError(OSError):
+    """No usable OpenGL context: the message says what is missing and how to get it."""
+
+
+def standalone_context() -> moderngl.Context:
+    """A headless OpenGL 4.3+ core context through EGL; :class:`GlUnavailableError` if there is none.
+
+    The caller owns it: ``ctx.release()`` when done.
+    """
+    try:
+        ctx = moderngl.create_standalone_context(backend="egl", require=REQUIRED_VERSION)
+    except Exception as exc:  # moderngl raises plain Exception (glcontext: ImportError, OSError)
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise GlUnavailableError(
+            f"OpenGL 4.3 through EGL is not available: {INSTALL_HINT} ({reason})"
+        ) from None
+    return ctx
+
+
+def wrap_current_context() -> moderngl.Context:
+    """The OpenGL context current on this thread (a ``QOpenGLWidget``'s, in ``initializeGL``).
+
+    moderngl does not own it: Qt keeps it alive, and the widget must make it current (Qt does before
+    ``paintGL``) whenever the renderer draws. :class:`GlUnavailableError` if it is older than 4.3.
+    """
+    try:
+        ctx = moderngl.create_context(require=REQUIRED_VERSION)
+    except Exception as exc:
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise GlUnavailableError(
+            f"no usable current OpenGL context for the preview (it needs OpenGL 4.3 core): {reason}"
+        ) from None
+    return ctx

@@ -1,0 +1,356 @@
+"""The relighting preview's per-frame work on the GPU (OpenGL 4.3 through moderngl; no Qt).
+
+Each frame runs four passes (shaders in ``resources/shaders``, all drawn as one viewport-filling triangle):
+
+1. **lighting** (``lighting.frag``) over the ``S x S`` Haar domain: at each measured fisheye texel the mean
+   radiance of the rotated environment over the texel's footprint (``supersample`` x ``supersample`` cells
+   through the fisheye model, each looked up in the mipmapped lat-long map at the level of its size;
+   ``refine`` x ``refine`` where the cells disagree), times its solid angle; zero elsewhere.
+2. **Haar** (``haar_level.frag``), one draw per level: the lighting image's orthonormal 2-D Haar transform
+   in ``processing.haar``'s Mallat layout (scaling images ping-pong, details stored into one image).
+3. **gather** (``gather.frag``): per scan pixel, the sparse dot product of its transport terms (storage
+   buffers) with those coefficients, times ``2 ** exposure_ev``: the linear relit image (RGBA32F).
+4. **tone mapping** (``tonemap.frag``): linear clip, sRGB or filmic into an 8-bit target, this renderer's
+   own or a widget's framebuffer.
+
+This is ``processing.preview_transport.relight_transport`` with the lighting that ``relight_dataset`` gets
+from ``EnvironmentMap.fisheye_radiance`` sampled on the GPU instead (without the CPU's energy balancing;
+tests/app/test_gl_preview.py measures the difference). A ray that misses the object relights to the
+environment in its direction, so the environment behind the object is already in the image; a backdrop
+beyond the scan's edges is the widget's to draw.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import moderngl
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dualstage.instrument.environment import EnvironmentMap
+from dualstage.processing.errors import InputError
+from dualstage.processing.fisheye import FisheyeCalibration
+from dualstage.processing.preview_transport import PreviewTransport
+from dualstage.processing.rotation import check_rotation
+
+from .gpu_data import (
+    lens_profile,
+    min_texel_solid_angle,
+    pack_terms,
+    unrotated_latlong,
+    weighted_latlong,
+)
+from .shaders import shader_source
+
+#: Tone curves of ``tonemap.frag`` (its ``curve`` uniform).
+TONEMAPS = {"linear": 0, "srgb": 1, "filmic": 2}
+#: Radii at which the lens profile is tabulated for the lighting pass (linear interpolation between them
+#: is good to ~1e-8 in cos phi).
+LENS_SAMPLES = 4096
+_NEAREST = (moderngl.NEAREST, moderngl.NEAREST)
+#: What every pass turns off: each writes its target whole.
+_STATE = moderngl.BLEND | moderngl.DEPTH_TEST | moderngl.CULL_FACE
+
+
+@dataclass(frozen=True)
+class FrameTimings:
+    """Milliseconds per pass (each timed alone, ``ctx.finish()`` on both sides) and per whole frame (the
+    four passes back to back, finished once); medians over the repeats."""
+
+    lighting_ms: float
+    haar_ms: float
+    gather_ms: float
+    tonemap_ms: float
+    frame_ms: float
+
+    @property
+    def frames_per_second(self) -> float:
+        return 1000.0 / self.frame_ms
+
+
+class GlPreviewRenderer:
+    """Relights a compressed transport under a rotated environment map, in ``ctx``.
+
+    Parameters
+    ----------
+    ctx : moderngl.Context
+        OpenGL 4.3 core (``gl_context.standalone_context()`` or ``wrap_current_context()``), current
+        whenever the renderer is called.
+    transport : PreviewTransport
+        The scan's reflectance functions as Haar coefficients over the ``S x S`` domain.
+    texels : ndarray of int, shape (N, 2)
+        ``(row, col)`` fisheye pixel of each measured texel (``field/texels``).
+    solid_angle : ndarray, shape (N,)
+        Steradians of each texel (``field/solid_angle``).
+    calibration : FisheyeCalibration
+        The fisheye the field was processed in. The lighting pass needs each texel's footprint, not only
+        its direction, and computes it from the lens model.
+    supersample, refine : int
+        Cells per side of a texel in the lighting pass; a texel whose cells' radiance spreads by more than
+        ``refine_spread`` of their mean (an edge, a small bright source) is integrated again with
+        ``refine`` per side.
+    refine_spread : float
+        See ``refine``.
+    """
+
+    def __init__(
+        self,
+        ctx: moderngl.Context,
+        transport: PreviewTransport,
+        texels: ArrayLike,
+        solid_angle: ArrayLike,
+        calibration: FisheyeCalibration,
+        *,
+        supersample: int = 4,
+        refine: int = 16,
+        refine_spread: float = 0.25,
+    ) -> None:
+        where = np.asarray(texels)
+        omega = np.asarray(solid_angle, dtype=np.float32)
+        size = transport.size
+        if where.ndim != 2 or where.shape[1] != 2 or omega.shape != (where.shape[0],):
+            raise InputError(
+                f"texels (N, 2) and solid_angle (N,) must match, got {where.shape}, {omega.shape}"
+            )
+        inside = (where >= 0) & (where < (calibration.height, calibration.width)) & (where < size)
+        if not inside.all():
+            raise InputError("texels: a (row, col) lies outside the fisheye image or the Haar domain")
+        if size < 2 or not 1 <= supersample <= refine <= 64 or not refine_spread >= 0:
+            raise InputError(
+                f"preview: needs S >= 2 (got {size}), 1 <= supersample <= refine <= 64 "
+                f"(got {supersample}, {refine}) and refine_spread >= 0 (got {refine_spread})"
+            )
+        offsets, terms = pack_terms(transport)
+        limit = int(ctx.info.get("GL_MAX_SHADER_STORAGE_BLOCK_SIZE", 2**27))
+        if terms.nbytes > limit:
+            raise InputError(
+                f"preview transport: {terms.nbytes / 2**20:.0f} MB of terms exceed this GPU's "
+                f"{limit / 2**20:.0f} MB storage-buffer limit; compress with fewer terms per pixel"
+            )
+        self.ctx = ctx
+        self.rows, self.cols, self.size = transport.rows, transport.cols, size
+        self.texels = where.astype(np.int64)
+        self._environment: moderngl.Texture | None = None
+        self._environment_rotation = np.eye(3)
+
+        def program(fragment: str) -> moderngl.Program:
+            return ctx.program(
+                vertex_shader=shader_source("fullscreen.vert"), fragment_shader=shader_source(fragment)
+            )
+
+        def texture(shape: tuple[int, int], components: int, data: bytes | None = None,
+                    dtype: str = "f4") -> moderngl.Texture:  # fmt: skip
+            made = ctx.texture(shape, components, data, dtype=dtype)
+            made.filter = _NEAREST
+            return made
+
+        def target(
+            shape: tuple[int, int], dtype: str = "f4"
+        ) -> tuple[moderngl.Texture, moderngl.Framebuffer]:
+            made = texture(shape, 4, dtype=dtype)
+            return made, ctx.framebuffer(color_attachments=[made])
+
+        self._lighting, self._haar = program("lighting.frag"), program("haar_level.frag")
+        self._gather, self._tonemap = program("gather.frag"), program("tonemap.frag")
+        self._draws = {
+            p: ctx.vertex_array(p, []) for p in (self._lighting, self._haar, self._gather, self._tonemap)
+        }
+        solid_angles = np.zeros((size, size), dtype=np.float32)  # [row, col] = texel (y, x)
+        solid_angles[where[:, 0], where[:, 1]] = omega
+        self._solid_angles = texture((size, size), 1, solid_angles.tobytes())
+        self._lens = texture((LENS_SAMPLES + 1, 1), 2, lens_profile(calibration, LENS_SAMPLES).tobytes())
+        self._offsets = ctx.buffer(offsets.tobytes())
+        self._terms = ctx.buffer(terms.tobytes() if terms.size else bytes(16))
+        self.lighting_texture, self._lighting_fbo = target((size, size))
+        self._scaling = [target((size // 2, size // 2)) for _ in range(2)]
+        self.coefficient_texture = texture((size, size), 4)
+        self.relit_texture, self._relit_fbo = target((self.cols, self.rows))
+        self.display_texture, self._display_fbo = target((self.cols, self.rows), "f1")
+        self._set(self._lighting, fisheye=(calibration.cx, calibration.cy, calibration.radius),
+                  roll=(math.cos(calibration.roll), math.sin(calibration.roll)),
+                  lens_samples=LENS_SAMPLES, environment=0, solid_angles=1, lens=2,
+                  supersample=supersample, refine=refine, refine_spread=float(refine_spread))  # fmt: skip
+        self._set(self._haar, scaling_in=0)
+        self._set(
+            self._gather, coefficients=0, size_shift=size.bit_length() - 1, scan_shape=(self.rows, self.cols)
+        )
+        self._set(self._tonemap, relit=0)
+
+    @staticmethod
+    def _set(program: moderngl.Program, **values: object) -> None:
+        for name, value in values.items():
+            if name in program:  # the GLSL compiler drops unused uniforms
+                program[name].value = value
+
+    def set_environment(self, env: EnvironmentMap) -> None:
+        """Upload ``env`` as a mipmapped lat-long texture (once per map, not per frame).
+
+        The map goes up without its rotation (a lat-long map as it is, other layouts resampled once);
+        ``env.rotation`` is applied in the shader, before ``render``'s ``rotation``.
+        """
+        image = weighted_latlong(unrotated_latlong(env))
+        h, w = image.shape[:2]
+        limit = int(self.ctx.info.get("GL_MAX_TEXTURE_SIZE", 16384))
+        if w > limit:
+            raise InputError(f"environment map: {w} x {h} is wider than this GPU's {limit}-texel limit")
+        if self._environment is not None:
+            self._environment.release()
+        texture = self.ctx.texture((w, h), 4, image.tobytes(), dtype="f4")
+        texture.repeat_x, texture.repeat_y = True, False  # columns wrap round the azimuth; rows clamp
+        texture.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+        texture.build_mipmaps()
+        self._environment = texture
+        self._environment_rotation = env.rotation
+        self._set(self._lighting, map_size=(float(w), float(h)),
+                  min_pixel_solid_angle=min_texel_solid_angle((h, w)))  # fmt: skip
+
+    # -- the passes -------------------------------------------------------------------------------------
+
+    def lighting_pass(self, rotation: ArrayLike | None = None) -> None:
+        """Pass 1: the lighting image (radiance x sr at the measured texels) into ``lighting_texture``."""
+        if self._environment is None:
+            raise InputError("preview: set_environment(...) before rendering")
+        total = (np.eye(3) if rotation is None else check_rotation(rotation)) @ self._environment_rotation
+        # GLSL fills a mat3 column by column, so total's rows become the columns: the matrix R^T = R^-1.
+        self._lighting["to_map"].value = tuple(float(x) for x in total.reshape(-1))
+        self.ctx.disable(_STATE)
+        self._lighting_fbo.use()
+        self._lighting_fbo.viewport = (0, 0, self.size, self.size)
+        self._environment.use(0)
+        self._solid_angles.use(1)
+        self._lens.use(2)
+        self._draws[self._lighting].render(moderngl.TRIANGLES, vertices=3)
+
+    def haar_pass(self) -> None:
+        """Pass 2: ``coefficient_texture`` = the lighting image's Haar transform, one draw per level."""
+        self.coefficient_texture.bind_to_image(0, read=False, write=True)
+        source, half, level = self.lighting_texture, self.size // 2, 0
+        while half >= 1:
+            texture, fbo = self._scaling[level % 2]
+            fbo.use()
+            fbo.viewport = (0, 0, half, half)
+            source.use(0)
+            self._haar["half_size"].value = half
+            self._draws[self._haar].render(moderngl.TRIANGLES, vertices=3)
+            source, half, level = texture, half // 2, level + 1
+        # the gather reads with texelFetch what the level passes stored as images
+        self.ctx.memory_barrier(moderngl.TEXTURE_FETCH_BARRIER_BIT)
+
+    def gather_pass(self, *, exposure_ev: float = 0.0) -> None:
+        """Pass 3: the linear relit image (times ``2 ** exposure_ev``) into ``relit_texture``."""
+        if not math.isfinite(exposure_ev):
+            raise InputError(f"exposure: must be a finite number of EV, got {exposure_ev!r}")
+        self._relit_fbo.use()
+        self._relit_fbo.viewport = (0, 0, self.cols, self.rows)
+        self.coefficient_texture.use(0)
+        self._offsets.bind_to_storage_buffer(0)
+        self._terms.bind_to_storage_buffer(1)
+        self._gather["scale"].value = float(2.0**exposure_ev)
+        self._draws[self._gather].render(moderngl.TRIANGLES, vertices=3)
+
+    def tonemap_to(
+        self,
+        framebuffer: moderngl.Framebuffer | None = None,
+        viewport: tuple[int, int, int, int] | None = None,
+        *,
+        tonemap: str = "srgb",
+    ) -> None:
+        """Pass 4: the relit image tone mapped into ``framebuffer``'s ``viewport`` (x, y, width, height in
+        pixels, nearest scan pixel, upright); by default into ``display_texture`` (RGBA8, one texel per scan
+        pixel). A ``QOpenGLWidget`` passes ``ctx.detect_framebuffer()`` in ``paintGL`` and its viewport.
+        """
+        if tonemap not in TONEMAPS:
+            raise InputError(f"tonemap: expected one of {', '.join(TONEMAPS)}, got {tonemap!r}")
+        fbo = self._display_fbo if framebuffer is None else framebuffer
+        self.ctx.disable(_STATE)  # a widget may leave blending on
+        view = (0, 0, self.cols, self.rows) if viewport is None else tuple(int(v) for v in viewport)
+        fbo.use()
+        fbo.viewport = view
+        self.relit_texture.use(0)
+        self._set(self._tonemap, viewport=view, curve=TONEMAPS[tonemap])
+        self._draws[self._tonemap].render(moderngl.TRIANGLES, vertices=3)
+
+    def draw(self, rotation: ArrayLike | None = None, *, exposure_ev: float = 0.0) -> None:
+        """Passes 1 to 3: the relit image in ``relit_texture``, for ``tonemap_to`` (a widget's frame)."""
+        self.lighting_pass(rotation)
+        self.haar_pass()
+        self.gather_pass(exposure_ev=exposure_ev)
+
+    # -- frames for headless use ------------------------------------------------------------------------
+
+    def render(
+        self, rotation: ArrayLike | None = None, *, exposure_ev: float = 0.0, tonemap: str = "srgb"
+    ) -> NDArray[np.float32]:
+        """One frame: the relit image ``(R, C, 3)`` float32, row 0 at the top, in the environment's
+        radiance units times ``2 ** exposure_ev`` (``relight_dataset``'s scale), before tone mapping.
+
+        The light at ``d`` moves to ``rotation @ env.rotation @ d``. The tone-mapped frame is left in
+        ``display_texture`` (``read_display``).
+        """
+        self.draw(rotation, exposure_ev=exposure_ev)
+        self.tonemap_to(tonemap=tonemap)
+        return self._read(self._relit_fbo, (self.rows, self.cols), "f4")[::-1].copy()
+
+    def read_display(self) -> NDArray[np.uint8]:
+        """The last tone-mapped frame in ``display_texture``, ``(R, C, 3)`` uint8, row 0 at the top."""
+        return self._read(self._display_fbo, (self.rows, self.cols), "f1")[::-1].copy()
+
+    def read_lighting(self) -> NDArray[np.float32]:
+        """The last lighting pass at the texels, ``(N, 3)`` float32: radiance x sr (``relight_dataset``'s
+        ``lighting``, sampled on the GPU)."""
+        image = self._read(self._lighting_fbo, (self.size, self.size), "f4")  # [row, col]
+        return image[self.texels[:, 0], self.texels[:, 1]].copy()
+
+    def read_coefficients(self) -> NDArray[np.float32]:
+        """The last Haar pass, ``(S, S, 3)`` float32 in ``processing.haar``'s layout (``[row, col]``)."""
+        data = np.frombuffer(self.coefficient_texture.read(), dtype=np.float32)
+        return data.reshape(self.size, self.size, 4)[..., :3].copy()
+
+    @staticmethod
+    def _read(fbo: moderngl.Framebuffer, shape: tuple[int, int], dtype: str) -> NDArray[np.generic]:
+        data = fbo.read(viewport=(0, 0, shape[1], shape[0]), components=3, dtype=dtype)
+        return np.frombuffer(data, dtype=np.float32 if dtype == "f4" else np.uint8).reshape(*shape, 3)
+
+    def time_frame(
+        self, rotation: ArrayLike | None = None, *, repeats: int = 10, tonemap: str = "srgb"
+    ) -> FrameTimings:
+        """Honest timings: the GPU is drained (``ctx.finish()``) before every clock reading."""
+        passes = (
+            lambda: self.lighting_pass(rotation),
+            self.haar_pass,
+            self.gather_pass,
+            lambda: self.tonemap_to(tonemap=tonemap),
+        )
+        each = np.zeros((repeats, len(passes)))
+        whole = np.zeros(repeats)
+        for i in range(repeats):
+            for k, run in enumerate(passes):
+                self.ctx.finish()
+                start = time.perf_counter()
+                run()
+                self.ctx.finish()
+                each[i, k] = time.perf_counter() - start
+            start = time.perf_counter()
+            for run in passes:
+                run()
+            self.ctx.finish()
+            whole[i] = time.perf_counter() - start
+        ms = np.median(each, axis=0) * 1e3
+        return FrameTimings(*(float(v) for v in ms), frame_ms=float(np.median(whole) * 1e3))
+
+    def release(self) -> None:
+        """Free this renderer's GPU objects (not the context)."""
+        own = (self._lighting_fbo, self._relit_fbo, self._display_fbo, *(fbo for _, fbo in self._scaling))
+        if any(self.ctx.fbo is fbo for fbo in own):
+            # moderngl rebinds the current framebuffer after making a new one: it must not be a deleted one
+            self.ctx.detect_framebuffer(0).use()
+        for obj in (*self._draws.values(), *self._draws, self._environment, self._solid_angles, self._lens,
+                    self._offsets, self._terms, self.lighting_texture, self._lighting_fbo,
+                    self.coefficient_texture, self.relit_texture, self._relit_fbo, self.display_texture,
+                    self._display_fbo, *(o for pair in self._scaling for o in pair)):  # fmt: skip
+            if obj is not None:
+                obj.release()
+        self._environment = None

@@ -1,0 +1,191 @@
+"""The relighting window on a real processed dataset: the GPU preview in a QOpenGLWidget under Xvfb (GLX,
+Mesa llvmpipe), turned by a simulated mouse drag and by keys, replaced by the exact relight at rest; the
+panel's settings; exports."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from PySide6.QtCore import QMimeData, QPoint, QPointF, Qt, QUrl
+from PySide6.QtGui import QDropEvent
+
+from dualstage.app.gui.arcball import axis_angle_matrix, drag_rotation
+from dualstage.app.gui.qt_preview_window import QtPreviewWindow
+from dualstage.instrument.environment import EnvironmentMap
+from dualstage.instrument.process_dataset import process_dataset
+from dualstage.instrument.relight_dataset import relight_dataset
+from dualstage.processing import tonemap
+from dualstage.processing.envmap import builtin_envmap, read_envmap, write_envmap
+
+from ...virtual_datasets import record
+
+pytestmark = pytest.mark.gui
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    """An 8 x 8 noiseless glossy-ball scan, processed (with its preview cache)."""
+    scan, _ = record(tmp_path_factory.mktemp("preview") / "scan", rows=8, cols=8, scene="glossy-sphere",
+                     camera={"noise": False})  # fmt: skip
+    process_dataset(scan.path)
+    return scan.path
+
+
+@pytest.fixture
+def window(qtbot, dataset):
+    win = QtPreviewWindow(dataset)
+    qtbot.addWidget(win)
+    win.show()
+    qtbot.waitExposed(win)
+    qtbot.waitUntil(lambda: win.gl is not None and win.gl.frames > 0, timeout=20_000)
+    assert not win.gl.gl_error
+    win.view.refine_after_s = 0.5
+    qtbot.waitUntil(lambda: win.view.showing_exact, timeout=20_000)  # the first pose, refined
+    return win
+
+
+def _scan_pixels(gl):
+    """The displayed colour (R, C, 3) uint8 at the centre of every scan pixel's square on screen."""
+    image = gl.grabFramebuffer()
+    x, y, w, h = gl.viewport_rect()
+    ratio = gl.devicePixelRatio()
+    rows, cols = gl.foreground.shape
+    out = np.zeros((rows, cols, 3), dtype=np.uint8)
+    height = image.height()
+    for r in range(rows):
+        for c in range(cols):
+            px = int((x + (c + 0.5) * w / cols) / ratio)
+            py = int((height * ratio - (y + h) + (r + 0.5) * h / rows) / ratio)
+            colour = image.pixelColor(px, py)
+            out[r, c] = (colour.red(), colour.green(), colour.blue())
+    return out
+
+
+def _exact_display(window, rotation, **kwargs):
+    env = window.environment.rotated(rotation)
+    image = relight_dataset(window.dataset, env) * 2.0**window.view.exposure_ev
+    return tonemap.to_display_8bit(np.maximum(image, 0.0), **kwargs)
+
+
+def test_a_mouse_drag_turns_the_environment_by_the_arc_and_the_exact_image_replaces_the_preview(
+    qtbot, window
+):
+    gl = window.gl
+    before = _scan_pixels(gl)
+    np.testing.assert_allclose(before, _exact_display(window, window.view.rotation), atol=1)
+    start_rotation = window.view.rotation.copy()
+    centre = QPoint(gl.width() // 2, gl.height() // 2)
+    quarter = min(gl.width(), gl.height()) // 4  # half the arcball's radius: 30 degrees
+    window.view.refine_after_s = 2.0  # time to look at the preview before the exact image comes
+    qtbot.mousePress(gl, Qt.MouseButton.LeftButton, pos=centre)
+    for step in range(1, 5):
+        qtbot.mouseMove(gl, QPoint(centre.x() + step * quarter // 4, centre.y()))
+    qtbot.mouseRelease(gl, Qt.MouseButton.LeftButton, pos=QPoint(centre.x() + quarter, centre.y()))
+    turn = window.view.rotation @ start_rotation.T
+    angle = math.degrees(math.acos(np.clip((np.trace(turn) - 1) / 2, -1, 1)))
+    expected = math.degrees(math.asin(quarter / (min(gl.width(), gl.height()) / 2)))
+    assert angle == pytest.approx(expected, abs=0.5)  # pixels are whole numbers
+    axis = np.array([turn[2, 1] - turn[1, 2], turn[0, 2] - turn[2, 0], turn[1, 0] - turn[0, 1]])
+    np.testing.assert_allclose(axis / np.linalg.norm(axis), window.view.frame.up, atol=1e-6)
+    # the same as one drag over the whole way (the arcball's steps compose about the same axis)
+    whole = drag_rotation((centre.x(), centre.y()), (centre.x() + quarter, centre.y()),
+                          (gl.width(), gl.height()), window.view.frame)  # fmt: skip
+    np.testing.assert_allclose(turn, whole, atol=1e-9)
+    assert not window.view.showing_exact
+    moving = _scan_pixels(gl)
+    assert np.abs(moving.astype(int) - before.astype(int)).mean() > 3  # the image changed
+    exact_after = _exact_display(window, window.view.rotation)
+    # the GPU preview of the new pose is close to its exact relight (docs/preview.md figures)
+    assert np.abs(moving.astype(int) - exact_after.astype(int)).mean() < 3
+    qtbot.waitUntil(lambda: window.view.showing_exact, timeout=30_000)
+    assert window.mode_label.text() == "showing: exact relight"
+    np.testing.assert_allclose(_scan_pixels(gl), exact_after, atol=1)
+
+
+def test_keys_and_angles_turn_it_and_the_panel_follows(qtbot, window):
+    gl = window.gl
+    gl.setFocus()
+    before = window.view.rotation.copy()
+    qtbot.keyClick(gl, Qt.Key.Key_Right)  # 5 degrees about the view's up
+    five = axis_angle_matrix(window.view.frame.up, math.radians(5))
+    np.testing.assert_allclose(window.view.rotation, five @ before, atol=1e-12)
+    qtbot.keyClick(gl, Qt.Key.Key_PageUp, Qt.KeyboardModifier.ShiftModifier)  # 1 degree about the view axis
+    np.testing.assert_allclose(
+        window.view.rotation,
+        axis_angle_matrix(window.view.frame.back, math.radians(1))
+        @ axis_angle_matrix(window.view.frame.up, math.radians(5))
+        @ before,
+        atol=1e-12,
+    )
+    # the boxes show the pose
+    np.testing.assert_allclose([b.value() for b in window.angle_boxes], window.view.euler_deg(), atol=0.05)
+    for box, value in zip(window.angle_boxes, (40.0, -10.0, 5.0), strict=True):
+        box.setValue(value)
+    np.testing.assert_allclose(window.view.euler_deg(), (40.0, -10.0, 5.0), atol=1e-6)
+    qtbot.waitUntil(lambda: window.view.showing_exact, timeout=30_000)
+    np.testing.assert_allclose(_scan_pixels(gl), _exact_display(window, window.view.rotation), atol=1)
+
+
+def test_exposure_tone_curve_background_and_environment(qtbot, window, tmp_path):
+    gl = window.gl
+    base = _scan_pixels(gl).astype(int)
+    window.exposure_box.setValue(-2.0)
+    assert (_scan_pixels(gl).astype(int) <= base).all() and (_scan_pixels(gl).astype(int) < base).any()
+    window.exposure_box.setValue(0.0)
+    window.tonemap_combo.setCurrentIndex(window.tonemap_combo.findData("filmic"))
+    exact = relight_dataset(window.dataset, window.environment.rotated(window.view.rotation))
+    filmic = np.round(tonemap.filmic_encode(np.maximum(exact, 0.0)) * 255)
+    np.testing.assert_allclose(_scan_pixels(gl), filmic, atol=1)
+    window.tonemap_combo.setCurrentIndex(window.tonemap_combo.findData("srgb"))
+    background = ~gl.foreground
+    assert background.any()  # the corners see past the ball
+    window.background_box.setChecked(False)
+    shown = _scan_pixels(gl)
+    assert (shown[background] == 0).all() and shown[gl.foreground].any()
+    window.background_box.setChecked(True)
+    # the environment chooser, then a map file dropped on the window
+    window.env_combo.setCurrentIndex(window.env_combo.findData("builtin:studio"))
+    qtbot.waitUntil(lambda: window.environment_spec == "builtin:studio", timeout=10_000)
+    qtbot.waitUntil(lambda: window.view.showing_exact, timeout=30_000)
+    studio = EnvironmentMap.load("builtin:studio", size=512).rotated(window.view.rotation)
+    np.testing.assert_allclose(
+        _scan_pixels(gl),
+        tonemap.to_display_8bit(np.maximum(relight_dataset(window.dataset, studio), 0)),
+        atol=1,
+    )
+    dropped = tmp_path / "probe.exr"
+    write_envmap(dropped, builtin_envmap("orientation", size=64))
+    mime = QMimeData()
+    mime.setUrls([QUrl.fromLocalFile(str(dropped))])
+    event = QDropEvent(QPointF(10, 10), Qt.DropAction.CopyAction, mime, Qt.MouseButton.NoButton,
+                       Qt.KeyboardModifier.NoModifier)  # fmt: skip
+    window.dropEvent(event)  # what Qt calls on a drop (xdotool cannot drag a file under Xvfb)
+    assert event.isAccepted()
+    qtbot.waitUntil(lambda: window.environment_spec == str(dropped), timeout=10_000)
+    assert window.env_label.text() == "probe.exr"
+
+
+def test_exports_are_exact(qtbot, window, tmp_path):
+    still = tmp_path / "still.exr"
+    window.save_still(still)
+    qtbot.waitUntil(still.exists, timeout=30_000)
+    qtbot.waitUntil(window.still_button.isEnabled, timeout=10_000)
+    expected = relight_dataset(window.dataset, window.environment.rotated(window.view.rotation))
+    np.testing.assert_allclose(read_envmap(still), np.maximum(expected, 0), rtol=1e-6, atol=1e-9)
+    frames = tmp_path / "turn_%02d.exr"
+    window.save_turntable(frames, 3)
+    assert window.export_progress.isVisible()
+    qtbot.waitUntil(lambda: (tmp_path / "turn_02.exr").exists() and window.turntable_button.isEnabled(),
+                    timeout=60_000)  # fmt: skip
+    assert "turn_%02d.exr written" in window.mode_label.text()
+
+
+def test_a_dataset_without_a_preview_cache_says_so(qtbot, tmp_path):
+    scan, _ = record(tmp_path / "raw", rows=2, cols=2)
+    win = QtPreviewWindow(scan.path)
+    qtbot.addWidget(win)
+    win.show()
+    qtbot.waitUntil(lambda: "dualstage process" in win.status.text(), timeout=10_000)
+    assert win.gl is None

@@ -1,17 +1,12 @@
 """Fixtures shared across the test folders."""
 
 import importlib
-import os
 import sys
 import textwrap
 
 import pytest
 
 from dualstage.instrument.plugin import ENTRY_POINT_GROUP
-
-# Qt's OpenGL through EGL, as the application sets it (app/gui/application.py GL_INTEGRATION), before
-# pytest-qt makes the QApplication: EGL contexts of the headless tests and the widgets' then coexist.
-os.environ.setdefault("QT_XCB_GL_INTEGRATION", "xcb_egl")
 
 
 @pytest.fixture

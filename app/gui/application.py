@@ -25,15 +25,8 @@ def settings_path() -> Path:
     return Path(folder or Path.home() / ".config") / "dualstage" / "dualstage.ini"
 
 
-#: Qt's OpenGL on X11 through EGL, the API the headless preview and exports use: one process that made
-#: an EGL context (an export) and then a GLX one (the preview window) fails to make the GLX one current
-#: with Mesa. Set before the QApplication exists; an explicit choice in the environment wins.
-GL_INTEGRATION = ("QT_XCB_GL_INTEGRATION", "xcb_egl")
-
-
 def application() -> QApplication:
     """The process's QApplication (made once)."""
-    os.environ.setdefault(*GL_INTEGRATION)
     app = QApplication.instance()
     if app is None:
         app = QApplication(sys.argv[:1])

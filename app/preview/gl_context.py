@@ -43,13 +43,18 @@ def wrap_current_context() -> moderngl.Context:
     """The OpenGL context current on this thread (a ``QOpenGLWidget``'s, in ``initializeGL``).
 
     moderngl does not own it: Qt keeps it alive, and the widget must make it current (Qt does before
-    ``paintGL``) whenever the renderer draws. :class:`GlUnavailableError` if it is older than 4.3.
+    ``paintGL``) whenever the renderer draws. Qt's context on X11 is a GLX one (detected by default) unless
+    ``QT_XCB_GL_INTEGRATION=xcb_egl``; the EGL backend is tried second. :class:`GlUnavailableError` if there
+    is none or it is older than 4.3.
     """
-    try:
-        ctx = moderngl.create_context(require=REQUIRED_VERSION)
-    except Exception as exc:
-        reason = " ".join(str(exc).split()) or type(exc).__name__
-        raise GlUnavailableError(
-            f"no usable current OpenGL context for the preview (it needs OpenGL 4.3 core): {reason}"
-        ) from None
-    return ctx
+    reasons = []
+    for backend in (None, "egl"):
+        try:
+            if backend is None:
+                return moderngl.create_context(require=REQUIRED_VERSION)
+            return moderngl.create_context(require=REQUIRED_VERSION, backend=backend)
+        except Exception as exc:
+            reasons.append(" ".join(str(exc).split()) or type(exc).__name__)
+    raise GlUnavailableError(
+        f"no usable current OpenGL context for the preview (it needs OpenGL 4.3 core): {'; '.join(reasons)}"
+    )

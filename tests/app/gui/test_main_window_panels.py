@@ -25,8 +25,9 @@ from .gui_helpers import SMALL_PLAN, connect, dialog, set_plan, wait_finished
 pytestmark = pytest.mark.gui
 
 
-def test_a_broken_plugin_is_listed_with_its_error_and_the_rest_works(qtbot, make_window,
-                                                                    install_distribution):
+def test_a_broken_plugin_is_listed_with_its_error_and_the_rest_works(
+    qtbot, make_window, install_distribution
+):
     install_distribution(
         "broken-camera",
         {"broken_camera": "raise ImportError('libfancycam.so: cannot open shared object')\n"},
@@ -150,7 +151,7 @@ def test_closing_during_a_scan_asks_then_stops_keeping_what_was_written(qtbot, w
 
 def test_dualstage_without_a_command_opens_the_window_where_there_is_a_display(monkeypatch):
     opened = []
-    monkeypatch.setattr(application, "run", lambda settings=None: opened.append(settings) or 0)
+    monkeypatch.setattr(application, "run", lambda settings=None, relight=None: opened.append(settings) or 0)
     monkeypatch.setenv("DISPLAY", os.environ.get("DISPLAY", ":99"))
     assert cli.main([]) == 0
     assert opened == [None]
@@ -159,7 +160,11 @@ def test_dualstage_without_a_command_opens_the_window_where_there_is_a_display(m
 def test_dualstage_without_a_display_lists_the_commands_instead():
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "QT_QPA_PLATFORM")}
     done = subprocess.run(
-        [sys.executable, "-m", "dualstage.app.cli.main"], env=env, capture_output=True, text=True, timeout=60,
+        [sys.executable, "-m", "dualstage.app.cli.main"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
         check=False,
     )
     assert done.returncode == 0

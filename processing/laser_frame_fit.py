@@ -276,22 +276,33 @@ def fit_laser_frame(
         keep = new_keep
     scanner = model.scanner(p)
     angle = angles_deg(predicted_wall_points(scanner, c), m)
-    used = angle[keep]
     # Covariance about the fitted scanner (a model centred there), scaled by the residual scatter.
     final = ScannerParameters(scanner, fix_nonlinearity=fix_nonlinearity)
     q0 = final.vector(scanner)
     jac = numerical_jacobian(lambda q: residuals_of(final, q, keep), q0)
     dof = max(1, jac.shape[0] - q0.size)
     variance = float(np.sum(residuals_of(final, q0, keep) ** 2)) / dof
+    return frame_fit(scanner, angle, keep, final.names, np.linalg.pinv(jac.T @ jac) * variance)
+
+
+def frame_fit(
+    scanner: TwoMirrorScanner,
+    residuals_deg: FloatArray,
+    inliers: NDArray[np.bool_],
+    names: tuple[str, ...],
+    covariance: FloatArray,
+) -> LaserFrameFit:
+    """A ``LaserFrameFit`` with its summary figures (rms, max, count) taken over the ``inliers``."""
+    used = residuals_deg[inliers]
     return LaserFrameFit(
         scanner=scanner,
-        residuals_deg=angle,
-        inliers=keep,
+        residuals_deg=residuals_deg,
+        inliers=inliers,
         rms_deg=float(np.sqrt(np.mean(used**2))),
         max_deg=float(used.max()),
-        n_used=int(keep.sum()),
-        parameter_names=final.names,
-        covariance=np.linalg.pinv(jac.T @ jac) * variance,
+        n_used=int(inliers.sum()),
+        parameter_names=names,
+        covariance=covariance,
     )
 
 

@@ -34,6 +34,7 @@ from .laser_frame_fit import (
     ScannerParameters,
     angles_deg,
     fit_laser_frame,
+    frame_fit,
     numerical_jacobian,
     predicted_wall_points,
 )
@@ -158,18 +159,8 @@ def fit_laser_frame_and_lens(
     covariance = np.linalg.pinv(jac.T @ jac) * variance
     seen = fisheye.pixel_to_direction(lens, row_a, col_a)
     angle = angles_deg(predicted_wall_points(scanner, c), seen)
-    used = angle[keep]
     px = np.hypot(*offsets.reshape(2, -1))
-    laser = LaserFrameFit(
-        scanner=scanner,
-        residuals_deg=angle,
-        inliers=keep,
-        rms_deg=float(np.sqrt(np.mean(used**2))),
-        max_deg=float(used.max()),
-        n_used=int(keep.sum()),
-        parameter_names=final.names,
-        covariance=covariance[:n, :n],
-    )
+    laser = frame_fit(scanner, angle, keep, final.names, covariance[:n, :n])
     return LaserLensFit(
         laser=laser,
         fisheye=lens,

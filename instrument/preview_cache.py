@@ -36,7 +36,7 @@ from .field_kernel import field_array
 from .relight_dataset import field_fisheye
 
 #: The ``preview/`` layout this version writes and reads.
-PREVIEW_VERSION = 1
+PREVIEW_VERSION = 2  # 2: rows over the scan's pixel domain too (``pixel_size``)
 #: Terms a frame sums when the budget is left to ``write_preview``: a 200 x 200 scan at 160 terms a pixel,
 #: 30 frames/s at the 230 M terms/s of the gather on llvmpipe (docs/preview.md).
 FRAME_TERMS = 6_400_000
@@ -90,14 +90,20 @@ def field_fingerprint(dataset: Dataset) -> str:
 
 
 def write_preview(
-    dataset: Dataset, *, budget: float | None = None, selection: str = "global", dtype: str = "float32"
+    dataset: Dataset,
+    *,
+    budget: float | None = None,
+    selection: str = "global",
+    dtype: str = "float32",
+    across_pixels: bool | None = None,
 ) -> None:
     """Compress ``dataset``'s field into its ``preview/`` group (replacing any), with its self-check.
 
-    ``budget`` is the average terms a pixel (default ``default_budget``); ``selection`` and ``dtype``
-    are those of ``processing.preview_compress``. The group's attributes record the scheme, the figures of the
-    self-check (``preview_quality.quality`` of the compressed relight against the exact one under a white
-    environment and ``CHECK_ENVIRONMENT``), the seconds it took and the bytes stored.
+    ``budget`` is the average terms a pixel (default ``default_budget``); ``selection``, ``dtype`` and
+    ``across_pixels`` are those of ``processing.preview_compress``. The group's attributes record the
+    scheme, the figures of the self-check (``preview_quality.quality`` of the compressed relight against
+    the exact one under a white environment and ``CHECK_ENVIRONMENT``), the seconds it took and the bytes
+    stored.
     """
     started = time.perf_counter()
     store = os.fspath(dataset.path)
@@ -110,15 +116,16 @@ def write_preview(
     size = haar_size(calib.height, calib.width)
     chosen = default_budget(rows * cols) if budget is None else float(budget)
     compressor = TransportCompressor(
-        rows, cols, texels, size, budget=chosen, selection=selection, dtype=dtype
-    )
+        rows, cols, texels, size, budget=chosen, selection=selection, dtype=dtype,
+        across_pixels=across_pixels,
+    )  # fmt: skip
     env = EnvironmentMap.load(CHECK_ENVIRONMENT, size=CHECK_SIZE)
     checks = {
         "white": np.repeat(omega[:, None], 3, axis=1),
         CHECK_ENVIRONMENT: env.fisheye_radiance(calib)[texels[:, 0], texels[:, 1]] * omega[:, None],
     }
     exact = {name: np.zeros((rows, cols, 3)) for name in checks}
-    for r, c, h, w in field_blocks(field.shape, field.chunks):
+    for r, c, h, w in field_blocks(field.shape, field.chunks, tile=compressor.tile):
         # One chunk, decompressed and converted once (float16 to float32 is exact).
         block = np.asarray(field[r : r + h, c : c + w], dtype=np.float32)
         compressor.add(block, r, c)
@@ -135,17 +142,24 @@ def write_preview(
     attrs = {
         "version": PREVIEW_VERSION,
         "scheme": {
-            "basis": "haar2 (orthonormal, Mallat layout) over the S x S fisheye domain; lighting exact",
+            "basis": (
+                "haar2 (orthonormal, Mallat layout) over the S x S fisheye domain"
+                + (" times haar2 over the Q x Q pixel domain" if transport.pixel_size else "")
+                + "; lighting exact"
+            ),
             "selection": selection,
             "budget": chosen,
             "max_terms": compressor.max_terms,
             "coarse": compressor.coarse,
+            "kept_energy": compressor.kept_energy,
         },
         "size": size,
+        "pixel_size": transport.pixel_size,
         "rows": rows,
         "cols": cols,
         "terms": transport.terms,
-        "terms_per_pixel": {"mean": float(counts.mean()), "max": int(counts.max(initial=0))},
+        "terms_per_pixel": float(transport.terms / (rows * cols)),
+        "terms_per_row": {"mean": float(counts.mean()), "max": int(counts.max(initial=0))},
         "dtype": str(transport.values.dtype),
         "bytes": transport.nbytes,
         "field_fingerprint": fingerprint,
@@ -242,7 +256,7 @@ def load_preview(path: str | os.PathLike[str]) -> PreviewCache:
 
     transport = PreviewTransport(
         int(attrs["rows"]), int(attrs["cols"]), int(attrs["size"]),
-        read("offsets"), read("index"), read("values"),
+        read("offsets"), read("index"), read("values"), pixel_size=int(attrs.get("pixel_size", 0)),
     )  # fmt: skip
     fisheye = FisheyeCalibration.from_dict(attrs["fisheye"], source=f"{path}: preview fisheye")
     return PreviewCache(transport, read("texels"), read("solid_angle"), fisheye)

@@ -24,7 +24,8 @@ from .preview_transport import PreviewTransport, lighting_image, relight_transpo
 FloatArray = NDArray[np.float64]
 
 #: ``(selection, coarse, dtype)`` of the Haar schemes compared by default.
-HAAR_SCHEMES: tuple[tuple[str, int, str], ...] = (
+HAAR_SCHEMES: tuple[tuple[str, int, str] | tuple[str, int, str, bool], ...] = (
+    ("global", 0, "float32", True),
     ("global", 0, "float32"),
     ("global", 0, "float16"),
     ("count", 0, "float32"),
@@ -41,7 +42,7 @@ def compare_previews(
     lightings: Mapping[str, ArrayLike],
     *,
     budget: int,
-    haar: Sequence[tuple[str, int, str]] = HAAR_SCHEMES,
+    haar: Sequence[tuple[str, int, str] | tuple[str, int, str, bool]] = HAAR_SCHEMES,
     ranks: Sequence[int] | None = None,
     lighting_terms: Sequence[int] = (),
 ) -> list[dict[str, Any]]:
@@ -57,8 +58,9 @@ def compare_previews(
         Radiance times solid angle per texel, ``F`` frames of a motion (``F >= 2`` gives ``flicker``).
     budget : int
         Average Haar terms per pixel.
-    haar : sequence of (selection, coarse, dtype)
-        The Haar schemes (``preview_compress``); a coarse block larger than the budget is skipped.
+    haar : sequence of (selection, coarse, dtype) or (selection, coarse, dtype, across_pixels)
+        The Haar schemes (``preview_compress``; ``across_pixels`` False unless given, named "haar4d"
+        when True); a coarse block larger than the budget is skipped.
     ranks : sequence of int, optional
         PCA ranks; default ``budget`` (the same per-pixel cost) and ``4/3 budget`` (the same per-pixel
         storage).
@@ -86,14 +88,17 @@ def compare_previews(
         for name, light in frames.items()
     }
     out: list[dict[str, Any]] = []
-    for selection, coarse, dtype in haar:
+    for selection, coarse, dtype, *across in haar:
         if coarse * coarse > budget:
             continue
+        pixels = bool(across and across[0])
         transport = compress_transport(
-            data, texels, size, budget=budget, selection=selection, coarse=coarse, dtype=dtype
-        )
+            data, texels, size, budget=budget, selection=selection, coarse=coarse, dtype=dtype,
+            across_pixels=pixels,
+        )  # fmt: skip
         counts = np.diff(transport.offsets)
-        name = f"haar {selection}" + (f" + coarse {coarse}x{coarse}" if coarse else "")
+        name = ("haar4d " if pixels else "haar ") + selection
+        name += f" + coarse {coarse}x{coarse}" if coarse else ""
         scheme = {
             "scheme": name + ("" if dtype == "float32" else f" {dtype}"),
             "terms_per_pixel": float(counts.mean()),
@@ -111,7 +116,7 @@ def compare_previews(
         }
         out += _rows(scheme, frames, exact, functools.partial(relight_pca, pca))
     if lighting_terms:
-        full = compress_transport(data, texels, size, budget=None)
+        full = compress_transport(data, texels, size, budget=None, across_pixels=False)
         for count in lighting_terms:
             scheme = {
                 "scheme": f"haar lighting top {count}",

@@ -1,14 +1,17 @@
 """Compressing a reflectance field into the preview's ``PreviewTransport``, streamed block by block.
 
-Each scan pixel's reflectance function is placed on the ``S x S`` Haar domain (``preview_transport``),
-transformed (``haar.haar2``), and a subset of its coefficients is kept. Which subset is the
-``selection`` rule, at a total of ``round(budget * P)`` terms over ``P`` pixels:
+Each scan pixel's reflectance function is placed on the ``S x S`` Haar domain (``preview_transport``) and
+transformed (``haar.haar2``). With ``across_pixels`` (the default) the field is then transformed over the
+scan's pixels too, a tile at a time (``pixel_tiles``): the transport's rows are the ``Q x Q``
+pixel-domain coefficients. A subset of all those coefficients is kept. Which subset is the ``selection``
+rule, at a total of ``round(budget * P)`` terms over ``P`` scan pixels:
 
 - ``"global"`` (the default): the largest coefficients of the whole field, one global threshold on
-  ``|c|^2`` (summed over RGB), each pixel holding at most ``max_terms``. It minimises the summed squared
-  error of every transport row, so it spends terms where a row has energy left: a glossy lobe gets
-  hundreds, a wall spot a few dozen.
-- ``"count"``: the ``budget`` largest of every pixel.
+  ``|c|^2`` (summed over RGB), each row holding at most ``max_terms``. The transforms are orthonormal, so
+  it minimises the field's summed squared error: it spends terms where the field has energy left (per
+  pixel, a glossy lobe gets hundreds, a wall spot a few dozen; across pixels, the coarse rows that hold
+  what a region's pixels share get thousands).
+- ``"count"``: the ``budget`` largest of every row.
 - ``"relative"``: one global threshold on ``|c|^2 / |row|^2`` (each row's share of its own energy).
 
 ``coarse`` keeps the whole ``coarse x coarse`` top-left block of every pixel whatever the rule. Values
@@ -31,7 +34,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import InputError
-from .haar import haar2
+from .haar import haar2, haar_size
+from .pixel_tiles import tile_positions, tile_side
 from .preview_transport import PreviewTransport
 from .relight import FieldLike
 
@@ -57,14 +61,20 @@ class TransportCompressor:
     size : int
         ``S``, a power of two (``haar.haar_size`` of the fisheye image).
     budget : float or None
-        Average terms per pixel (``round(budget * P)`` in all); None keeps every non-zero coefficient
-        (small fields only).
+        Average terms per scan pixel (``round(budget * P)`` in all); None keeps every non-zero
+        coefficient (small fields only).
     selection : {"global", "count", "relative"}
         The rule (module docstring).
     max_terms : int, optional
-        Most terms of one pixel; default ``DEFAULT_CAP * budget`` (``"count"``: ``budget``).
+        Most terms of one row; default ``DEFAULT_CAP * budget`` for pixel rows (``"count"``: ``budget``),
+        no limit across pixels (the GPU splits long rows).
     coarse : int
-        Side of the top-left block kept in every pixel (0: none; a power of two).
+        Side of the top-left block kept in every row (0: none; a power of two).
+    across_pixels : bool or None
+        Transform over the scan's pixels too (``preview_transport``); False keeps one row per pixel;
+        None (the default) selects both ways on the same pass and keeps the one that keeps more of the
+        field's energy (``kept_energy``): across pixels when neighbouring pixels see alike (a densely
+        scanned object), per pixel when they do not (a coarse scan of mirror-like spots).
     dtype : {"float32", "float16"}
         The stored values. float16 (beyond 65504: float32) rounds each coefficient by up to 2^-11 of
         itself, and a wall spot's large coefficients then leak a ghost of ~2^-11 of its peak over the
@@ -83,25 +93,41 @@ class TransportCompressor:
         max_terms: int | None = None,
         coarse: int = 0,
         dtype: str = "float32",
+        across_pixels: bool | None = None,
     ) -> None:
         if dtype not in VALUE_DTYPES:
             raise InputError(f"dtype: expected one of {', '.join(VALUE_DTYPES)}, got {dtype!r}")
         self.dtype = dtype
         self.rows, self.cols, self.size = int(rows), int(cols), int(size)
+        self.kept_energy: dict[str, float] = {}
+        self._energy = 0.0  # the field's, summed over the per-pixel coefficients
         self._texels = np.asarray(texels, dtype=np.int64)
         self._pixels = self.rows * self.cols
         self.selection = selection
         _check_geometry(self.rows, self.cols, self._texels, self.size)
-        self.budget, self.max_terms, self.total = _check_budget(
-            budget, selection, max_terms=max_terms, coarse=coarse, size=self.size, pixels=self._pixels
-        )
+        q = haar_size(self.rows, self.cols)
         self.coarse = int(coarse)
         side = np.arange(self.size * self.size)
         self._coarse = np.flatnonzero((side // self.size < coarse) & (side % self.size < coarse))
         self._seen = np.zeros((self.rows, self.cols), dtype=bool)
-        self._pool: list[tuple[NDArray[Any], ...]] = []
-        self._pooled = 0
-        self._floor = 0.0  # candidates below it can never be kept
+        # One selection a scheme tried: per pixel, across pixels, or both (the better one is kept).
+        self._selections: dict[int, _Selection] = {}
+        for pixel_size in ((0, q) if across_pixels is None else (q,) if across_pixels else (0,)):
+            cap = max_terms
+            if pixel_size and cap is None and selection != "count" and budget is not None:
+                cap = self.size * self.size  # a coarse row shares what many pixels have: no cap
+            self.budget, cap_terms, self.total = _check_budget(
+                budget, selection, max_terms=cap, coarse=coarse, size=self.size, pixels=self._pixels
+            )
+            self._selections[pixel_size] = _Selection(cap_terms)
+        self.pixel_size = q if across_pixels else 0  # the scheme chosen (``finish`` decides "auto")
+        self.max_terms = self._selections[self.pixel_size if across_pixels is not None else 0].max_terms
+        # Across pixels: tiles of the scan being filled (pixel-domain transform once complete), and the
+        # coarse image of the tiles' scaling coefficients (pixel_tiles).
+        self.tile = tile_side(q) if across_pixels is not False else 0
+        self._grid = q // self.tile if self.tile else 0
+        self._tiles: dict[tuple[int, int], tuple[NDArray[np.float32], list[int]]] = {}
+        self._coarse_image: NDArray[np.float32] | None = None
 
     def add(self, block: ArrayLike, row: int, col: int) -> None:
         """Compress scan pixels ``[row:row + h, col:col + w]``: ``block`` (h, w, N, 3), 1/sr (worked on
@@ -123,46 +149,70 @@ class TransportCompressor:
         flat = data.reshape(h * w, n, 3)
         batch = max(1, BATCH_BYTES // (self.size * self.size * 3 * 4))
         for start in range(0, h * w, batch):
-            self._candidates(flat[start : start + batch], pixel[start : start + batch])
+            coefficients = self._fisheye_transform(flat[start : start + batch])
+            if 0 in self._selections:
+                self._candidates(0, coefficients, pixel[start : start + batch])
+            if self.tile:
+                self._into_tiles(coefficients, pixel[start : start + batch])
 
-    def _candidates(self, rows: NDArray[np.float32], pixel: NDArray[np.int64]) -> None:
+    @property
+    def energy(self) -> float:
+        """The field's energy ``sum |R|^2 dtexel`` so far (over the per-pixel coefficients; 0 when only the
+        scheme across pixels is tried)."""
+        return self._energy
+
+    def _fisheye_transform(self, rows: NDArray[np.float32]) -> NDArray[np.float32]:
+        """``(b, N, 3)`` reflectance functions to their ``(b, S * S, 3)`` Haar coefficients."""
         s = self.size
         image = np.zeros((rows.shape[0], s, s, 3), dtype=np.float32)
         image[:, self._texels[:, 0], self._texels[:, 1]] = rows
-        coefficients = haar2(image, axes=(1, 2), dtype=np.float32).reshape(rows.shape[0], s * s, 3)
-        del image
+        return haar2(image, axes=(1, 2), dtype=np.float32).reshape(rows.shape[0], s * s, 3)
+
+    def _into_tiles(self, coefficients: NDArray[np.float32], pixel: NDArray[np.int64]) -> None:
+        """Put pixels' coefficients in their tiles; transform each tile that is complete."""
+        b, q = self.tile, self._grid * self.tile
+        row, col = np.divmod(pixel, self.cols)
+        for k in range(pixel.size):
+            key = (int(row[k]) // b, int(col[k]) // b)
+            if key not in self._tiles:
+                rows_in = min(self.rows, (key[0] + 1) * b) - key[0] * b
+                cols_in = min(self.cols, (key[1] + 1) * b) - key[1] * b
+                empty = np.zeros((b, b, *coefficients.shape[1:]), np.float32)
+                self._tiles[key] = (empty, [rows_in * cols_in])
+            data, left = self._tiles[key]
+            data[row[k] % b, col[k] % b] = coefficients[k]
+            left[0] -= 1
+            if left[0] == 0:
+                del self._tiles[key]
+                self._finish_tile(data, key, q)
+
+    def _finish_tile(self, data: NDArray[np.float32], key: tuple[int, int], q: int) -> None:
+        b, grid = self.tile, self._grid
+        local = haar2(data, axes=(0, 1), dtype=np.float32).reshape(b * b, *data.shape[2:])
+        if self._coarse_image is None:
+            self._coarse_image = np.zeros((grid, grid, *data.shape[2:]), np.float32)
+        self._coarse_image[key] = local[0]
+        if b > 1:
+            self._candidates(q, local[1:], tile_positions(b, grid, *key)[1:])
+
+    def _candidates(
+        self, scheme: int, coefficients: NDArray[np.float32], pixel: NDArray[np.int64]
+    ) -> None:
+        """Offer scheme ``scheme``'s selection (0: per pixel, else Q) the rows ``pixel`` (pixels, or flat
+        pixel-domain indices), whose coefficients are ``(b, S * S, 3)``."""
         key = np.einsum("bkc,bkc->bk", coefficients, coefficients)
+        if scheme == 0:
+            self._energy += float(key.sum(dtype=np.float64))
         if self.selection == "relative":
             energy = key.sum(axis=1, keepdims=True)
             key = np.divide(key, energy, out=np.zeros_like(key), where=energy > 0)
         if self._coarse.size:
             forced = key[:, self._coarse]
             key[:, self._coarse] = np.where(forced > 0, np.inf, 0.0)
-        # Candidates: above the pool's floor (nothing below it can be kept) and, in a pixel with more
-        # than max_terms of those, its max_terms largest.
-        keep = (key > 0) & (key >= self._floor)
-        over = np.flatnonzero(keep.sum(axis=1) > self.max_terms)
-        if over.size:
-            crowded = key[over]
-            top = np.argpartition(-crowded, self.max_terms - 1, axis=1)[:, : self.max_terms]
-            best = np.zeros(crowded.shape, dtype=bool)
-            np.put_along_axis(best, top, True, axis=1)
-            keep[over] &= best
-        which, index = np.nonzero(keep)
-        values, keys = coefficients[which, index], key[which, index]
-        self._pool.append((pixel[which].astype(np.int32), index.astype(np.uint32), values, keys))
-        self._pooled += int(index.size)
-        if self.selection != "count" and self.total is not None and self._pooled > 2 * self.total:
-            self._prune(self.total)
-
-    def _prune(self, total: int) -> None:
-        pixel, index, values, key = (np.concatenate(part) for part in zip(*self._pool, strict=True))
-        if key.size > total:
-            best = np.argpartition(-key, total - 1)[:total]
-            self._floor = max(self._floor, float(key[best].min()))
-            pixel, index, values, key = pixel[best], index[best], values[best], key[best]
-        self._pool = [(pixel, index, values, key)]
-        self._pooled = int(key.size)
+        chosen = self._selections[scheme]
+        chosen.offer(coefficients, key, pixel)
+        if self.selection != "count" and self.total is not None and chosen.pooled > 2 * self.total:
+            chosen.prune(self.total)
 
     def finish(self) -> PreviewTransport:
         """The transport; within a pixel, terms are in decreasing order of ``|c|^2`` (forced coarse terms
@@ -170,20 +220,80 @@ class TransportCompressor:
         if not self._seen.all():
             missing = int((~self._seen).sum())
             raise InputError(f"field: {missing} of {self._pixels} scan pixels were never added")
-        if self._pool:
-            self._prune(self.total if self.total is not None and self.selection != "count" else self._pooled)
-            pixel, index, values, key = self._pool[0]
-        else:
-            pixel, index = np.zeros(0, np.int32), np.zeros(0, np.uint32)
-            values, key = np.zeros((0, 3), np.float32), np.zeros(0, np.float32)
+        if self._coarse_image is not None:
+            grid, q = self._grid, self._grid * self.tile
+            coarse = haar2(self._coarse_image, axes=(0, 1), dtype=np.float32)
+            self._coarse_image = None
+            where = (np.arange(grid)[:, None] * q + np.arange(grid)[None, :]).ravel()
+            self._candidates(q, coarse.reshape(grid * grid, *coarse.shape[2:]), where)
+        results = {}
+        for scheme, chosen in self._selections.items():
+            every = self.total is None or self.selection == "count"
+            results[scheme] = chosen.prune(chosen.pooled if every or self.total is None else self.total)
+            self.kept_energy["across pixels" if scheme else "per pixel"] = float(
+                results[scheme][3].astype(np.float64).sum()
+            )
+        # The orthonormal schemes hold the same energy, so the one that keeps more loses less (with the
+        # "global" rule, the smaller squared error of the whole field). Within float32's rounding of the
+        # whole (both keep all, or all but noise), per pixel: it needs no inverse pass.
+        self.pixel_size = min(self._selections)
+        if len(results) == 2:
+            q = max(self._selections)
+            kept = {k: float(v[3].astype(np.float64).sum()) for k, v in results.items()}
+            if kept[q] > kept[0] + 1e-6 * self._energy:
+                self.pixel_size = q
+        self.max_terms = self._selections[self.pixel_size].max_terms
+        pixel, index, values, key = results[self.pixel_size]
         order = np.lexsort((index, -key, pixel))
-        counts = np.bincount(pixel[order], minlength=self._pixels)
+        counts = np.bincount(pixel[order], minlength=self.pixel_size**2 or self._pixels)
         offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         peak = float(np.abs(values).max(initial=0.0))
         dtype = np.float16 if self.dtype == "float16" and peak <= FLOAT16_MAX else np.float32
         return PreviewTransport(
-            self.rows, self.cols, self.size, offsets, index[order], values[order].astype(dtype)
-        )
+            self.rows, self.cols, self.size, offsets, index[order], values[order].astype(dtype),
+            pixel_size=self.pixel_size,
+        )  # fmt: skip
+
+
+class _Selection:
+    """The candidate terms one scheme keeps while the field streams in: above ``floor`` (the ``T``-th
+    largest key of a subset, below which nothing can be kept) and at most ``max_terms`` a row."""
+
+    def __init__(self, max_terms: int) -> None:
+        self.max_terms = max_terms
+        self.pool: list[tuple[NDArray[Any], ...]] = []
+        self.pooled = 0
+        self.floor = 0.0
+
+    def offer(
+        self, coefficients: NDArray[np.float32], key: NDArray[np.float32], row: NDArray[np.int64]
+    ) -> None:
+        """Rows ``row``'s coefficients ``(b, S * S, 3)`` with their keys ``(b, S * S)``."""
+        keep = (key > 0) & (key >= self.floor)
+        over = np.flatnonzero(keep.sum(axis=1) > self.max_terms)
+        if over.size:  # a row with more than max_terms candidates: its max_terms largest
+            crowded = key[over]
+            top = np.argpartition(-crowded, self.max_terms - 1, axis=1)[:, : self.max_terms]
+            best = np.zeros(crowded.shape, dtype=bool)
+            np.put_along_axis(best, top, True, axis=1)
+            keep[over] &= best
+        which, index = np.nonzero(keep)
+        values, keys = coefficients[which, index], key[which, index]
+        self.pool.append((row[which].astype(np.int32), index.astype(np.uint32), values, keys))
+        self.pooled += int(index.size)
+
+    def prune(self, total: int) -> tuple[NDArray[Any], ...]:
+        """Keep the ``total`` largest; returns ``(row, index, values, key)``."""
+        if not self.pool:
+            return np.zeros(0, np.int32), np.zeros(0, np.uint32), np.zeros((0, 3), np.float32), np.zeros(0)
+        row, index, values, key = (np.concatenate(part) for part in zip(*self.pool, strict=True))
+        if key.size > total:
+            best = np.argpartition(-key, total - 1)[:total]
+            self.floor = max(self.floor, float(key[best].min()))
+            row, index, values, key = row[best], index[best], values[best], key[best]
+        self.pool = [(row, index, values, key)]
+        self.pooled = int(key.size)
+        return row, index, values, key
 
 
 def compress_transport(
@@ -196,6 +306,7 @@ def compress_transport(
     max_terms: int | None = None,
     coarse: int = 0,
     dtype: str = "float32",
+    across_pixels: bool | None = None,
 ) -> PreviewTransport:
     """The preview transport of a whole field, read a chunk at a time.
 
@@ -208,7 +319,7 @@ def compress_transport(
         Fisheye ``(row, col)`` of each texel (``field/texels``).
     size : int
         ``S``, the Haar domain's side (``haar.haar_size(height, width)`` of the fisheye image).
-    budget, selection, max_terms, coarse, dtype
+    budget, selection, max_terms, coarse, dtype, across_pixels
         As ``TransportCompressor``.
 
     Examples
@@ -217,6 +328,8 @@ def compress_transport(
     >>> t = compress_transport(field, [[0, 0], [0, 1], [1, 1]], 2, budget=2)
     >>> t.terms, t.offsets.tolist()
     (4, [0, 0, 4])
+    >>> compress_transport(field, [[0, 0], [0, 1], [1, 1]], 2, budget=2, across_pixels=False).offsets.tolist()
+    [0, 0, 4]
     """
     shape = tuple(int(v) for v in getattr(field, "shape", np.shape(field)))
     if len(shape) != 4 or shape[3] != 3:
@@ -224,25 +337,40 @@ def compress_transport(
     rows, cols = shape[:2]
     compressor = TransportCompressor(
         rows, cols, texels, size, budget=budget, selection=selection, max_terms=max_terms, coarse=coarse,
-        dtype=dtype,
+        dtype=dtype, across_pixels=across_pixels,
     )  # fmt: skip
     source = field if hasattr(field, "shape") else np.asarray(field)
-    for r, c, h, w in field_blocks(shape, getattr(field, "chunks", None)):
+    for r, c, h, w in field_blocks(shape, getattr(field, "chunks", None), tile=compressor.tile):
         compressor.add(np.asarray(source[r : r + h, c : c + w]), r, c)  # type: ignore[index]
     return compressor.finish()
 
 
-def field_blocks(shape: tuple[int, ...], chunks: Any = None) -> Iterator[tuple[int, int, int, int]]:
+def field_blocks(
+    shape: tuple[int, ...], chunks: Any = None, *, tile: int = 0
+) -> Iterator[tuple[int, int, int, int]]:
     """``(row, col, h, w)`` of the blocks a field of ``shape`` (R, C, N, 3) is read in: its ``chunks`` when
-    it has them (each chunk read once), else bands of whole rows of about 64 MB as float64."""
+    it has them (each chunk read once), else bands of whole rows of about 64 MB as float64.
+
+    With ``tile`` (``TransportCompressor.tile``), tile by tile: within each aligned ``tile x tile`` square,
+    its pieces of those blocks, so that the compressor holds one tile at a time. A chunk larger than a
+    tile is then read once per tile it covers.
+    """
     rows, cols, n = shape[:3]
     if chunks is not None and len(chunks) >= 2:
         br, bc = int(chunks[0]), int(chunks[1])
+    elif tile:
+        br, bc = tile, tile
     else:  # about 64 MB of float64 a block
         br, bc = max(1, (64 * 2**20) // max(1, cols * n * 3 * 8)), cols
-    for r in range(0, rows, br):
-        for c in range(0, cols, bc):
-            yield r, c, min(br, rows - r), min(bc, cols - c)
+    squares = [(0, 0, rows, cols)] if not tile else [
+        (r, c, min(tile, rows - r), min(tile, cols - c))
+        for r in range(0, rows, tile) for c in range(0, cols, tile)
+    ]  # fmt: skip
+    for r0, c0, th, tw in squares:
+        for r in range((r0 // br) * br, r0 + th, br):
+            for c in range((c0 // bc) * bc, c0 + tw, bc):
+                top, left = max(r, r0), max(c, c0)
+                yield top, left, min(r + br, r0 + th) - top, min(c + bc, c0 + tw) - left
 
 
 def _check_geometry(rows: int, cols: int, texels: NDArray[np.int64], size: int) -> None:

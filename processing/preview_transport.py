@@ -1,5 +1,6 @@
-"""The preview's compressed light transport: each scan pixel's reflectance function as its largest 2-D Haar
-coefficients over the fisheye image (the contract between the compressor, the preview cache and the GPU).
+"""The preview's compressed light transport: the reflectance field as its largest 4-D Haar coefficients, a 2-D
+Haar transform over the fisheye image times one over the scan's pixels (the contract between the
+compressor, the preview cache and the GPU).
 
 A relit pixel is ``sum_n R_p(n) L(n) dOmega_n`` over the field's texels ``n``. Put both factors on the
 ``S x S`` Haar domain (``haar.haar_size`` of the fisheye image; the fisheye image at the top-left, zero
@@ -9,6 +10,16 @@ l^[k]``; the transport keeps a few of the ``S^2`` coefficients per pixel and the
 exactly every frame (on the GPU), so the only error is the transport's truncation, fixed when the cache
 is built: nothing changes with the rotation but the lighting, and the image cannot flicker by term
 selection.
+
+**Across pixels too** (``pixel_size`` Q > 0): neighbouring scan pixels see nearly the same reflectance
+function (a glossy lobe moves a little from one pixel to the next), so the field is also transformed over
+the scan's pixels, on the ``Q x Q`` domain (``haar.haar_size(rows, cols)``; the scan at the top-left,
+zero elsewhere). The transport's rows are then those pixel-domain coefficients ``a`` (Mallat layout, flat
+``row * Q + col``), not pixels: ``sum_k T^[a, k] l^[k]`` is the pixel-domain transform of the relit
+image, and one inverse 2-D Haar transform over ``Q x Q`` gives the image. At the same number of terms
+this is 3-15 x more accurate on a glossy ball than per-pixel rows (docs/preview.md). With ``pixel_size``
+0 the rows are the scan pixels ``p = row * cols + col`` themselves (the per-pixel scheme, kept for
+comparison).
 """
 
 from __future__ import annotations
@@ -19,14 +30,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import InputError
-from .haar import haar2
+from .haar import haar2, inverse_haar2
 
 FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
 class PreviewTransport:
-    """Per scan pixel, a variable number of Haar coefficients of its reflectance function.
+    """Per transport row, a variable number of Haar coefficients over the fisheye domain.
 
     Attributes
     ----------
@@ -34,12 +45,16 @@ class PreviewTransport:
         The scan's shape; pixel ``p = row * cols + col`` (row 0 at the top, as relit images).
     size : int
         ``S``, the Haar domain's side (a power of two covering the fisheye image).
-    offsets : ndarray of int64, shape (P + 1,)
-        Pixel ``p``'s terms are ``index[offsets[p]:offsets[p + 1]]``; ``offsets[0] == 0``.
+    offsets : ndarray of int64, shape (M + 1,)
+        Row ``m``'s terms are ``index[offsets[m]:offsets[m + 1]]``; ``offsets[0] == 0``. ``M = Q * Q``
+        pixel-domain coefficients when ``pixel_size`` is Q, else ``M = rows * cols`` pixels.
     index : ndarray of uint32, shape (T,)
         Flat coefficient index ``row * S + col`` in ``haar``'s Mallat layout.
     values : ndarray of float16 or float32, shape (T, 3)
         The coefficients, RGB, in the field's units (1/sr).
+    pixel_size : int
+        ``Q``, the pixel domain's side (``haar.haar_size(rows, cols)``) when the rows are transformed over
+        the scan's pixels; 0 when they are the pixels themselves.
     """
 
     rows: int
@@ -48,9 +63,16 @@ class PreviewTransport:
     offsets: NDArray[np.int64]
     index: NDArray[np.uint32]
     values: NDArray[np.floating]
+    pixel_size: int = 0
 
     def __post_init__(self) -> None:
-        p = self.rows * self.cols
+        q = self.pixel_size
+        if q and (q & (q - 1) or q < max(self.rows, self.cols) or q >= 2 * max(self.rows, self.cols, 1)):
+            raise InputError(
+                f"preview transport: pixel_size must be the power of two covering the {self.rows} x "
+                f"{self.cols} scan, got {q}"
+            )
+        p = self.row_count
         if self.offsets.shape != (p + 1,) or int(self.offsets[0]) != 0:
             raise InputError(
                 f"preview transport: offsets must be ({p + 1},) from 0, got {self.offsets.shape}"
@@ -63,6 +85,11 @@ class PreviewTransport:
             )
         if t and int(self.index.max()) >= self.size * self.size:
             raise InputError(f"preview transport: an index is outside the {self.size} x {self.size} domain")
+
+    @property
+    def row_count(self) -> int:
+        """``M``: pixel-domain coefficients ``Q * Q``, or scan pixels ``rows * cols``."""
+        return self.pixel_size**2 if self.pixel_size else self.rows * self.cols
 
     @property
     def terms(self) -> int:
@@ -93,11 +120,14 @@ def relight_transport(transport: PreviewTransport, lighting: ArrayLike, texels: 
     ``texels`` (N, 2) their fisheye ``(row, col)``.
     """
     coefficients = haar2(lighting_image(lighting, texels, transport.size), axes=(0, 1)).reshape(-1, 3)
-    pixels = transport.rows * transport.cols
-    pixel = np.repeat(np.arange(pixels), np.diff(transport.offsets))
+    count = transport.row_count
+    row = np.repeat(np.arange(count), np.diff(transport.offsets))
     index = transport.index.astype(np.int64)
-    out = np.empty((pixels, 3))
+    out = np.empty((count, 3))
     for c in range(3):  # a channel at a time: a third of the temporaries for a many-million-term transport
         terms = transport.values[:, c].astype(np.float64) * coefficients[index, c]
-        out[:, c] = np.bincount(pixel, weights=terms, minlength=pixels)
+        out[:, c] = np.bincount(row, weights=terms, minlength=count)
+    if transport.pixel_size:
+        q = transport.pixel_size
+        out = inverse_haar2(out.reshape(q, q, 3), axes=(0, 1))[: transport.rows, : transport.cols]
     return out.reshape(transport.rows, transport.cols, 3)

@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from dualstage.instrument.environment import EnvironmentMap
 from dualstage.instrument.preview_cache import default_budget
 from dualstage.processing.haar import haar_size
-from dualstage.processing.preview_compress import compress_transport
+from dualstage.processing.preview_compress import TransportCompressor, field_blocks
 from dualstage.processing.preview_quality import flicker, quality
 from dualstage.processing.relight import relight_with_lighting
 from dualstage.processing.rotation import euler_to_matrix
@@ -98,7 +98,10 @@ def _scene(scene: str, args: argparse.Namespace, ctx: Any) -> dict[str, Any]:
     print(f"bench relight: {scene}: compressing ({budget:.0f} terms a pixel) ...", file=sys.stderr)
     started = time.perf_counter()
     grid = field.reflectance.reshape(field.rows, field.cols, texels, 3)
-    transport = compress_transport(grid, field.texels, size, budget=budget)
+    compressor = TransportCompressor(field.rows, field.cols, field.texels, size, budget=budget)
+    for r, c, h, w in field_blocks(grid.shape, tile=compressor.tile):
+        compressor.add(grid[r : r + h, c : c + w], r, c)
+    transport = compressor.finish()
     compress_s = time.perf_counter() - started
     renderer = GlPreviewRenderer(ctx, transport, field.texels, field.solid_angle, calib)
     rotations, sweep = _rotations(), _sweep()
@@ -162,6 +165,10 @@ def _scene(scene: str, args: argparse.Namespace, ctx: Any) -> dict[str, Any]:
         "preview_cache": {
             "terms": transport.terms,
             "terms_per_pixel": round(transport.terms / pixels, 1),
+            "scheme": "across pixels" if transport.pixel_size else "per pixel",
+            "kept_energy": {
+                k: round(v / max(compressor.energy, 1e-300), 6) for k, v in compressor.kept_energy.items()
+            },
             "megabytes": round(transport.nbytes / 1e6, 1),
             "seconds": round(compress_s, 1),
         },

@@ -1,6 +1,7 @@
 """The relighting preview's per-frame work on the GPU (OpenGL 4.3 through moderngl; no Qt).
 
-Each frame runs four passes (shaders in ``resources/shaders``, all drawn as one viewport-filling triangle):
+Each frame runs these passes (shaders in ``resources/shaders``, each drawn as one viewport-filling
+triangle):
 
 1. **lighting** (``lighting.frag``) over the ``S x S`` Haar domain: at each measured fisheye texel the mean
    radiance of the rotated environment over the texel's footprint (``supersample`` x ``supersample`` cells
@@ -8,9 +9,13 @@ Each frame runs four passes (shaders in ``resources/shaders``, all drawn as one 
    ``refine`` x ``refine`` where the cells disagree), times its solid angle; zero elsewhere.
 2. **Haar** (``haar_level.frag``), one draw per level: the lighting image's orthonormal 2-D Haar transform
    in ``processing.haar``'s Mallat layout (scaling images ping-pong, details stored into one image).
-3. **gather** (``gather.frag``): per scan pixel, the sparse dot product of its transport terms (storage
-   buffers) with those coefficients, times ``2 ** exposure_ev``: the linear relit image (RGBA32F).
-4. **tone mapping** (``tonemap.frag``): linear clip, sRGB or filmic into an 8-bit target, this renderer's
+3. **gather** (``gather.frag`` then ``reduce.frag``): per transport row, the sparse dot product of its
+   terms (storage buffers) with those coefficients, summed in chunks of at most ``CHUNK_TERMS`` terms (a
+   coarse pixel-domain row has thousands) and the chunks then added up per row.
+4. **image** (``inverse_haar_level.frag``, one draw per level, then ``arrange.frag``): the inverse Haar
+   transform over the scan's ``Q x Q`` pixel domain (when the transport is transformed across pixels),
+   times ``2 ** exposure_ev``: the linear relit image (RGBA32F), upright.
+5. **tone mapping** (``tonemap.frag``): linear clip, sRGB or filmic into an 8-bit target, this renderer's
    own or a widget's framebuffer.
 
 This is ``processing.preview_transport.relight_transport`` with the lighting that ``relight_dataset`` gets
@@ -58,11 +63,12 @@ _STATE = moderngl.BLEND | moderngl.DEPTH_TEST | moderngl.CULL_FACE
 @dataclass(frozen=True)
 class FrameTimings:
     """Milliseconds per pass (each timed alone, ``ctx.finish()`` on both sides) and per whole frame (the
-    four passes back to back, finished once); medians over the repeats."""
+    five passes back to back, finished once); medians over the repeats."""
 
     lighting_ms: float
     haar_ms: float
     gather_ms: float
+    image_ms: float
     tonemap_ms: float
     frame_ms: float
 
@@ -80,7 +86,8 @@ class GlPreviewRenderer:
         OpenGL 4.3 core (``gl_context.standalone_context()`` or ``wrap_current_context()``), current
         whenever the renderer is called.
     transport : PreviewTransport
-        The scan's reflectance functions as Haar coefficients over the ``S x S`` domain.
+        The scan's field as Haar coefficients over the ``S x S`` fisheye domain (rows: the ``Q x Q``
+        pixel domain's coefficients, or the scan pixels).
     texels : ndarray of int, shape (N, 2)
         ``(row, col)`` fisheye pixel of each measured texel (``field/texels``).
     solid_angle : ndarray, shape (N,)
@@ -91,7 +98,9 @@ class GlPreviewRenderer:
     supersample, refine : int
         Cells per side of a texel in the lighting pass; a texel whose cells' radiance spreads by more than
         ``refine_spread`` of their mean (an edge, a small bright source) is integrated again with
-        ``refine`` per side.
+        ``refine`` per side. 2 and 16 (the defaults) took 9.6 ms a frame on llvmpipe under the sun and
+        sky at 256 px, against 14.4 ms for 4 and 16, and keep a mirror's glint under a 2-degree sun
+        within 1 % of a converged gather (tests/app/test_gl_preview.py); 2 and 8 did not (1.5 %).
     refine_spread : float
         See ``refine``.
     """
@@ -104,8 +113,8 @@ class GlPreviewRenderer:
         solid_angle: ArrayLike,
         calibration: FisheyeCalibration,
         *,
-        supersample: int = 4,
-        refine: int = 16,
+        supersample: int = 2,
+        refine: int = 24,
         refine_spread: float = 0.25,
     ) -> None:
         where = np.asarray(texels)
@@ -123,7 +132,8 @@ class GlPreviewRenderer:
                 f"preview: needs S >= 2 (got {size}), 1 <= supersample <= refine <= 64 "
                 f"(got {supersample}, {refine}) and refine_spread >= 0 (got {refine_spread})"
             )
-        offsets, terms = pack_terms(transport)
+        packed = pack_terms(transport)
+        terms = packed.terms
         limit = int(ctx.info.get("GL_MAX_SHADER_STORAGE_BLOCK_SIZE", 2**27))
         if terms.nbytes > limit:
             raise InputError(
@@ -132,6 +142,12 @@ class GlPreviewRenderer:
             )
         self.ctx = ctx
         self.rows, self.cols, self.size = transport.rows, transport.cols, size
+        self.pixel_size = transport.pixel_size
+        # the rows' sums as an image: Q x Q Mallat layout, or the scan (texel y = row either way)
+        self._row_shape = (self.pixel_size,) * 2 if self.pixel_size else (self.cols, self.rows)
+        chunk_count = int(packed.chunks.shape[0])
+        partial_width = max(1, min(4096, chunk_count))
+        self._partial_shape = (partial_width, max(1, -(-chunk_count // partial_width)))
         self.texels = where.astype(np.int64)
         self._environment: moderngl.Texture | None = None
         self._environment_rotation = np.eye(3)
@@ -154,19 +170,27 @@ class GlPreviewRenderer:
             return made, ctx.framebuffer(color_attachments=[made])
 
         self._lighting, self._haar = program("lighting.frag"), program("haar_level.frag")
-        self._gather, self._tonemap = program("gather.frag"), program("tonemap.frag")
+        self._gather, self._reduce = program("gather.frag"), program("reduce.frag")
+        self._inverse, self._arrange = program("inverse_haar_level.frag"), program("arrange.frag")
+        self._tonemap = program("tonemap.frag")
         self._draws = {
-            p: ctx.vertex_array(p, []) for p in (self._lighting, self._haar, self._gather, self._tonemap)
-        }
+            p: ctx.vertex_array(p, [])
+            for p in (self._lighting, self._haar, self._gather, self._reduce, self._inverse, self._arrange,
+                      self._tonemap)
+        }  # fmt: skip
         solid_angles = np.zeros((size, size), dtype=np.float32)  # [row, col] = texel (y, x)
         solid_angles[where[:, 0], where[:, 1]] = omega
         self._solid_angles = texture((size, size), 1, solid_angles.tobytes())
         self._lens = texture((LENS_SAMPLES + 1, 1), 2, lens_profile(calibration, LENS_SAMPLES).tobytes())
-        self._offsets = ctx.buffer(offsets.tobytes())
+        self._chunks = ctx.buffer(packed.chunks.tobytes() if chunk_count else bytes(8))
+        self._chunk_offsets = ctx.buffer(packed.chunk_offsets.tobytes())
         self._terms = ctx.buffer(terms.tobytes() if terms.size else bytes(16))
         self.lighting_texture, self._lighting_fbo = target((size, size))
         self._scaling = [target((size // 2, size // 2)) for _ in range(2)]
         self.coefficient_texture = texture((size, size), 4)
+        self._partials = target(self._partial_shape)
+        self._row_sums = target(self._row_shape)
+        self._pixel_levels = [target(self._row_shape) for _ in range(2 if self.pixel_size > 1 else 0)]
         self.relit_texture, self._relit_fbo = target((self.cols, self.rows))
         self.display_texture, self._display_fbo = target((self.cols, self.rows), "f1")
         self._set(self._lighting, fisheye=(calibration.cx, calibration.cy, calibration.radius),
@@ -174,9 +198,11 @@ class GlPreviewRenderer:
                   lens_samples=LENS_SAMPLES, environment=0, solid_angles=1, lens=2,
                   supersample=supersample, refine=refine, refine_spread=float(refine_spread))  # fmt: skip
         self._set(self._haar, scaling_in=0)
-        self._set(
-            self._gather, coefficients=0, size_shift=size.bit_length() - 1, scan_shape=(self.rows, self.cols)
-        )
+        self._set(self._gather, coefficients=0, size_shift=size.bit_length() - 1, chunk_count=chunk_count,
+                  width=partial_width)  # fmt: skip
+        self._set(self._reduce, partials=0, partial_width=partial_width, width=self._row_shape[0])
+        self._set(self._inverse, scaling_in=0, coefficients=1)
+        self._set(self._arrange, image=0, rows=self.rows)
         self._set(self._tonemap, relit=0)
 
     @staticmethod
@@ -239,17 +265,45 @@ class GlPreviewRenderer:
         # the gather reads with texelFetch what the level passes stored as images
         self.ctx.memory_barrier(moderngl.TEXTURE_FETCH_BARRIER_BIT)
 
-    def gather_pass(self, *, exposure_ev: float = 0.0) -> None:
-        """Pass 3: the linear relit image (times ``2 ** exposure_ev``) into ``relit_texture``."""
+    def gather_pass(self) -> None:
+        """Pass 3: every transport row's dot product with the lighting's coefficients, by chunks, then
+        summed per row into the row image."""
+        partials, partial_fbo = self._partials
+        partial_fbo.use()
+        partial_fbo.viewport = (0, 0, *self._partial_shape)
+        self.coefficient_texture.use(0)
+        self._chunks.bind_to_storage_buffer(0)
+        self._terms.bind_to_storage_buffer(1)
+        self._draws[self._gather].render(moderngl.TRIANGLES, vertices=3)
+        fbo = self._row_sums[1]
+        fbo.use()
+        fbo.viewport = (0, 0, *self._row_shape)
+        partials.use(0)
+        self._chunk_offsets.bind_to_storage_buffer(0)
+        self._draws[self._reduce].render(moderngl.TRIANGLES, vertices=3)
+
+    def image_pass(self, *, exposure_ev: float = 0.0) -> None:
+        """Pass 4: the linear relit image (times ``2 ** exposure_ev``) into ``relit_texture``: the row
+        image's inverse Haar transform over the pixel domain, one draw per level, then upright."""
         if not math.isfinite(exposure_ev):
             raise InputError(f"exposure: must be a finite number of EV, got {exposure_ev!r}")
+        image = self._row_sums[0]
+        if self.pixel_size > 1:
+            self._row_sums[0].use(1)
+            half, level = 1, 0
+            while half < self.pixel_size:
+                texture, fbo = self._pixel_levels[level % 2]
+                fbo.use()
+                fbo.viewport = (0, 0, 2 * half, 2 * half)
+                image.use(0)
+                self._inverse["half_size"].value = half
+                self._draws[self._inverse].render(moderngl.TRIANGLES, vertices=3)
+                image, half, level = texture, 2 * half, level + 1
         self._relit_fbo.use()
         self._relit_fbo.viewport = (0, 0, self.cols, self.rows)
-        self.coefficient_texture.use(0)
-        self._offsets.bind_to_storage_buffer(0)
-        self._terms.bind_to_storage_buffer(1)
-        self._gather["scale"].value = float(2.0**exposure_ev)
-        self._draws[self._gather].render(moderngl.TRIANGLES, vertices=3)
+        image.use(0)
+        self._arrange["scale"].value = float(2.0**exposure_ev)
+        self._draws[self._arrange].render(moderngl.TRIANGLES, vertices=3)
 
     def tonemap_to(
         self,
@@ -274,10 +328,11 @@ class GlPreviewRenderer:
         self._draws[self._tonemap].render(moderngl.TRIANGLES, vertices=3)
 
     def draw(self, rotation: ArrayLike | None = None, *, exposure_ev: float = 0.0) -> None:
-        """Passes 1 to 3: the relit image in ``relit_texture``, for ``tonemap_to`` (a widget's frame)."""
+        """Passes 1 to 4: the relit image in ``relit_texture``, for ``tonemap_to`` (a widget's frame)."""
         self.lighting_pass(rotation)
         self.haar_pass()
-        self.gather_pass(exposure_ev=exposure_ev)
+        self.gather_pass()
+        self.image_pass(exposure_ev=exposure_ev)
 
     # -- frames for headless use ------------------------------------------------------------------------
 
@@ -322,6 +377,7 @@ class GlPreviewRenderer:
             lambda: self.lighting_pass(rotation),
             self.haar_pass,
             self.gather_pass,
+            self.image_pass,
             lambda: self.tonemap_to(tonemap=tonemap),
         )
         each = np.zeros((repeats, len(passes)))
@@ -343,14 +399,15 @@ class GlPreviewRenderer:
 
     def release(self) -> None:
         """Free this renderer's GPU objects (not the context)."""
-        own = (self._lighting_fbo, self._relit_fbo, self._display_fbo, *(fbo for _, fbo in self._scaling))
+        pairs = (*self._scaling, self._partials, self._row_sums, *self._pixel_levels)
+        own = (self._lighting_fbo, self._relit_fbo, self._display_fbo, *(fbo for _, fbo in pairs))
         if any(self.ctx.fbo is fbo for fbo in own):
             # moderngl rebinds the current framebuffer after making a new one: it must not be a deleted one
             self.ctx.detect_framebuffer(0).use()
         for obj in (*self._draws.values(), *self._draws, self._environment, self._solid_angles, self._lens,
-                    self._offsets, self._terms, self.lighting_texture, self._lighting_fbo,
+                    self._chunks, self._chunk_offsets, self._terms, self.lighting_texture, self._lighting_fbo,
                     self.coefficient_texture, self.relit_texture, self._relit_fbo, self.display_texture,
-                    self._display_fbo, *(o for pair in self._scaling for o in pair)):  # fmt: skip
+                    self._display_fbo, *(o for pair in pairs for o in pair)):  # fmt: skip
             if obj is not None:
                 obj.release()
         self._environment = None

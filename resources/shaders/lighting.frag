@@ -3,7 +3,8 @@
 // is indexed [row, col]): at each measured fisheye texel, the mean radiance of the rotated environment over
 // the lighting directions the texel sees, times its solid angle (relight_dataset's `lighting`); 0 elsewhere.
 //
-// The texel is split into supersample x supersample cells. Each cell's centre becomes its lighting direction
+// The texel is split into supersample x supersample cells (2 x 2 by default: each looked up at its own
+// size's mip level, so the map's box filter does the rest of the averaging). Each cell's centre becomes its lighting direction
 // through the fisheye model of processing/fisheye.py (equisolid with the radial correction, tabulated in
 // `lens`; roll; the camera at the top pole), is rotated into the map's frame (L'(d) = L(R^-1 d)) and looks
 // the lat-long map up at the mip level where one map texel is as large as a cell (one level per texel, from

@@ -18,6 +18,7 @@ import zarr
 
 from dualstage.app.preview.gl_context import GlUnavailableError, standalone_context
 from dualstage.app.preview.gl_preview import GlPreviewRenderer
+from dualstage.app.preview.gpu_data import CHUNK_TERMS
 from dualstage.instrument.dataset import Dataset
 from dualstage.instrument.environment import EnvironmentMap
 from dualstage.instrument.process_dataset import process_dataset
@@ -27,6 +28,7 @@ from dualstage.processing.envmap.domains import fisheye_domain
 from dualstage.processing.envmap.resample import resample_to_domain
 from dualstage.processing.errors import InputError
 from dualstage.processing.haar import haar2, haar_size
+from dualstage.processing.preview_compress import compress_transport
 from dualstage.processing.preview_quality import quality
 from dualstage.processing.preview_transport import PreviewTransport, lighting_image, relight_transport
 from dualstage.processing.rotation import euler_to_matrix
@@ -168,11 +170,12 @@ def test_lighting_pass_is_the_environment_over_each_texel(ctx, glossy) -> None:
     cpu = glossy.lighting(EnvironmentMap(image, layout, rotation=turn @ own).fisheye_radiance(glossy.calib))
     relative = np.abs(gpu - cpu) / cpu
     # Two quadratures of one smooth integral (the CPU: 3 x 3 jittered cells and energy balancing; the GPU:
-    # 4 x 4 cell centres). Against a 16 x 16 CPU gather each is off by up to ~1 % at a few texels whose
-    # footprint crosses the map's pole (a lat-long mip texel there is a long thin box on the sphere:
-    # measured 1.1 % CPU, 0.8 % GPU) and by a few 1e-4 elsewhere (median 2.5e-4 apart, max 1.2 %).
+    # 2 x 2 cell centres, each looked up at its cell's mip level). Against a 16 x 16 CPU gather each is
+    # off by up to ~1 % at a few texels whose footprint crosses the map's pole (a lat-long mip texel there
+    # is a long thin box on the sphere: measured 1.1 % CPU) and by a few 1e-4 elsewhere (median 3.0e-4
+    # apart, max 1.8 %).
     assert np.median(relative) < 1e-3 and relative.max() < 0.02
-    assert abs(gpu.sum() / cpu.sum() - 1) < 1e-4  # measured 3e-6
+    assert abs(gpu.sum() / cpu.sum() - 1) < 1e-4  # measured 2.4e-5
     renderer.release()
 
 
@@ -206,12 +209,12 @@ def test_lighting_pass_keeps_the_energy_of_edges_and_a_small_sun(ctx, glossy, sp
             EnvironmentMap(env.image, env.layout, rotation=rotation).fisheye_radiance(glossy.calib)
         )
         # The GPU does not balance its gather as the CPU does (energy to 0.5 %, resample.py): what reaches
-        # the measured texels agrees within a fraction of a percent (measured up to 0.13 %, the sun).
+        # the measured texels agrees within a fraction of a percent (measured up to 0.09 %, the sun).
         assert abs(gpu.sum() / cpu.sum() - 1) < 3e-3, (spec, gpu.sum() / cpu.sum())
-        # Texel by texel both are quadratures of edges (softboxes) and of a sun smaller than a texel.
-        # Against a 16 x 16 CPU gather the GPU (4 x 4 cells, 16 x 16 where they disagree) is off by
-        # 0.16 to 0.84 % (L2 over texels) and the CPU (3 x 3 jittered) by 0.5 to 2.9 %; they are 0.56 to
-        # 2.7 % apart.
+        # Texel by texel both are quadratures of edges (softboxes) and of a sun smaller than a texel: the
+        # GPU's 2 x 2 cells (16 x 16 where they disagree) and the CPU's 3 x 3 jittered ones are 1.0 to
+        # 2.6 % apart (L2 over texels). The CPU's is the coarser: against a 16 x 16 CPU gather it is off by
+        # 0.5 to 2.9 %; a mirror under the sun below shows the GPU the closer to the converged integral.
         assert np.linalg.norm(gpu - cpu) / np.linalg.norm(cpu) < 0.04
     renderer.release()
 
@@ -248,6 +251,54 @@ def test_haar_and_gather_equal_the_cpu_reference_for_the_same_lighting(ctx, glos
     error = np.abs(image - expected).reshape(-1, 3)
     assert np.all(error <= tolerance), float((error / tolerance).max())
     assert image.shape == (4, 6, 3) and image.min() > 0
+    renderer.release()
+
+
+def inverse_magnitudes(rows):
+    """What bounds the inverse pixel-domain Haar pass's rounding and carries the rows' own: ``(Q, Q, 3)``
+    non-negative row bounds pushed through the inverse transform with every sign made +."""
+    out = np.asarray(rows, dtype=np.float64).copy()
+    q, s = out.shape[0], 2
+    while s <= q:
+        h = s // 2
+        total = (out[:h, :h] + out[:h, h:s] + out[h:s, :h] + out[h:s, h:s]) / 2
+        out[:s, :s] = np.repeat(np.repeat(total, 2, axis=0), 2, axis=1)
+        s *= 2
+    return out
+
+
+@pytest.mark.parametrize("scene", ["glossy", "mirror"])
+def test_across_pixels_the_gpu_equals_the_cpu_reference(ctx, request, scene) -> None:
+    scan: Scan = request.getfixturevalue(scene)
+    size = scan.transport.size
+    transport = compress_transport(scan.field, scan.texels, size, budget=None, across_pixels=True)
+    assert transport.pixel_size == 8 and transport.row_count == 64
+    assert np.diff(transport.offsets).max() > CHUNK_TERMS  # rows longer than a chunk: split and summed
+    renderer = scan.renderer(ctx, transport)
+    renderer.set_environment(EnvironmentMap.load("builtin:studio", size=128))
+    image = renderer.render(ROTATIONS[0], exposure_ev=-0.5).astype(np.float64)
+    lighting = renderer.read_lighting().astype(np.float64)
+    expected = relight_transport(transport, lighting, scan.texels) * 2**-0.5
+    # Each row: a float32 sum of its terms (chunks of 64, then the chunks), within ~sqrt(n) u of the sum
+    # of |terms| (8 sqrt(n) u allowed, as for pixel rows) plus what the coefficients carry (log2 S
+    # roundings each); the inverse pass adds 2 roundings a level of the same magnitudes.
+    light = lighting_image(lighting, scan.texels, size)
+    coefficients = haar2(light, axes=(0, 1)).reshape(-1, 3)[transport.index]
+    carried = 2 * math.log2(size) * U32 * haar_magnitudes(light).reshape(-1, 3)[transport.index]
+    counts = np.diff(transport.offsets)
+    row = np.repeat(np.arange(counts.size), counts)
+    values = np.abs(transport.values.astype(np.float64))
+    terms, carry = np.zeros((counts.size, 3)), np.zeros((counts.size, 3))
+    np.add.at(terms, row, values * np.abs(coefficients))
+    np.add.at(carry, row, values * carried)
+    q = transport.pixel_size
+    bound_rows = (8 * np.sqrt(counts)[:, None] + 2 * math.log2(q)) * U32 * terms + carry
+    tolerance = inverse_magnitudes(bound_rows.reshape(q, q, 3))[: scan.field.shape[0], : scan.field.shape[1]]
+    error = np.abs(image - expected)
+    assert np.all(error <= tolerance * 2**-0.5), float((error / tolerance).max())
+    # and the CPU reference is the exact relight with the same lighting, to float32
+    exact = scan.relit(lighting) * 2**-0.5
+    np.testing.assert_allclose(expected, exact, rtol=1e-4, atol=1e-6 * expected.max())
     renderer.release()
 
 
@@ -378,7 +429,7 @@ def test_frame_timings_cover_every_pass(ctx, glossy) -> None:
     renderer = glossy.renderer(ctx)
     renderer.set_environment(EnvironmentMap.load("builtin:studio", size=64))
     timings = renderer.time_frame(ROTATIONS[0], repeats=2)
-    passes = (timings.lighting_ms, timings.haar_ms, timings.gather_ms, timings.tonemap_ms)
+    passes = (timings.lighting_ms, timings.haar_ms, timings.gather_ms, timings.image_ms, timings.tonemap_ms)
     assert all(t > 0 for t in passes) and timings.frames_per_second == pytest.approx(1000 / timings.frame_ms)
     renderer.release()
 

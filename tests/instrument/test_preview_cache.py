@@ -121,33 +121,43 @@ def test_without_a_budget_the_preview_is_the_exact_relight(scans, lightings) -> 
 
 @pytest.mark.parametrize("spec", ENVIRONMENTS)
 def test_at_160_terms_a_pixel_the_error_is_within_the_measured_figures(scans, lightings, spec) -> None:
-    # 160 terms a pixel is what a 200 x 200 scan gets (30 frames/s). docs/preview.md measured the same
-    # balls on 32 x 32 (128 px) and 16 x 16 (256 px) scans, worst of four rotations: the glossy ball
-    # within 2 % (studio), 9 % (sun and sky) and 13 % (2-degree light) relative L2, its highlight's peak
-    # within 6 %. This scan of the same ball must be no worse (measured 1.1 %, 6.8 %, 4.0 % and 4.1 %).
+    # 160 terms a pixel is what a 200 x 200 scan gets (30 frames/s). On this coarse 10 x 10 scan
+    # neighbouring pixels see different things (a wall spot moves 6 texels from one pixel to the next), so
+    # the default keeps one row a pixel: transformed across pixels, the mirror's spots spread over many
+    # more coefficients than the budget (measured 5.6 %, 93 % and 1360 % under the three lights, against
+    # 0.003 %, 0.12 % and 2.9 % per pixel), and the glossy ball is 2-3 x worse (docs/preview.md).
+    # docs/preview.md measured the per-pixel scheme on 32 x 32 (128 px) and 16 x 16 (256 px) scans, worst
+    # of four rotations: the glossy ball within 2 % (studio), 9 % (sun and sky) and 13 % (2-degree light)
+    # relative L2, its highlight's peak within 6 %. This scan of the same ball must be no worse (measured
+    # 1.1 %, 6.8 %, 4.0 % and 4.1 %).
     limits = {"builtin:studio": 0.02, "builtin:sun-sky": 0.09, "builtin:directional?angle=2": 0.13}
     lighting = lightings[spec]
-    glossy, mirror = scans["glossy-sphere"], scans["mirror-sphere"]
     figures = {}
-    for name, dataset in (("glossy", glossy), ("mirror", mirror)):
-        field, texels = _field(dataset)
-        approx = relight_transport(compress_transport(field, texels, 128, budget=160), lighting, texels)
-        figures[name] = quality(approx, _exact(dataset, lighting))
-    assert figures["glossy"]["relative_l2"] < limits[spec]
-    assert abs(figures["glossy"]["peak_ratio"] - 1) < 0.06
+    for name in ("glossy", "mirror"):
+        field, texels = _field(scans[f"{name}-sphere"])
+        exact = _exact(scans[f"{name}-sphere"], lighting)
+        for across in (None, True):
+            transport = compress_transport(field, texels, 128, budget=160, across_pixels=across)
+            assert transport.pixel_size == (16 if across else 0)
+            figures[name, across] = quality(relight_transport(transport, lighting, texels), exact)
+        assert figures[name, None]["relative_l2"] < figures[name, True]["relative_l2"] / 1.5
+    glossy, mirror = figures["glossy", None], figures["mirror", None]
+    assert glossy["relative_l2"] < limits[spec]
+    assert abs(glossy["peak_ratio"] - 1) < 0.06
     # A mirror's reflectance function is one spot, a dozen Haar terms; a glossy lobe needs hundreds. Under
     # the area lights the mirror is measured 57 and 350 times closer here (25 times on the 32 x 32 scan);
     # under the 2-degree light no pixel here sees the light, and what is left of the dim image is the
     # truncation's ghosts (measured 2.9 %).
     if spec != "builtin:directional?angle=2":
-        assert figures["mirror"]["relative_l2"] < figures["glossy"]["relative_l2"] / 10
-    assert abs(figures["mirror"]["peak_ratio"] - 1) < 0.01
+        assert mirror["relative_l2"] < glossy["relative_l2"] / 10
+    assert abs(mirror["peak_ratio"] - 1) < 0.01
 
 
 def test_the_global_rule_spends_terms_on_the_glossy_ball_not_the_wall(scans) -> None:
     dataset = scans["glossy-sphere"]
     field, texels = _field(dataset)
-    counts = np.diff(compress_transport(field, texels, 128, budget=160).offsets).reshape(10, 10)
+    counts = np.diff(compress_transport(field, texels, 128, budget=160, across_pixels=False).offsets)
+    counts = counts.reshape(10, 10)
     origins, directions = (np.asarray(a, dtype=np.float64) for a in dataset.rays())
     # A ray misses the ball (radius 0.16 at the centre) when its closest approach is farther than that.
     along = -(origins * directions).sum(axis=-1, keepdims=True)

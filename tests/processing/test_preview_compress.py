@@ -74,7 +74,7 @@ def _block_sums(images: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("dtype", ["float32", "float16"])
 def test_without_a_budget_the_relight_is_exact_to_rounding(dtype) -> None:
     field, texels, light = _field(), _texels(), _lighting()
-    transport = compress_transport(field, texels, SIZE, budget=None, dtype=dtype)
+    transport = compress_transport(field, texels, SIZE, budget=None, dtype=dtype, across_pixels=False)
     assert transport.values.dtype == np.dtype(dtype)
     relit = relight_transport(transport, light, texels)
     exact = np.einsum("rcnk,nk->rck", field.astype(np.float64), light)
@@ -100,7 +100,7 @@ def test_without_a_budget_the_relight_is_exact_to_rounding(dtype) -> None:
 def test_the_global_rule_keeps_the_largest_coefficients_of_the_field_up_to_each_pixels_cap() -> None:
     field, texels = _field(), _texels()
     budget, cap = 8, 45
-    compressor = TransportCompressor(3, 4, texels, SIZE, budget=budget, max_terms=cap)
+    compressor = TransportCompressor(3, 4, texels, SIZE, budget=budget, max_terms=cap, across_pixels=False)
     for i in range(3):  # one pixel at a time: the candidate pool (2 T at most) is pruned twice
         for j in range(4):
             compressor.add(field[i : i + 1, j : j + 1], i, j)
@@ -130,18 +130,18 @@ def test_the_global_rule_keeps_the_largest_coefficients_of_the_field_up_to_each_
 def test_count_relative_and_coarse_rules() -> None:
     field, texels = _field(), _texels()
     key = (_coefficients(field) ** 2).sum(axis=2)
-    count = compress_transport(field, texels, SIZE, budget=10, selection="count")
+    count = compress_transport(field, texels, SIZE, budget=10, selection="count", across_pixels=False)
     assert np.diff(count.offsets).tolist() == [10] * 12
     first = count.index[: count.offsets[1]].astype(np.int64)
     assert set(first.tolist()) == set(np.argsort(-key[0])[:10].tolist())
 
-    relative = compress_transport(field, texels, SIZE, budget=10, selection="relative")
+    relative = compress_transport(field, texels, SIZE, budget=10, selection="relative", across_pixels=False)
     share = key / key.sum(axis=1, keepdims=True)
     pixel = np.repeat(np.arange(12), np.diff(relative.offsets))
     kept = share[pixel, relative.index.astype(np.int64)]
     assert relative.terms == 120 and kept.min() >= np.sort(share.ravel())[-120]
 
-    coarse = compress_transport(field, texels, SIZE, budget=20, coarse=4)
+    coarse = compress_transport(field, texels, SIZE, budget=20, coarse=4, across_pixels=False)
     block = {r * SIZE + c for r in range(4) for c in range(4)}
     for p in range(12):
         terms = coarse.index[coarse.offsets[p] : coarse.offsets[p + 1]].tolist()

@@ -315,7 +315,7 @@ def test_preview_agrees_with_the_exact_relight(ctx, request, scene, spec) -> Non
     for rotation in ROTATIONS:
         preview = renderer.render(rotation).astype(np.float64)
         exact = relight_dataset(scan.path, EnvironmentMap(env.image, env.layout, rotation=rotation))
-        # measured: relative L2 <= 0.17 %, p95 <= 2.7 %, peaks within 0.15 %
+        # measured: relative L2 <= 0.24 %, p95 <= 2.6 %, peaks within 0.17 %
         assert_floors(preview, exact, (scene, spec))
     renderer.release()
 
@@ -345,7 +345,7 @@ def test_a_mirror_under_a_small_sun_is_more_accurate_than_the_exact_relight(ctx,
     # here): the image is only as good as each texel's share of the sun. The exact relight's gather
     # (3 x 3 jittered cells, balanced) is 1.1 to 8 % (relative L2; peaks 0.98 to 1.08) from a converged
     # quadrature here, so the floors are checked against that, and the preview must be closer to it than
-    # the exact relight is. Measured: relative L2 0.12 to 0.68 %, p95 <= 0.7 %, peaks within 0.7 %.
+    # the exact relight is. Measured: relative L2 0.10 to 0.26 %, p95 <= 0.4 %.
     env = EnvironmentMap.load(SUN, size=256)
     renderer = mirror.renderer(ctx)
     renderer.set_environment(env)

@@ -275,9 +275,9 @@ class QtPreviewWindow(QMainWindow):
         if self.view.showing_exact:
             self.mode_label.setText("showing: exact relight")
         elif self.exact_busy:
-            self.mode_label.setText("showing: GPU preview (exact relight running)")
+            self.mode_label.setText("showing: preview (exact running)")
         else:
-            self.mode_label.setText("showing: GPU preview")
+            self.mode_label.setText("showing: preview")
 
     # --- environments -------------------------------------------------------------------------------
     def load_environment(self, spec: str) -> None:

@@ -4,8 +4,8 @@ Each scan pixel's reflectance function is placed on the ``S x S`` Haar domain (`
 transformed (``haar.haar2``). With ``across_pixels`` the field is then transformed over the scan's pixels
 too, a tile at a time (``pixel_tiles``): the transport's rows are the ``Q x Q`` pixel-domain
 coefficients. By default both are tried on the same pass and the one that keeps more of the field's
-energy is returned (``TransportCompressor``). A subset of all those coefficients is kept. Which subset is the ``selection``
-rule, at a total of ``round(budget * P)`` terms over ``P`` scan pixels:
+energy is returned (``TransportCompressor``). A subset of all those coefficients is kept. Which subset
+is the ``selection`` rule, at a total of ``round(budget * P)`` terms over ``P`` scan pixels:
 
 - ``"global"`` (the default): the largest coefficients of the whole field, one global threshold on
   ``|c|^2`` (summed over RGB), each row holding at most ``max_terms``. The transforms are orthonormal, so

@@ -29,6 +29,7 @@ from .. import rotation as rotation_checks
 from ..errors import InputError
 from ..fisheye import FisheyeCalibration
 from . import filtering, layouts
+from .compact_sources import refine_compact_sources
 from .domains import Domain, fisheye_domain, layout_domain
 
 FloatArray = NDArray[np.float64]
@@ -312,13 +313,20 @@ def envmap_to_fisheye(
 
     Texel ``p`` holds the mean radiance over the lighting directions it sees, so that
     ``sum(out * fisheye.solid_angle_map(calib)[..., None])`` is the environment's total energy and a
-    relit pixel is ``sum_p R(p) out[p] dOmega_p``. Texels outside the image circle are 0.
+    relit pixel is ``sum_p R(p) out[p] dOmega_p``. Texels outside the image circle are 0. With the
+    automatic ``supersample``, the texels that hold a small bright source (a sun) are gathered again until
+    converged (``compact_sources``).
     """
-    return resample_to_domain(
-        image,
-        layout,
-        fisheye_domain(calib),
-        rotation=rotation,
-        supersample=supersample,
-        conserve_energy=conserve_energy,
+    domain = fisheye_domain(calib)
+    out = resample_to_domain(
+        image, layout, domain, rotation=rotation, supersample=supersample, conserve_energy=conserve_energy
     )
+    if supersample is not None:
+        return out
+
+    def gather(only: Domain, refine: int) -> FloatArray:
+        return resample_to_domain(
+            image, layout, only, rotation=rotation, supersample=refine, conserve_energy=False
+        )
+
+    return refine_compact_sources(out, domain, gather)

@@ -340,12 +340,13 @@ GLINTS = (euler_to_matrix(2.5, 0.6, 0), euler_to_matrix(2.0, 0, 0), euler_to_mat
           euler_to_matrix(0, 0.6, 0))  # fmt: skip
 
 
-def test_a_mirror_under_a_small_sun_is_more_accurate_than_the_exact_relight(ctx, mirror) -> None:
+def test_a_mirror_under_a_small_sun_matches_a_converged_gather(ctx, mirror) -> None:
     # A mirror ball's pixel sees a few texels, and the 2-degree sun is smaller than a texel (3 degrees
-    # here): the image is only as good as each texel's share of the sun. The exact relight's gather
-    # (3 x 3 jittered cells, balanced) is 1.1 to 8 % (relative L2; peaks 0.98 to 1.08) from a converged
-    # quadrature here, so the floors are checked against that, and the preview must be closer to it than
-    # the exact relight is. Measured: relative L2 0.10 to 0.26 %, p95 <= 0.4 %.
+    # here): the image is only as good as each texel's share of the sun. Both the preview and the exact
+    # relight are checked against a converged 48 x 48 quadrature. The exact relight's own gather (3 x 3
+    # jittered cells, balanced) was 1.1 to 8 % from it here before it refined the sun's texels
+    # (processing/envmap/compact_sources.py; 64 x 64 sub-samples there). Measured: the preview 0.10 to
+    # 0.26 % (p95 <= 0.4 %), the exact relight 0.0002 to 0.52 % (the 48 x 48 reference's own spread).
     env = EnvironmentMap.load(SUN, size=256)
     renderer = mirror.renderer(ctx)
     renderer.set_environment(env)
@@ -358,7 +359,7 @@ def test_a_mirror_under_a_small_sun_is_more_accurate_than_the_exact_relight(ctx,
         converged = mirror.relit(sharp_lighting(mirror, env, rotation, sunlit))
         assert_floors(preview, converged, "mirror under a 2-degree sun")
         exact = mirror.relit(exact_lighting)  # relight_dataset's sum, test_relight_dataset checks it is
-        assert quality(preview, converged)["relative_l2"] < quality(exact, converged)["relative_l2"]
+        assert quality(exact, converged)["relative_l2"] < 0.01
     renderer.release()
 
 

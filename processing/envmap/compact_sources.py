@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Protocol
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -39,10 +39,8 @@ CONTRAST = 4.0
 REFINE, MAX_SAMPLES = 64, 3_000_000
 
 
-class GatherFunction(Protocol):
-    """The resampling onto ``domain`` with ``supersample`` sub-samples a side, ``(H, W, 3)``."""
-
-    def __call__(self, domain: Domain, supersample: int) -> FloatArray: ...
+#: The resampling onto a domain with so many sub-samples a side, ``(H, W, 3)``.
+GatherFunction = Callable[[Domain, int], FloatArray]
 
 
 def compact_source_texels(radiance: FloatArray, solid_angles: FloatArray) -> NDArray[np.bool_]:
@@ -66,7 +64,8 @@ def compact_source_texels(radiance: FloatArray, solid_angles: FloatArray) -> NDA
     for dr in (-1, 0, 1):
         for dc in (-1, 0, 1):
             mask |= grown[1 + dr : 1 + dr + h, 1 + dc : 1 + dc + w]
-    return mask & valid
+    out: NDArray[np.bool_] = mask & valid
+    return out
 
 
 def refine_compact_sources(
@@ -76,7 +75,8 @@ def refine_compact_sources(
 ) -> FloatArray:
     """``radiance`` ``(H, W, 3)`` with the texels of ``compact_source_texels`` gathered again by
     ``gather(domain_of_those_texels, REFINE)`` (the same resampling, unbalanced, ``REFINE`` sub-samples
-    a side, fewer if there are more than ``MAX_SAMPLES`` in all). A new array; ``radiance`` itself when nothing needs refining."""
+    a side, fewer if there are more than ``MAX_SAMPLES`` in all). A new array; ``radiance`` itself when
+    nothing needs refining."""
     mask = compact_source_texels(radiance, domain.solid_angles)
     if not mask.any():
         return radiance

@@ -468,6 +468,7 @@ class QtMainWindow(QMainWindow):
     def _scan_finished(self, event: ScanEvent) -> None:
         self.finished_event = event
         self._update_scan_actions(event.state)
+        self._update_calibrate_when_idle()
         questions = [b for b in self._dialogs if b.objectName() == "confirm-dialog" and b.isVisible()]
         quit_pending = any(b.property("about") == "quit" for b in questions)
         for box in questions:  # a question about the running scan has no object any more
@@ -519,6 +520,14 @@ class QtMainWindow(QMainWindow):
         return window
 
     # --- calibration wizard -----------------------------------------------------------------------
+    def _update_calibrate_when_idle(self, tries: int = 100) -> None:
+        """The final event is queued from the scan thread before the thread has ended (it still closes
+        the dataset), so the controller may be active a moment longer: look again every 50 ms, up to
+        5 s, so that Calibrate comes back once it is free."""
+        self._update_calibrate_action()
+        if self.controller.active and tries > 0:
+            QTimer.singleShot(50, self, lambda: self._update_calibrate_when_idle(tries - 1))
+
     def _update_calibrate_action(self) -> None:
         """Calibrate needs a connected instrument that no scan and no other wizard is using."""
         free = self.instrument_panel.connected is not None and not self.controller.active

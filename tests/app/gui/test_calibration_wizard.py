@@ -358,7 +358,8 @@ def test_calibrate_is_offered_only_while_no_scan_runs(qtbot, window, tmp_path):
     window.start_scan()
     assert not action.isEnabled()  # from the moment the scan is being prepared
     wait_finished(qtbot, window)
-    assert action.isEnabled()
+    # back once the scan thread has ended (it closes the dataset after its last event)
+    qtbot.waitUntil(action.isEnabled, timeout=5_000)
     qtbot.mouseClick(window.instrument_panel.connect_button, Qt.MouseButton.LeftButton)  # disconnect
     qtbot.waitUntil(lambda: window.instrument_panel.connected is None, timeout=10_000)
     assert not action.isEnabled()

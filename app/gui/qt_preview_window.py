@@ -225,7 +225,10 @@ class QtPreviewWindow(QMainWindow):
         self.export_progress.setVisible(False)
         export.addWidget(self.still_button)
         export.addLayout(row)
+        # its own line: the rendering state below would overwrite a result as soon as the exact relight lands
+        self.export_label = steady_label("")
         export.addWidget(self.export_progress)
+        export.addWidget(self.export_label)
         layout.addWidget(export_box)
         layout.addStretch(1)
         panel.setEnabled(False)
@@ -386,7 +389,7 @@ class QtPreviewWindow(QMainWindow):
         self.export_progress.setVisible(True)
         if what == "still":
             self.export_progress.setRange(0, 0)  # busy
-        self.mode_label.setText(f"exporting the {what} ...")
+        self.export_label.setText(f"exporting the {what} ...")
 
     def _export_finished(self) -> None:
         self.still_button.setEnabled(True)
@@ -398,7 +401,7 @@ class QtPreviewWindow(QMainWindow):
 
     def _export_done(self, message: str) -> None:
         self._export_finished()
-        self.mode_label.setText(message)
+        self.export_label.setText(message)
         log.info("%s", message)
 
     def _export_failed(self, exc: BaseException) -> None:

@@ -179,7 +179,7 @@ def test_exports_are_exact(qtbot, window, tmp_path):
     assert window.export_progress.isVisible()
     qtbot.waitUntil(lambda: (tmp_path / "turn_02.exr").exists() and window.turntable_button.isEnabled(),
                     timeout=60_000)  # fmt: skip
-    assert "turn_%02d.exr written" in window.mode_label.text()
+    assert "turn_%02d.exr written" in window.export_label.text()
 
 
 def test_a_dataset_without_a_preview_cache_says_so(qtbot, tmp_path):

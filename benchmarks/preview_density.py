@@ -1,13 +1,14 @@
 """Per pixel against across pixels, on windows of a densely scanned virtual stage (docs/preview.md).
 
     python benchmarks/preview_density.py [--scene glossy-sphere] [--pixels 32] [--pitch 120]
-                                         [--window X Y] [--budget 160] [--json OUT]
+                                         [--window X Y] [--budget 160] [--level-weight W] [--json OUT]
 
 A ``pixels x pixels`` window of scan pixels ``pitch`` command units apart (120: the 200 x 200 benchmark's
 density over its +-12000 region), whose top-left corner is the galvo command ``(X, Y)`` (default: centred on
 the ball); each pixel the virtual stage's exact reflectance function on a 256 px fisheye
 (``app/cli/bench_field.py``'s field). Both schemes compress it at ``budget`` terms a pixel
-(``processing.preview_compress``), and each is relit on the CPU (``relight_transport``) under the builtin
+(``processing.preview_compress``, ranking coefficients with ``--level-weight``, default its
+``LEVEL_WEIGHT``), and each is relit on the CPU (``relight_transport``) under the builtin
 sun and sky, studio and 2-degree light at ``bench relight``'s four rotations, against the exact relight
 with the same lighting: one line per scheme, the worst relative L2 and p95 per map and the peak ratios.
 How much the scheme across pixels gains depends on how alike neighbouring pixels are, so on the density.
@@ -27,7 +28,7 @@ from dualstage.instrument.environment import EnvironmentMap
 from dualstage.instrument.field_kernel import FieldKernel, FieldRecipe
 from dualstage.instrument.plugin import PluginKind
 from dualstage.instrument.registry import PluginRegistry
-from dualstage.processing.preview_compress import compress_transport
+from dualstage.processing.preview_compress import LEVEL_WEIGHT, compress_transport
 from dualstage.processing.preview_quality import quality
 from dualstage.processing.preview_transport import relight_transport
 
@@ -66,6 +67,7 @@ def main() -> int:
     parser.add_argument("--pitch", type=float, default=120.0)
     parser.add_argument("--window", type=float, nargs=2, metavar=("X", "Y"))
     parser.add_argument("--budget", type=float, default=160)
+    parser.add_argument("--level-weight", type=float, default=LEVEL_WEIGHT)
     parser.add_argument("--json", type=argparse.FileType("w"))
     args = parser.parse_args()
     field, info = window_field(args.scene, args.pixels, args.pitch, args.window)
@@ -79,7 +81,8 @@ def main() -> int:
     rows = []
     for across in (False, True):
         transport = compress_transport(
-            field.reshape(n, n, -1, 3), info.texels, 256, budget=args.budget, across_pixels=across
+            field.reshape(n, n, -1, 3), info.texels, 256, budget=args.budget, across_pixels=across,
+            level_weight=args.level_weight,
         )
         row = {"scheme": "across pixels" if across else "per pixel", "terms": transport.terms}
         for spec, frames in lightings.items():
@@ -99,7 +102,8 @@ def main() -> int:
         rows.append(row)
         print(json.dumps(row), flush=True)
     if args.json:
-        summary = {"scene": args.scene, "pixels": n, "pitch": args.pitch, "window": args.window}
+        summary = {"scene": args.scene, "pixels": n, "pitch": args.pitch, "window": args.window,
+                   "level_weight": args.level_weight}
         json.dump({**summary, "rows": rows}, args.json, indent=1)
     return 0
 

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from dualstage.processing.errors import InputError
 from dualstage.processing.fisheye import FisheyeCalibration
 from dualstage.processing.haar import haar_size
-from dualstage.processing.preview_compress import TransportCompressor, field_blocks
+from dualstage.processing.preview_compress import LEVEL_WEIGHT, TransportCompressor, field_blocks
 from dualstage.processing.preview_quality import quality
 from dualstage.processing.preview_transport import PreviewTransport, relight_transport
 from dualstage.processing.relight import relight_with_lighting
@@ -96,14 +96,15 @@ def write_preview(
     selection: str = "global",
     dtype: str = "float32",
     across_pixels: bool | None = None,
+    level_weight: float = LEVEL_WEIGHT,
 ) -> None:
     """Compress ``dataset``'s field into its ``preview/`` group (replacing any), with its self-check.
 
-    ``budget`` is the average terms a pixel (default ``default_budget``); ``selection``, ``dtype`` and
-    ``across_pixels`` are those of ``processing.preview_compress``. The group's attributes record the
-    scheme, the figures of the self-check (``preview_quality.quality`` of the compressed relight against
-    the exact one under a white environment and ``CHECK_ENVIRONMENT``), the seconds it took and the bytes
-    stored.
+    ``budget`` is the average terms a pixel (default ``default_budget``); ``selection``, ``dtype``,
+    ``across_pixels`` and ``level_weight`` are those of ``processing.preview_compress``. The group's
+    attributes record the scheme, the figures of the self-check (``preview_quality.quality`` of the
+    compressed relight against the exact one under a white environment and ``CHECK_ENVIRONMENT``), the
+    seconds it took and the bytes stored.
     """
     started = time.perf_counter()
     store = os.fspath(dataset.path)
@@ -117,7 +118,7 @@ def write_preview(
     chosen = default_budget(rows * cols) if budget is None else float(budget)
     compressor = TransportCompressor(
         rows, cols, texels, size, budget=chosen, selection=selection, dtype=dtype,
-        across_pixels=across_pixels,
+        across_pixels=across_pixels, level_weight=level_weight,
     )  # fmt: skip
     env = EnvironmentMap.load(CHECK_ENVIRONMENT, size=CHECK_SIZE)
     checks = {
@@ -148,6 +149,7 @@ def write_preview(
                 + "; lighting exact"
             ),
             "selection": selection,
+            "level_weight": compressor.level_weight,
             "budget": chosen,
             "max_terms": compressor.max_terms,
             "coarse": compressor.coarse,

@@ -8,10 +8,15 @@ energy is returned (``TransportCompressor``). A subset of all those coefficients
 is the ``selection`` rule, at a total of ``round(budget * P)`` terms over ``P`` scan pixels:
 
 - ``"global"`` (the default): the largest coefficients of the whole field, one global threshold on
-  ``|c|^2`` (summed over RGB), each row holding at most ``max_terms``. The transforms are orthonormal, so
-  it minimises the field's summed squared error: it spends terms where the field has energy left (per
-  pixel, a glossy lobe gets hundreds, a wall spot a few dozen; across pixels, the coarse rows that hold
-  what a region's pixels share get thousands).
+  ``|c|^2 2^(-level_weight j)`` (summed over RGB; ``j`` the coefficient's level over the fisheye domain,
+  ``haar.level_of``), each row holding at most ``max_terms``. The transforms are orthonormal, so with
+  ``level_weight`` 0 it minimises the field's summed squared error: it spends terms where the field has
+  energy left (per pixel, a glossy lobe gets hundreds, a wall spot a few dozen; across pixels, the coarse
+  rows that hold what a region's pixels share get thousands). The relit image's error is the transport's
+  error weighted by the lighting's coefficients, and a lighting image holds less at its finer levels (even
+  a sun is spread over a texel or two by the lighting pass's footprint, and sky, softboxes and walls are
+  smooth), so the default ``LEVEL_WEIGHT`` of 1 gives the coarser levels more of the budget (measured on
+  the benchmark's glossy ball: docs/preview.md).
 - ``"count"``: the ``budget`` largest of every row.
 - ``"relative"``: one global threshold on ``|c|^2 / |row|^2`` (each row's share of its own energy).
 
@@ -35,7 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import InputError
-from .haar import haar2, haar_size
+from .haar import haar2, haar_size, level_of
 from .pixel_tiles import tile_positions, tile_side
 from .preview_transport import PreviewTransport
 from .relight import FieldLike
@@ -46,6 +51,8 @@ VALUE_DTYPES = ("float32", "float16")
 DEFAULT_CAP = 4
 #: Largest finite float16.
 FLOAT16_MAX = float(np.finfo(np.float16).max)
+#: ``level_weight`` when not given: a coefficient of fisheye level ``j`` competes with ``|c|^2 2^(-j)``.
+LEVEL_WEIGHT = 1.0
 #: Bound on the float32 Haar images of one batch of pixels, bytes.
 BATCH_BYTES = 48 * 2**20
 
@@ -76,6 +83,10 @@ class TransportCompressor:
         None (the default) selects both ways on the same pass and keeps the one that keeps more of the
         field's energy (``kept_energy``): across pixels when neighbouring pixels see alike (a densely
         scanned object), per pixel when they do not (a coarse scan of mirror-like spots).
+    level_weight : float
+        ``w``: the rules rank a coefficient of fisheye level ``j`` by ``|c|^2 2^(-w j)`` (0: by its energy
+        alone; the module docstring). ``kept_energy`` and the choice between the schemes are in the same
+        weighted measure.
     dtype : {"float32", "float16"}
         The stored values. float16 (beyond 65504: float32) rounds each coefficient by up to 2^-11 of
         itself, and a wall spot's large coefficients then leak a ghost of ~2^-11 of its peak over the
@@ -95,6 +106,7 @@ class TransportCompressor:
         coarse: int = 0,
         dtype: str = "float32",
         across_pixels: bool | None = None,
+        level_weight: float = LEVEL_WEIGHT,
     ) -> None:
         if dtype not in VALUE_DTYPES:
             raise InputError(f"dtype: expected one of {', '.join(VALUE_DTYPES)}, got {dtype!r}")
@@ -102,6 +114,13 @@ class TransportCompressor:
         self.rows, self.cols, self.size = int(rows), int(cols), int(size)
         self.kept_energy: dict[str, float] = {}
         self._energy = 0.0  # the field's, summed over the per-pixel coefficients
+        if not (math.isfinite(level_weight) and level_weight >= 0):
+            raise InputError(f"level_weight: expected a number >= 0, got {level_weight!r}")
+        self.level_weight = float(level_weight)
+        # what each fisheye coefficient's energy is ranked by (the same for both schemes: the transform
+        # over the pixels keeps each fisheye coefficient's weighted energy)
+        levels = level_of(np.arange(size * size), size)
+        self._weight = (2.0 ** (-self.level_weight * levels)).astype(np.float32)
         self._texels = np.asarray(texels, dtype=np.int64)
         self._pixels = self.rows * self.cols
         self.selection = selection
@@ -158,8 +177,8 @@ class TransportCompressor:
 
     @property
     def energy(self) -> float:
-        """The field's energy ``sum |R|^2 dtexel`` so far (over the per-pixel coefficients; 0 when only the
-        scheme across pixels is tried)."""
+        """The field's energy ``sum |R|^2 dtexel`` so far, weighted by level as the rules rank it
+        (``level_weight``; over the per-pixel coefficients, 0 when only the scheme across pixels is tried)."""
         return self._energy
 
     def _fisheye_transform(self, rows: NDArray[np.float32]) -> NDArray[np.float32]:
@@ -201,7 +220,7 @@ class TransportCompressor:
     ) -> None:
         """Offer scheme ``scheme``'s selection (0: per pixel, else Q) the rows ``pixel`` (pixels, or flat
         pixel-domain indices), whose coefficients are ``(b, S * S, 3)``."""
-        key = np.einsum("bkc,bkc->bk", coefficients, coefficients)
+        key = np.einsum("bkc,bkc->bk", coefficients, coefficients) * self._weight
         if scheme == 0:
             self._energy += float(key.sum(dtype=np.float64))
         if self.selection == "relative":
@@ -216,8 +235,9 @@ class TransportCompressor:
             chosen.prune(self.total)
 
     def finish(self) -> PreviewTransport:
-        """The transport; within a pixel, terms are in decreasing order of ``|c|^2`` (forced coarse terms
-        first), so any prefix of a pixel's terms is its best shorter approximation by the same rule."""
+        """The transport; within a pixel, terms are in decreasing order of their rank ``|c|^2 2^(-w j)``
+        (forced coarse terms first), so any prefix of a pixel's terms is its best shorter approximation
+        by the same rule."""
         if not self._seen.all():
             missing = int((~self._seen).sum())
             raise InputError(f"field: {missing} of {self._pixels} scan pixels were never added")
@@ -234,9 +254,10 @@ class TransportCompressor:
             self.kept_energy["across pixels" if scheme else "per pixel"] = float(
                 results[scheme][3].astype(np.float64).sum()
             )
-        # The orthonormal schemes hold the same energy, so the one that keeps more loses less (with the
-        # "global" rule, the smaller squared error of the whole field). Within float32's rounding of the
-        # whole (both keep all, or all but noise), per pixel: it needs no inverse pass.
+        # The orthonormal schemes hold the same (level-weighted) energy, so the one that keeps more loses
+        # less (with the "global" rule, the smaller weighted squared error of the whole field). Within
+        # float32's rounding of the whole (both keep all, or all but noise), per pixel: it needs no
+        # inverse pass.
         self.pixel_size = min(self._selections)
         if len(results) == 2:
             q = max(self._selections)
@@ -308,6 +329,7 @@ def compress_transport(
     coarse: int = 0,
     dtype: str = "float32",
     across_pixels: bool | None = None,
+    level_weight: float = LEVEL_WEIGHT,
 ) -> PreviewTransport:
     """The preview transport of a whole field, read a chunk at a time.
 
@@ -320,7 +342,7 @@ def compress_transport(
         Fisheye ``(row, col)`` of each texel (``field/texels``).
     size : int
         ``S``, the Haar domain's side (``haar.haar_size(height, width)`` of the fisheye image).
-    budget, selection, max_terms, coarse, dtype, across_pixels
+    budget, selection, max_terms, coarse, dtype, across_pixels, level_weight
         As ``TransportCompressor``.
 
     Examples
@@ -338,7 +360,7 @@ def compress_transport(
     rows, cols = shape[:2]
     compressor = TransportCompressor(
         rows, cols, texels, size, budget=budget, selection=selection, max_terms=max_terms, coarse=coarse,
-        dtype=dtype, across_pixels=across_pixels,
+        dtype=dtype, across_pixels=across_pixels, level_weight=level_weight,
     )  # fmt: skip
     source = field if hasattr(field, "shape") else np.asarray(field)
     for r, c, h, w in field_blocks(shape, getattr(field, "chunks", None), tile=compressor.tile):

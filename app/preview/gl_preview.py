@@ -6,7 +6,9 @@ triangle):
 1. **lighting** (``lighting.frag``) over the ``S x S`` Haar domain: at each measured fisheye texel the mean
    radiance of the rotated environment over the texel's footprint (``supersample`` x ``supersample`` cells
    through the fisheye model, each looked up in the mipmapped lat-long map at the level of its size;
-   ``refine`` x ``refine`` where the cells disagree), times its solid angle; zero elsewhere.
+   ``refine`` x ``refine`` where the cells disagree, ``source_refine`` x ``source_refine`` at the texels a
+   first draw, ``source_mark.vert``, marks round the map's compact sources: ``source_points``), times its
+   solid angle; zero elsewhere.
 2. **Haar** (``haar_level.frag``), one draw per level: the lighting image's orthonormal 2-D Haar transform
    in ``processing.haar``'s Mallat layout (scaling images ping-pong, details stored into one image).
 3. **gather** (``gather.frag`` then ``reduce.frag``): per transport row, the sparse dot product of its
@@ -49,6 +51,7 @@ from .gpu_data import (
     weighted_latlong,
 )
 from .shaders import shader_source
+from .source_points import inverse_lens_profile, source_points
 
 #: Tone curves of ``tonemap.frag`` (its ``curve`` uniform).
 TONEMAPS = {"linear": 0, "srgb": 1, "filmic": 2}
@@ -95,12 +98,15 @@ class GlPreviewRenderer:
     calibration : FisheyeCalibration
         The fisheye the field was processed in. The lighting pass needs each texel's footprint, not only
         its direction, and computes it from the lens model.
-    supersample, refine : int
-        Cells per side of a texel in the lighting pass; a texel whose cells' radiance spreads by more than
-        ``refine_spread`` of their mean (an edge, a small bright source) is integrated again with
-        ``refine`` per side. 2 and 16 (the defaults) took 9.6 ms a frame on llvmpipe under the sun and
-        sky at 256 px, against 14.4 ms for 4 and 16, and keep a mirror's glint under a 2-degree sun
-        within 1 % of a converged gather (tests/app/test_gl_preview.py); 2 and 8 did not (1.5 %).
+    supersample, refine, source_refine : int
+        Cells per side of a texel in the lighting pass. A texel whose cells' radiance spreads by more than
+        ``refine_spread`` of their mean (an edge) is integrated again with ``refine`` per side; one at a
+        compact source (a sun: ``source_points``) with ``source_refine``. 2, 8 and 24 (the defaults): the
+        sun's texels keep a mirror's glint under a 2-degree sun within 0.22 % of a converged gather
+        (tests/app/test_gl_preview.py; 8 there: 1.35 %), and the horizon's and softboxes' rings of edge
+        texels cost 8 x 8 cells instead of 24 x 24 (the lighting pass 12-16 against 18-22 ms under the sun
+        and sky on llvmpipe at 256 px, 15 against 37 ms under the studio; docs/preview.md). 2 x 2 cells
+        took 9.6 ms against 14.4 ms for 4 x 4.
     refine_spread : float
         See ``refine``.
     """
@@ -114,8 +120,9 @@ class GlPreviewRenderer:
         calibration: FisheyeCalibration,
         *,
         supersample: int = 2,
-        refine: int = 24,
+        refine: int = 8,
         refine_spread: float = 0.25,
+        source_refine: int = 24,
     ) -> None:
         where = np.asarray(texels)
         omega = np.asarray(solid_angle, dtype=np.float32)
@@ -127,10 +134,12 @@ class GlPreviewRenderer:
         inside = (where >= 0) & (where < (calibration.height, calibration.width)) & (where < size)
         if not inside.all():
             raise InputError("texels: a (row, col) lies outside the fisheye image or the Haar domain")
-        if size < 2 or not 1 <= supersample <= refine <= 64 or not refine_spread >= 0:
+        cells = (supersample, refine, source_refine)
+        if size < 2 or not 1 <= supersample <= min(refine, source_refine) or max(cells) > 64 \
+                or not refine_spread >= 0:  # fmt: skip
             raise InputError(
-                f"preview: needs S >= 2 (got {size}), 1 <= supersample <= refine <= 64 "
-                f"(got {supersample}, {refine}) and refine_spread >= 0 (got {refine_spread})"
+                f"preview: needs S >= 2 (got {size}), 1 <= supersample <= refine, source_refine <= 64 "
+                f"(got {cells}) and refine_spread >= 0 (got {refine_spread})"
             )
         packed = pack_terms(transport)
         terms = packed.terms
@@ -149,6 +158,8 @@ class GlPreviewRenderer:
         partial_width = max(1, min(4096, chunk_count))
         self._partial_shape = (partial_width, max(1, -(-chunk_count // partial_width)))
         self.texels = where.astype(np.int64)
+        # a whole texel's width, radians (an equisolid lens gives every texel about the same solid angle)
+        self._texel_width = math.sqrt(float(np.median(omega[omega > 0]))) if (omega > 0).any() else math.pi
         self._environment: moderngl.Texture | None = None
         self._environment_rotation = np.eye(3)
 
@@ -173,6 +184,11 @@ class GlPreviewRenderer:
         self._gather, self._reduce = program("gather.frag"), program("reduce.frag")
         self._inverse, self._arrange = program("inverse_haar_level.frag"), program("arrange.frag")
         self._tonemap = program("tonemap.frag")
+        self._marks = ctx.program(
+            vertex_shader=shader_source("source_mark.vert"), fragment_shader=shader_source("source_mark.frag")
+        )
+        self._mark_buffer: moderngl.Buffer | None = None
+        self._mark_draw: moderngl.VertexArray | None = None
         self._draws = {
             p: ctx.vertex_array(p, [])
             for p in (self._lighting, self._haar, self._gather, self._reduce, self._inverse, self._arrange,
@@ -182,6 +198,9 @@ class GlPreviewRenderer:
         solid_angles[where[:, 0], where[:, 1]] = omega
         self._solid_angles = texture((size, size), 1, solid_angles.tobytes())
         self._lens = texture((LENS_SAMPLES + 1, 1), 2, lens_profile(calibration, LENS_SAMPLES).tobytes())
+        inverse_lens, phi_max = inverse_lens_profile(calibration, LENS_SAMPLES)
+        self._inverse_lens = texture((LENS_SAMPLES + 1, 1), 1, inverse_lens.tobytes())
+        self._source_texture, self._source_fbo = target((size, size), "f1")
         self._chunks = ctx.buffer(packed.chunks.tobytes() if chunk_count else bytes(8))
         self._chunk_offsets = ctx.buffer(packed.chunk_offsets.tobytes())
         self._terms = ctx.buffer(terms.tobytes() if terms.size else bytes(16))
@@ -197,6 +216,10 @@ class GlPreviewRenderer:
                   roll=(math.cos(calibration.roll), math.sin(calibration.roll)),
                   lens_samples=LENS_SAMPLES, environment=0, solid_angles=1, lens=2,
                   supersample=supersample, refine=refine, refine_spread=float(refine_spread))  # fmt: skip
+        self._set(self._lighting, sources=3, source_refine=source_refine)
+        self._set(self._marks, fisheye=(calibration.cx, calibration.cy, calibration.radius),
+                  roll=(math.cos(calibration.roll), math.sin(calibration.roll)), inverse_samples=LENS_SAMPLES,
+                  phi_max=phi_max, size=size, inverse_lens=0)  # fmt: skip
         self._set(self._haar, scaling_in=0)
         self._set(self._gather, coefficients=0, size_shift=size.bit_length() - 1, chunk_count=chunk_count,
                   width=partial_width)  # fmt: skip
@@ -217,7 +240,8 @@ class GlPreviewRenderer:
         The map goes up without its rotation (a lat-long map as it is, other layouts resampled once);
         ``env.rotation`` is applied in the shader, before ``render``'s ``rotation``.
         """
-        image = weighted_latlong(unrotated_latlong(env))
+        unrotated = unrotated_latlong(env)
+        image = weighted_latlong(unrotated)
         h, w = image.shape[:2]
         limit = int(self.ctx.info.get("GL_MAX_TEXTURE_SIZE", 16384))
         if w > limit:
@@ -230,6 +254,14 @@ class GlPreviewRenderer:
         texture.build_mipmaps()
         self._environment = texture
         self._environment_rotation = env.rotation
+        for made in (self._mark_draw, self._mark_buffer):
+            if made is not None:
+                made.release()
+        self._mark_buffer = self._mark_draw = None
+        points = source_points(unrotated, self._texel_width)
+        if points.shape[0]:
+            self._mark_buffer = self.ctx.buffer(points.tobytes())
+            self._mark_draw = self.ctx.vertex_array(self._marks, [(self._mark_buffer, "3f", "direction")])
         self._set(self._lighting, map_size=(float(w), float(h)),
                   min_pixel_solid_angle=min_texel_solid_angle((h, w)))  # fmt: skip
 
@@ -243,11 +275,22 @@ class GlPreviewRenderer:
         # GLSL fills a mat3 column by column, so total's rows become the columns: the matrix R^T = R^-1.
         self._lighting["to_map"].value = tuple(float(x) for x in total.reshape(-1))
         self.ctx.disable(_STATE)
+        # the texels round a compact source, marked for the fine integral
+        self._source_fbo.use()
+        self._source_fbo.viewport = (0, 0, self.size, self.size)
+        self._source_fbo.clear()
+        if self._mark_draw is not None:
+            self._marks["to_map"].value = self._lighting["to_map"].value
+            self._inverse_lens.use(0)
+            self.ctx.enable(moderngl.PROGRAM_POINT_SIZE)
+            self._mark_draw.render(moderngl.POINTS)
+            self.ctx.disable(moderngl.PROGRAM_POINT_SIZE)
         self._lighting_fbo.use()
         self._lighting_fbo.viewport = (0, 0, self.size, self.size)
         self._environment.use(0)
         self._solid_angles.use(1)
         self._lens.use(2)
+        self._source_texture.use(3)
         self._draws[self._lighting].render(moderngl.TRIANGLES, vertices=3)
 
     def haar_pass(self) -> None:
@@ -353,6 +396,12 @@ class GlPreviewRenderer:
         """The last tone-mapped frame in ``display_texture``, ``(R, C, 3)`` uint8, row 0 at the top."""
         return self._read(self._display_fbo, (self.rows, self.cols), "f1")[::-1].copy()
 
+    def read_source_marks(self) -> NDArray[np.bool_]:
+        """The last lighting pass's texels at a compact source (integrated with ``source_refine`` cells),
+        ``(S, S)`` bool, ``[row, col]``."""
+        data = self._source_fbo.read(viewport=(0, 0, self.size, self.size), components=1, dtype="f1")
+        return np.frombuffer(data, dtype=np.uint8).reshape(self.size, self.size) > 0
+
     def read_lighting(self) -> NDArray[np.float32]:
         """The last lighting pass at the texels, ``(N, 3)`` float32: radiance x sr (``relight_dataset``'s
         ``lighting``, sampled on the GPU)."""
@@ -405,7 +454,9 @@ class GlPreviewRenderer:
             # moderngl rebinds the current framebuffer after making a new one: it must not be a deleted one
             self.ctx.detect_framebuffer(0).use()
         for obj in (*self._draws.values(), *self._draws, self._environment, self._solid_angles, self._lens,
-                    self._chunks, self._chunk_offsets, self._terms, self.lighting_texture, self._lighting_fbo,
+                    self._inverse_lens, self._mark_draw, self._mark_buffer, self._marks, self._source_texture,
+                    self._source_fbo, self._chunks, self._chunk_offsets, self._terms, self.lighting_texture,
+                    self._lighting_fbo,
                     self.coefficient_texture, self.relit_texture, self._relit_fbo, self.display_texture,
                     self._display_fbo, *(o for pair in pairs for o in pair)):  # fmt: skip
             if obj is not None:

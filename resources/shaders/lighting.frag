@@ -12,8 +12,9 @@
 // weight, and its mipmaps are box filters, so rgb / a is the solid-angle-weighted mean radiance around the
 // point, as the CPU's pyramid gives. Cells are weighted by their solid angle; cells past the image circle
 // (a texel cut by the rim) count for nothing. A texel whose cells disagree by more than refine_spread of
-// their mean (an edge, a sun smaller than the texel) is integrated again with refine x refine cells: few
-// texels, so it costs little, and a 2-degree sun keeps its share of every texel it touches.
+// their mean (an edge) is integrated again with refine x refine cells, and one that source_mark.vert marked
+// (at a compact source: a sun smaller than the texel) with source_refine x source_refine, so that a
+// 2-degree sun keeps its share of every texel it touches. Few texels either way, so it costs little.
 const float PI = 3.14159265358979;
 
 uniform vec3 fisheye;                 // cx, cy, radius (pixels)
@@ -31,6 +32,10 @@ uniform sampler2D solid_angles;       // S x S: steradians of each measured texe
 uniform int supersample;              // cells per side of a texel
 uniform int refine;                   // cells per side where they disagree
 uniform float refine_spread;          // by more than this fraction of their mean
+// Texels at a compact source (a sun: source_mark.vert marks them, 1 in r) are integrated with source_refine
+// x source_refine cells straight away.
+uniform sampler2D sources;
+uniform int source_refine;
 
 out vec4 lighting;
 
@@ -98,10 +103,12 @@ void main() {
     }
     vec2 texel = vec2(xy.yx);  // (row, col) of the texel's top-left corner
     Integral light = integrate(texel, supersample);
-    // A texel whose cells disagree holds an edge or a small bright source: integrate it again, finer.
+    // A texel whose cells disagree holds an edge: integrate it again, finer; one at a compact source (a sun,
+    // marked by source_mark.vert), finer still.
     vec3 mean = light.total > 0.0 ? light.sum / light.total : vec3(0.0);
-    if (refine > supersample && light.spread > refine_spread * max(max(mean.r, mean.g), mean.b)) {
-        light = integrate(texel, refine);
+    bool source = texelFetch(sources, xy, 0).r > 0.0;
+    if (source || (refine > supersample && light.spread > refine_spread * max(max(mean.r, mean.g), mean.b))) {
+        light = integrate(texel, source ? source_refine : refine);
     }
     lighting = vec4(light.total > 0.0 ? light.sum / light.total * solid_angle : vec3(0.0), 0.0);
 }

@@ -25,7 +25,7 @@ from dualstage.instrument.preview_cache import (
 from dualstage.instrument.process_dataset import process_dataset
 from dualstage.instrument.relight_dataset import field_fisheye, relight_dataset
 from dualstage.processing.errors import InputError
-from dualstage.processing.preview_compress import compress_transport
+from dualstage.processing.preview_compress import LEVEL_WEIGHT, compress_transport
 from dualstage.processing.preview_quality import quality
 from dualstage.processing.preview_transport import relight_transport
 from dualstage.processing.rotation import euler_to_matrix
@@ -93,6 +93,7 @@ def test_process_stores_a_preview_that_load_preview_returns(scans) -> None:
         np.testing.assert_array_equal(getattr(transport, name), getattr(again, name))
     attrs = preview_attributes(dataset.path)
     assert attrs["version"] == PREVIEW_VERSION and attrs["scheme"]["selection"] == "global"
+    assert attrs["scheme"]["level_weight"] == LEVEL_WEIGHT
     assert attrs["bytes"] == transport.nbytes and attrs["seconds"]["total"] > 0
     # The self-check: at 2048 terms a pixel a small scan's preview is all but exact (docs/preview.md:
     # within 1 % under the sun and sky); white light, all low frequencies, within 1e-4 (measured 8e-6

@@ -10,10 +10,10 @@ import pytest
 from dualstage.processing.errors import InputError
 from dualstage.processing.haar import haar2, haar_size
 from dualstage.processing.pixel_tiles import tile_positions, tile_side
-from dualstage.processing.preview_compress import TransportCompressor, compress_transport
+from dualstage.processing.preview_compress import LEVEL_WEIGHT, TransportCompressor, compress_transport
 from dualstage.processing.preview_transport import PreviewTransport, relight_transport
 
-from .test_preview_compress import SIZE, _coefficients, _field, _lighting, _texels
+from .test_preview_compress import SIZE, _coefficients, _field, _lighting, _rank, _texels
 
 U32 = 2.0**-24
 
@@ -71,14 +71,17 @@ def test_without_a_budget_the_relight_is_exact_to_rounding() -> None:
     assert error.max() > 0  # float32 did round (the bound is not vacuous)
 
 
-def test_the_global_rule_keeps_the_largest_4d_coefficients() -> None:
+@pytest.mark.parametrize("level_weight", [0.0, LEVEL_WEIGHT])
+def test_the_global_rule_keeps_the_largest_4d_coefficients(level_weight) -> None:
     field, texels = _field(20, 24), _texels()
     budget = 6
-    transport = compress_transport(field, texels, SIZE, budget=budget, across_pixels=True)
+    transport = compress_transport(
+        field, texels, SIZE, budget=budget, across_pixels=True, level_weight=level_weight
+    )
     total = budget * 20 * 24
     assert transport.terms == total
     dense = _dense(field)
-    key = (dense**2).sum(axis=2)
+    key = _rank(dense, level_weight)
     threshold = np.sort(key.ravel())[-total]
     expected = set(zip(*np.nonzero(key >= threshold), strict=True))
     row = np.repeat(np.arange(transport.row_count), np.diff(transport.offsets))

@@ -8,9 +8,10 @@ import pytest
 import zarr
 
 from dualstage.processing.errors import InputError
-from dualstage.processing.haar import haar2
+from dualstage.processing.haar import haar2, level_of
 from dualstage.processing.preview_compress import (
     FLOAT16_MAX,
+    LEVEL_WEIGHT,
     TransportCompressor,
     compress_transport,
     field_blocks,
@@ -97,16 +98,26 @@ def test_without_a_budget_the_relight_is_exact_to_rounding(dtype) -> None:
         assert np.any(error > np.einsum("pkc,kc->pc", gamma * sums, lit).reshape(exact.shape))
 
 
-def test_the_global_rule_keeps_the_largest_coefficients_of_the_field_up_to_each_pixels_cap() -> None:
+def _rank(coefficients: np.ndarray, level_weight: float = LEVEL_WEIGHT) -> np.ndarray:
+    """What the rules rank each coefficient ``(P, S * S, 3)`` by: ``|c|^2 2^(-w level)``."""
+    return (coefficients**2).sum(axis=2) * 2.0 ** (-level_weight * level_of(np.arange(SIZE * SIZE), SIZE))
+
+
+@pytest.mark.parametrize("level_weight", [0.0, LEVEL_WEIGHT])
+def test_the_global_rule_keeps_the_largest_coefficients_of_the_field_up_to_each_pixels_cap(
+    level_weight,
+) -> None:
     field, texels = _field(), _texels()
     budget, cap = 8, 45
-    compressor = TransportCompressor(3, 4, texels, SIZE, budget=budget, max_terms=cap, across_pixels=False)
+    compressor = TransportCompressor(
+        3, 4, texels, SIZE, budget=budget, max_terms=cap, across_pixels=False, level_weight=level_weight
+    )
     for i in range(3):  # one pixel at a time: the candidate pool (2 T at most) is pruned twice
         for j in range(4):
             compressor.add(field[i : i + 1, j : j + 1], i, j)
     transport = compressor.finish()
     assert transport.terms == budget * 12
-    key = (_coefficients(field) ** 2).sum(axis=2)
+    key = _rank(_coefficients(field), level_weight)
     capped = key.copy()
     for p in range(12):  # a pixel's coefficients beyond its cap largest are out of the running
         capped[p, np.argsort(-key[p])[cap:]] = -1
@@ -117,19 +128,27 @@ def test_the_global_rule_keeps_the_largest_coefficients_of_the_field_up_to_each_
     assert got == expected
     counts = np.diff(transport.offsets)
     assert counts.max() <= cap and counts.min() < budget < counts.max()  # variable counts
-    # Values are the coefficients (float32); within a pixel, largest first.
+    # Values are the coefficients (float32); within a pixel, first ranked first.
     np.testing.assert_allclose(
         transport.values, _coefficients(field)[pixel, transport.index.astype(np.int64)], rtol=1e-5, atol=1e-8
     )
     for p in range(12):
-        terms = transport.values[transport.offsets[p] : transport.offsets[p + 1]].astype(np.float64)
-        magnitude = (terms**2).sum(axis=1)
-        assert np.all(np.diff(magnitude) <= 0)
+        part = slice(transport.offsets[p], transport.offsets[p + 1])
+        assert np.all(np.diff(key[p, transport.index[part].astype(np.int64)]) <= 0)
+
+
+def test_the_level_weight_gives_the_coarse_levels_more_of_the_budget() -> None:
+    field, texels = _field(), _texels()
+    levels = {
+        w: level_of(compress_transport(field, texels, SIZE, budget=8, level_weight=w).index, SIZE).mean()
+        for w in (0.0, LEVEL_WEIGHT, 4.0)
+    }
+    assert levels[0.0] > levels[LEVEL_WEIGHT] > levels[4.0]
 
 
 def test_count_relative_and_coarse_rules() -> None:
     field, texels = _field(), _texels()
-    key = (_coefficients(field) ** 2).sum(axis=2)
+    key = _rank(_coefficients(field))
     count = compress_transport(field, texels, SIZE, budget=10, selection="count", across_pixels=False)
     assert np.diff(count.offsets).tolist() == [10] * 12
     first = count.index[: count.offsets[1]].astype(np.int64)
@@ -178,6 +197,8 @@ def test_bad_input_is_refused() -> None:
         compress_transport(field, texels, SIZE, selection="largest")
     with pytest.raises(InputError, match="dtype: expected one of float32, float16"):
         compress_transport(field, texels, SIZE, dtype="float64")
+    with pytest.raises(InputError, match="level_weight: expected a number >= 0, got -1"):
+        compress_transport(field, texels, SIZE, level_weight=-1)
     with pytest.raises(InputError, match="budget: expected a positive number"):
         compress_transport(field, texels, SIZE, budget=0)
     with pytest.raises(InputError, match="coarse: its 64 terms a pixel do not fit a budget of 20"):

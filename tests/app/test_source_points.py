@@ -9,13 +9,12 @@ import numpy as np
 import pytest
 
 from dualstage.app.preview import source_points as sp
-from dualstage.app.preview.gl_context import GlUnavailableError, standalone_context
 from dualstage.instrument.environment import EnvironmentMap
 from dualstage.processing.envmap import layouts
 from dualstage.processing.fisheye import direction_to_pixel
 from dualstage.processing.rotation import euler_to_matrix
 
-from .test_gl_preview import SUN, glossy, mirror, smooth_environment  # noqa: F401  (fixtures)
+from .test_gl_preview import SUN, ctx, glossy, mirror, smooth_environment  # noqa: F401  (fixtures)
 
 
 def test_a_disc_is_taken_whole_and_smooth_light_not_at_all() -> None:
@@ -62,17 +61,7 @@ def test_footprint_points_cover_a_pixels_bilinear_reach() -> None:
     assert sp.source_points(np.ones((h, 2 * h, 3)), spacing).shape == (0, 3)
 
 
-@pytest.fixture(scope="module")
-def ctx():
-    try:
-        context = standalone_context()
-    except GlUnavailableError as exc:
-        pytest.skip(str(exc))
-    yield context
-    context.release()
-
-
-def test_the_gpu_marks_the_texels_a_sun_lands_on(ctx, mirror) -> None:  # noqa: F811
+def test_the_gpu_marks_the_texels_a_sun_lands_on(ctx, mirror) -> None:  # noqa: F811  (pytest fixtures)
     env = EnvironmentMap.load(SUN, size=256)
     renderer = mirror.renderer(ctx)
     renderer.set_environment(env)

@@ -2,10 +2,10 @@
 
 The lighting pass averages the environment over each fisheye texel with 2 x 2 cells and integrates again,
 finer, where the cells disagree. A sun smaller than a texel needs the fine integral (24 x 24 cells: its
-share of each texel it touches is the whole image of a mirror ball, and 8 x 8 was 1.5 % off), but an edge
-(a softbox, the horizon) does not, and the horizon alone is a ring of hundreds of texels: at 24 x 24
-everywhere the refinement took half the lighting pass (20 against 10 ms under the sun and sky on llvmpipe
-at 256 px).
+share of each texel it touches is the whole image of a mirror ball, and 8 x 8 was 1.35 % off), but an edge
+(a softbox, the horizon) does not, and the horizon alone is a ring of hundreds of texels: with 24 x 24
+wherever the cells disagreed the lighting pass took 18-22 ms under the sun and sky and 37 ms under the
+studio on llvmpipe at 256 px, against 12-16 and 15 ms with 8 x 8 at the edges (docs/preview.md).
 
 So the sources are found once per map (``source_pixels``: the pixels of
 ``processing.envmap.compact_sources.compact_source_texels``, grown over the bright pixels connected to

@@ -273,14 +273,15 @@ class GlPreviewRenderer:
             raise InputError("preview: set_environment(...) before rendering")
         total = (np.eye(3) if rotation is None else check_rotation(rotation)) @ self._environment_rotation
         # GLSL fills a mat3 column by column, so total's rows become the columns: the matrix R^T = R^-1.
-        self._lighting["to_map"].value = tuple(float(x) for x in total.reshape(-1))
+        to_map = tuple(float(x) for x in total.reshape(-1))
+        self._lighting["to_map"].value = to_map
         self.ctx.disable(_STATE)
         # the texels round a compact source, marked for the fine integral
         self._source_fbo.use()
         self._source_fbo.viewport = (0, 0, self.size, self.size)
         self._source_fbo.clear()
         if self._mark_draw is not None:
-            self._marks["to_map"].value = self._lighting["to_map"].value
+            self._marks["to_map"].value = to_map  # not read back from the driver each frame
             self._inverse_lens.use(0)
             self.ctx.enable(moderngl.PROGRAM_POINT_SIZE)
             self._mark_draw.render(moderngl.POINTS)

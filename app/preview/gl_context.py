@@ -1,10 +1,10 @@
 """OpenGL contexts for the preview renderer: a headless one of its own (EGL), or the one a Qt widget made.
 
-The renderer needs OpenGL 4.3 core (shader storage buffers and image stores). Headless uses (tests,
-``dualstage render --method preview``, exports) make a standalone context through EGL, which needs no
-display: Mesa's EGL (Debian's ``libegl1``, ``libegl-mesa0``, ``libgl1-mesa-dri``; ``make system-packages``
-installs them) or a GPU driver's. A ``QOpenGLWidget`` makes its own context; ``wrap_current_context``
-adopts it from inside ``initializeGL``.
+The renderer needs OpenGL 4.3 core (shader storage buffers, buffer textures, explicit bindings).
+Headless uses (tests, ``dualstage render --method preview``, exports) make a standalone context through
+EGL, which needs no display: Mesa's EGL (Debian's ``libegl1``, ``libegl-mesa0``, ``libgl1-mesa-dri``;
+``make system-packages`` installs them) or a GPU driver's. A ``QOpenGLWidget`` makes its own context;
+``wrap_current_context`` adopts it from inside ``initializeGL``.
 """
 
 from __future__ import annotations

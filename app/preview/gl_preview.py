@@ -10,10 +10,11 @@ triangle):
    first draw, ``source_mark.vert``, marks round the map's compact sources: ``source_points``), times its
    solid angle; zero elsewhere.
 2. **Haar** (``haar_level.frag``), one draw per level: the lighting image's orthonormal 2-D Haar transform
-   in ``processing.haar``'s Mallat layout (scaling images ping-pong, details stored into one image).
+   in ``processing.haar``'s Mallat layout (scaling images ping-pong, details stored into one buffer).
 3. **gather** (``gather.frag`` then ``reduce.frag``): per transport row, the sparse dot product of its
-   terms (storage buffers) with those coefficients, summed in chunks of at most ``CHUNK_TERMS`` terms (a
-   coarse pixel-domain row has thousands) and the chunks then added up per row.
+   terms with those coefficients (both read as buffer textures: ``buffer_texture``), summed in chunks of
+   at most ``CHUNK_TERMS`` terms (a coarse pixel-domain row has thousands) and the chunks then added up
+   per row.
 4. **image** (``inverse_haar_level.frag``, one draw per level, then ``arrange.frag``): the inverse Haar
    transform over the scan's ``Q x Q`` pixel domain (when the transport is transformed across pixels),
    times ``2 ** exposure_ev``: the linear relit image (RGBA32F), upright.
@@ -43,6 +44,7 @@ from dualstage.processing.fisheye import FisheyeCalibration
 from dualstage.processing.preview_transport import PreviewTransport
 from dualstage.processing.rotation import check_rotation
 
+from .buffer_texture import BufferTexture, GlFunctions
 from .gpu_data import (
     lens_profile,
     min_texel_solid_angle,
@@ -143,11 +145,12 @@ class GlPreviewRenderer:
             )
         packed = pack_terms(transport)
         terms = packed.terms
-        limit = int(ctx.info.get("GL_MAX_SHADER_STORAGE_BLOCK_SIZE", 2**27))
-        if terms.nbytes > limit:
+        gl = GlFunctions(ctx)
+        limit = gl.max_texture_buffer_size()
+        if terms.shape[0] > limit:
             raise InputError(
-                f"preview transport: {terms.nbytes / 2**20:.0f} MB of terms exceed this GPU's "
-                f"{limit / 2**20:.0f} MB storage-buffer limit; compress with fewer terms per pixel"
+                f"preview transport: {terms.shape[0]} terms exceed this GPU's limit of {limit} texels a "
+                "buffer texture (GL_MAX_TEXTURE_BUFFER_SIZE); compress with fewer terms per pixel"
             )
         self.ctx = ctx
         self.rows, self.cols, self.size = transport.rows, transport.cols, size
@@ -197,16 +200,20 @@ class GlPreviewRenderer:
         solid_angles = np.zeros((size, size), dtype=np.float32)  # [row, col] = texel (y, x)
         solid_angles[where[:, 0], where[:, 1]] = omega
         self._solid_angles = texture((size, size), 1, solid_angles.tobytes())
-        self._lens = texture((LENS_SAMPLES + 1, 1), 2, lens_profile(calibration, LENS_SAMPLES).tobytes())
+        self._lens_buffer = ctx.buffer(lens_profile(calibration, LENS_SAMPLES).tobytes())
+        self._lens = BufferTexture(ctx, gl, self._lens_buffer, 2, "f4")
         inverse_lens, phi_max = inverse_lens_profile(calibration, LENS_SAMPLES)
         self._inverse_lens = texture((LENS_SAMPLES + 1, 1), 1, inverse_lens.tobytes())
         self._source_texture, self._source_fbo = target((size, size), "f1")
         self._chunks = ctx.buffer(packed.chunks.tobytes() if chunk_count else bytes(8))
         self._chunk_offsets = ctx.buffer(packed.chunk_offsets.tobytes())
         self._terms = ctx.buffer(terms.tobytes() if terms.size else bytes(16))
+        self._term_texture = BufferTexture(ctx, gl, self._terms, 4, "u4")
         self.lighting_texture, self._lighting_fbo = target((size, size))
         self._scaling = [target((size // 2, size // 2)) for _ in range(2)]
-        self.coefficient_texture = texture((size, size), 4)
+        # the lighting's Haar coefficients, (S * S,) RGBA32F, flat [row * S + col]
+        self._coefficients = ctx.buffer(reserve=size * size * 16)
+        self._coefficient_texture = BufferTexture(ctx, gl, self._coefficients, 4, "f4")
         self._partials = target(self._partial_shape)
         self._row_sums = target(self._row_shape)
         self._pixel_levels = [target(self._row_shape) for _ in range(2 if self.pixel_size > 1 else 0)]
@@ -214,15 +221,14 @@ class GlPreviewRenderer:
         self.display_texture, self._display_fbo = target((self.cols, self.rows), "f1")
         self._set(self._lighting, fisheye=(calibration.cx, calibration.cy, calibration.radius),
                   roll=(math.cos(calibration.roll), math.sin(calibration.roll)),
-                  lens_samples=LENS_SAMPLES, environment=0, solid_angles=1, lens=2,
+                  lens_samples=LENS_SAMPLES, environment=0, solid_angles=1,
                   supersample=supersample, refine=refine, refine_spread=float(refine_spread))  # fmt: skip
         self._set(self._lighting, sources=3, source_refine=source_refine)
         self._set(self._marks, fisheye=(calibration.cx, calibration.cy, calibration.radius),
                   roll=(math.cos(calibration.roll), math.sin(calibration.roll)), inverse_samples=LENS_SAMPLES,
                   phi_max=phi_max, size=size, inverse_lens=0)  # fmt: skip
-        self._set(self._haar, scaling_in=0)
-        self._set(self._gather, coefficients=0, size_shift=size.bit_length() - 1, chunk_count=chunk_count,
-                  width=partial_width)  # fmt: skip
+        self._set(self._haar, scaling_in=0, size=size)
+        self._set(self._gather, chunk_count=chunk_count, width=partial_width)
         self._set(self._reduce, partials=0, partial_width=partial_width, width=self._row_shape[0])
         self._set(self._inverse, scaling_in=0, coefficients=1)
         self._set(self._arrange, image=0, rows=self.rows)
@@ -290,13 +296,13 @@ class GlPreviewRenderer:
         self._lighting_fbo.viewport = (0, 0, self.size, self.size)
         self._environment.use(0)
         self._solid_angles.use(1)
-        self._lens.use(2)
+        self._lens.use(6)
         self._source_texture.use(3)
         self._draws[self._lighting].render(moderngl.TRIANGLES, vertices=3)
 
     def haar_pass(self) -> None:
-        """Pass 2: ``coefficient_texture`` = the lighting image's Haar transform, one draw per level."""
-        self.coefficient_texture.bind_to_image(0, read=False, write=True)
+        """Pass 2: the coefficient buffer = the lighting image's Haar transform, one draw per level."""
+        self._coefficients.bind_to_storage_buffer(0)
         source, half, level = self.lighting_texture, self.size // 2, 0
         while half >= 1:
             texture, fbo = self._scaling[level % 2]
@@ -306,8 +312,8 @@ class GlPreviewRenderer:
             self._haar["half_size"].value = half
             self._draws[self._haar].render(moderngl.TRIANGLES, vertices=3)
             source, half, level = texture, half // 2, level + 1
-        # the gather reads with texelFetch what the level passes stored as images
-        self.ctx.memory_barrier(moderngl.TEXTURE_FETCH_BARRIER_BIT)
+        # the gather reads with texelFetch (and read_coefficients by copying) what the level passes stored
+        self.ctx.memory_barrier(moderngl.TEXTURE_FETCH_BARRIER_BIT | moderngl.BUFFER_UPDATE_BARRIER_BIT)
 
     def gather_pass(self) -> None:
         """Pass 3: every transport row's dot product with the lighting's coefficients, by chunks, then
@@ -315,9 +321,9 @@ class GlPreviewRenderer:
         partials, partial_fbo = self._partials
         partial_fbo.use()
         partial_fbo.viewport = (0, 0, *self._partial_shape)
-        self.coefficient_texture.use(0)
+        self._term_texture.use(4)
+        self._coefficient_texture.use(5)
         self._chunks.bind_to_storage_buffer(0)
-        self._terms.bind_to_storage_buffer(1)
         self._draws[self._gather].render(moderngl.TRIANGLES, vertices=3)
         fbo = self._row_sums[1]
         fbo.use()
@@ -411,7 +417,7 @@ class GlPreviewRenderer:
 
     def read_coefficients(self) -> NDArray[np.float32]:
         """The last Haar pass, ``(S, S, 3)`` float32 in ``processing.haar``'s layout (``[row, col]``)."""
-        data = np.frombuffer(self.coefficient_texture.read(), dtype=np.float32)
+        data = np.frombuffer(self._coefficients.read(), dtype=np.float32)
         return data.reshape(self.size, self.size, 4)[..., :3].copy()
 
     @staticmethod
@@ -455,10 +461,11 @@ class GlPreviewRenderer:
             # moderngl rebinds the current framebuffer after making a new one: it must not be a deleted one
             self.ctx.detect_framebuffer(0).use()
         for obj in (*self._draws.values(), *self._draws, self._environment, self._solid_angles, self._lens,
+                    self._lens_buffer,
                     self._inverse_lens, self._mark_draw, self._mark_buffer, self._marks, self._source_texture,
-                    self._source_fbo, self._chunks, self._chunk_offsets, self._terms, self.lighting_texture,
-                    self._lighting_fbo,
-                    self.coefficient_texture, self.relit_texture, self._relit_fbo, self.display_texture,
+                    self._source_fbo, self._chunks, self._chunk_offsets, self._term_texture, self._terms,
+                    self.lighting_texture, self._lighting_fbo, self._coefficient_texture, self._coefficients,
+                    self.relit_texture, self._relit_fbo, self.display_texture,
                     self._display_fbo, *(o for pair in pairs for o in pair)):  # fmt: skip
             if obj is not None:
                 obj.release()

@@ -22,7 +22,7 @@ uniform vec2 roll;                    // (cos, sin) of the camera roll
 // The lens's radial profile at lens_samples + 1 radii r = k / lens_samples of the image circle:
 // (cos phi, steradians per unit normalised image area), from processing.fisheye; read with linear
 // interpolation done here in float (texture filtering may quantise its weights).
-uniform sampler2D lens;
+layout(binding = 6) uniform samplerBuffer lens;
 uniform int lens_samples;
 uniform mat3 to_map;                  // R^-1 = R^T: world direction -> the map's frame
 uniform sampler2D environment;        // lat-long, rgba = (L w, w), mipmapped
@@ -42,7 +42,7 @@ out vec4 lighting;
 vec2 lens_at(float r) {
     float x = r * float(lens_samples);
     int k = min(int(x), lens_samples - 1);
-    return mix(texelFetch(lens, ivec2(k, 0), 0).xy, texelFetch(lens, ivec2(k + 1, 0), 0).xy, x - float(k));
+    return mix(texelFetch(lens, k).xy, texelFetch(lens, k + 1).xy, x - float(k));
 }
 
 // The lighting direction seen at normalised image point uv (|uv| = r) whose camera ray is at phi from the

@@ -82,8 +82,8 @@ def test_process_stores_a_preview_that_load_preview_returns(scans) -> None:
     np.testing.assert_array_equal(texels, group["field/texels"][...])
     np.testing.assert_array_equal(solid_angle, group["field/solid_angle"][...])
     assert fisheye == field_fisheye(dataset)
-    # 100 pixels share the frame's 6.4 M terms up to the 2048 a pixel the budget stops at.
-    assert default_budget(100) == 2048 and default_budget(200 * 200) == 160 and default_budget(10**6) == 64
+    # 100 pixels share the frame's 12 M terms up to the 2048 a pixel the budget stops at.
+    assert default_budget(100) == 2048 and default_budget(200 * 200) == 300 and default_budget(10**6) == 64
     assert (transport.rows, transport.cols, transport.size, transport.terms) == (10, 10, 128, 204800)
     assert transport.values.dtype == np.float32
     # What process stored is what compressing the field again gives.
@@ -122,11 +122,12 @@ def test_without_a_budget_the_preview_is_the_exact_relight(scans, lightings) -> 
 
 @pytest.mark.parametrize("spec", ENVIRONMENTS)
 def test_at_160_terms_a_pixel_the_error_is_within_the_measured_figures(scans, lightings, spec) -> None:
-    # 160 terms a pixel is what a 200 x 200 scan gets (30 frames/s). On this coarse 10 x 10 scan
-    # neighbouring pixels see different things (a wall spot moves 6 texels from one pixel to the next), so
-    # the default keeps one row a pixel: transformed across pixels, the mirror's spots spread over many
-    # more coefficients than the budget (measured 5.6 %, 93 % and 1360 % under the three lights, against
-    # 0.003 %, 0.12 % and 2.9 % per pixel), and the glossy ball is 2-3 x worse (docs/preview.md).
+    # 160 terms a pixel: what a 200 x 200 scan got until FRAME_TERMS became 12 M (300 a pixel). On this
+    # coarse 10 x 10 scan neighbouring pixels see different things (a wall spot moves 6 texels from one
+    # pixel to the next), so the default keeps one row a pixel: transformed across pixels, the mirror's
+    # spots spread over many more coefficients than the budget (measured 5.6 %, 93 % and 1360 % under the
+    # three lights, against 0.003 %, 0.12 % and 2.9 % per pixel), and the glossy ball is 2-3 x worse
+    # (docs/preview.md).
     # docs/preview.md measured the per-pixel scheme on 32 x 32 (128 px) and 16 x 16 (256 px) scans, worst
     # of four rotations: the glossy ball within 2 % (studio), 9 % (sun and sky) and 13 % (2-degree light)
     # relative L2, its highlight's peak within 6 %. This scan of the same ball must be no worse (measured

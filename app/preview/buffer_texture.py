@@ -27,7 +27,7 @@ GL_MAX_TEXTURE_BUFFER_SIZE = 0x8C2B
 GL_TEXTURE0 = 0x84C0
 #: Internal formats by (components, dtype) as moderngl names them: one texel = that many 32-bit values.
 # R32UI, RG32UI, RGBA32UI, RG32F, RGBA32F
-FORMATS = {(1, "u4"): 0x8236, (2, "u4"): 0x823A, (4, "u4"): 0x8D70, (2, "f4"): 0x8230, (4, "f4"): 0x8814}
+FORMATS = {(1, "u4"): 0x8236, (2, "u4"): 0x823C, (4, "u4"): 0x8D70, (2, "f4"): 0x8230, (4, "f4"): 0x8814}
 
 _uint, _int = ctypes.c_uint, ctypes.c_int
 _SIGNATURES: dict[str, tuple[Any, ...]] = {

@@ -6,7 +6,7 @@ fisheye from the virtual stage (``bench_field``), compresses it as ``dualstage p
 studio and a 2-degree directional light, each at several rotations:
 
 - the preview on this machine's OpenGL through a standalone EGL context (``GlPreviewRenderer``): frames
-  per second (each frame's four passes, the GPU drained before the clock is read, median of repeats);
+  per second (each frame's five passes, the GPU drained before the clock is read, median of repeats);
 - the exact numpy relight of the same field (``relight_with_lighting``): seconds per frame, and the ratio;
 - against exact: relative L2, the 95th-percentile per-pixel error, the peak and energy ratios over the
   brightest 0.5 % of pixels (``processing.preview_quality``), and the frame-to-frame flicker over a slow

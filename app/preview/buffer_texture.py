@@ -4,9 +4,10 @@ moderngl (5.x) has no buffer textures, so the four OpenGL calls they need go thr
 by the same loader moderngl uses for the context (EGL's, GLX's, WGL's). Why they are worth it: the
 preview's gather (``gather.frag``) reads each term and the lighting coefficient it points at. On Mesa
 llvmpipe a ``texelFetch`` from a buffer texture is a plain indexed load, where a storage-buffer read and
-a 2-D ``texelFetch`` cost address arithmetic and checks. Measured on 6.4 M synthetic terms: the gather took
-25-30 ms with both read as buffer textures against 53-62 ms with the terms in a storage buffer and the
-lighting in a 2-D texture (docs/preview.md).
+a 2-D ``texelFetch`` cost address arithmetic and checks. Measured on the benchmark's 200 x 200 glossy
+transport (6.4 M terms), the two versions alternating: the gather took 22 ms with both read as buffer
+textures against 43-54 ms with the terms in a storage buffer and the lighting in a 2-D texture
+(docs/preview.md).
 """
 
 from __future__ import annotations

@@ -8,7 +8,6 @@ import pytest
 
 from dualstage.app.preview import buffer_texture
 from dualstage.app.preview.buffer_texture import BufferTexture, GlFunctions
-from dualstage.app.preview.gl_context import GlUnavailableError, standalone_context
 from dualstage.app.preview.shaders import shader_source
 from dualstage.processing.errors import InputError
 
@@ -35,16 +34,6 @@ void main() {
 }
 """
 FORMATS = ((1, "u4"), (2, "u4"), (4, "u4"), (2, "f4"), (4, "f4"))
-
-
-@pytest.fixture(scope="module")
-def ctx():
-    try:
-        context = standalone_context()
-    except GlUnavailableError as exc:
-        pytest.skip(str(exc))
-    yield context
-    context.release()
 
 
 def test_a_shader_reads_each_buffer_bit_for_bit(ctx):

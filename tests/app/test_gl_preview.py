@@ -44,16 +44,6 @@ SUN = "builtin:directional?angle=2&elevation=30&azimuth=20"  # a disc of 2 degre
 U32 = 2.0**-24  # float32's unit roundoff
 
 
-@pytest.fixture(scope="module")
-def ctx():
-    try:
-        context = standalone_context()
-    except GlUnavailableError as exc:
-        pytest.skip(str(exc))
-    yield context
-    context.release()
-
-
 @pytest.fixture(autouse=True)
 def no_gl_errors(request):
     """Every test that draws leaves no OpenGL error behind (moderngl's own tests check the same)."""

@@ -14,7 +14,7 @@ from dualstage.processing.envmap import layouts
 from dualstage.processing.fisheye import direction_to_pixel
 from dualstage.processing.rotation import euler_to_matrix
 
-from .test_gl_preview import SUN, ctx, glossy, mirror, smooth_environment  # noqa: F401  (fixtures)
+from .test_gl_preview import SUN, glossy, mirror, smooth_environment  # noqa: F401  (fixtures)
 
 
 def test_a_disc_is_taken_whole_and_smooth_light_not_at_all() -> None:

@@ -7,6 +7,7 @@ While a scan runs the panel is locked (``set_locked``): the scan owns the device
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from typing import Any
 
 from PySide6.QtCore import QTimer, Signal
@@ -72,6 +73,8 @@ class QtInstrumentPanel(QWidget):
         self.live_frames = LatestValue[Frame]()
         self._locked = False
         self._live_pending = False
+        # device commands submitted so far: a status read before the latest of them is stale for the controls
+        self._commands = 0
 
         self.chooser = QtPluginChooser(session.registry)
         self.connect_button = QPushButton("Connect")
@@ -250,9 +253,27 @@ class QtInstrumentPanel(QWidget):
 
     # --- device settings --------------------------------------------------------------------------
     def refresh_status(self) -> None:
-        self.tasks.submit(self.session.device_status, self._show_status, self._device_failed)
+        issued = self._commands
+        self.tasks.submit(
+            self.session.device_status, lambda status: self._show_status(status, issued), self._device_failed
+        )
 
-    def _show_status(self, status: dict[str, Any]) -> None:
+    def _command(
+        self,
+        work: Callable[[], Any],
+        done: Callable[[Any], None] | None,
+        failed: Callable[[BaseException], None],
+    ) -> None:
+        """Submit a device command; a status read requested before it will not overwrite the controls."""
+        self._commands += 1
+        self.tasks.submit(work, done, failed)
+
+    def _show_status(self, status: dict[str, Any], issued: int) -> None:
+        if issued != self._commands:
+            # the operator sent a command after this status was asked for (say, Go right after connecting):
+            # the controls hold the new targets, which this status predates
+            log.debug("device status predates %d command(s): not shown", self._commands - issued)
+            return
         shown = (
             (self.exposure_ms, status["exposure"] * 1e3), (self.gain, status["gain"]),
             (self.laser_mw, status["laser_power"] * 1e3),
@@ -282,16 +303,16 @@ class QtInstrumentPanel(QWidget):
 
     def _apply_exposure(self) -> None:
         seconds = self.exposure_ms.value() / 1e3
-        self.tasks.submit(lambda: self.session.set_exposure(seconds), None, self._device_failed)
+        self._command(lambda: self.session.set_exposure(seconds), None, self._device_failed)
 
     def _apply_gain(self) -> None:
         gain = self.gain.value()
-        self.tasks.submit(lambda: self.session.set_gain(gain), None, self._device_failed)
+        self._command(lambda: self.session.set_gain(gain), None, self._device_failed)
 
     def _apply_laser(self) -> None:
         enabled, watts = self.laser_on.isChecked(), self.laser_mw.value() / 1e3
         work = lambda: self.session.set_laser(enabled=enabled, power_w=watts)  # noqa: E731
-        self.tasks.submit(work, self._laser_done, self._laser_failed)
+        self._command(work, self._laser_done, self._laser_failed)
 
     def _laser_done(self, result: tuple[bool, float, bool]) -> None:
         enabled, watts, interlock = result
@@ -317,7 +338,7 @@ class QtInstrumentPanel(QWidget):
 
     def _apply_position(self) -> None:
         x, y = self.galvo_x.value(), self.galvo_y.value()
-        self.tasks.submit(lambda: self.session.move_galvo(x, y), self._show_position, self._device_failed)
+        self._command(lambda: self.session.move_galvo(x, y), self._show_position, self._device_failed)
 
     # --- live view --------------------------------------------------------------------------------
     def _live_toggled(self, on: bool) -> None:

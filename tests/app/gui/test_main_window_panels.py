@@ -55,6 +55,21 @@ def test_a_bad_plugin_option_fails_to_connect_with_a_dialog_naming_it(qtbot, win
     box.accept()
 
 
+def test_a_status_read_before_a_move_does_not_overwrite_the_move_target(qtbot, window):
+    # Connecting asks for the device status; an operator who presses Go before it arrives keeps the target
+    # (the status, read before the move, used to reset the boxes, and the next jog started from there).
+    connect(qtbot, window)
+    panel = window.instrument_panel
+    panel.refresh_status()  # queued before the move, in the one device thread: answered first
+    panel.galvo_x.setValue(2000)
+    panel.galvo_y.setValue(-3000)
+    qtbot.mouseClick(panel.go_button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: "(2000, -3000)" in panel.readback_label.text(), timeout=10_000)
+    qtbot.waitUntil(lambda: window.device_tasks.pending == 0, timeout=10_000)
+    assert (panel.galvo_x.value(), panel.galvo_y.value()) == (2000, -3000)
+    assert "(2000, -3000)" in panel.readback_label.text()
+
+
 def test_the_device_panel_moves_the_galvo_switches_the_laser_and_shows_live_frames(qtbot, window):
     connected = connect(qtbot, window)
     panel = window.instrument_panel

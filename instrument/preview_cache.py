@@ -40,7 +40,7 @@ PREVIEW_VERSION = 2  # 2: rows over the scan's pixel domain too (``pixel_size``)
 #: Terms a frame sums when the budget is left to ``write_preview``: a 200 x 200 scan at 300 terms a pixel,
 #: where the benchmark's glossy ball is within 1 % relative L2 of exact under the sun and sky and a
 #: 2-degree light (0.85 % and 0.89 % worst; 160 a pixel: 1.5 % and 1.6 %). The gather sums them in
-#: 40 ms on llvmpipe on 2 cores (300 M terms/s), about 1 ms on a discrete GPU (docs/preview.md).
+#: 38-52 ms on llvmpipe on 2 cores (docs/preview.md).
 FRAME_TERMS = 12_000_000
 #: Bounds on the average terms a pixel gets from ``FRAME_TERMS``: below 64 a glossy highlight loses
 #: more than a fifth of its energy; above 2048 the error is at float16's level (docs/preview.md).

@@ -91,9 +91,9 @@ class BufferTexture:
         texels = buffer.size // (4 * components)
         limit = gl.max_texture_buffer_size()
         if texels > limit:
-            raise InputError(
+            raise InputError(  # callers with advice for their data check first (the renderer does)
                 f"buffer texture: {texels} texels exceed this GPU's limit of {limit} "
-                "(GL_MAX_TEXTURE_BUFFER_SIZE); compress with fewer terms per pixel"
+                "(GL_MAX_TEXTURE_BUFFER_SIZE)"
             )
         self.ctx, self.gl, self.buffer, self.texels = ctx, gl, buffer, texels
         name = _uint(0)

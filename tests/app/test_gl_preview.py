@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import zarr
 
+from dualstage.app.preview.buffer_texture import GlFunctions
 from dualstage.app.preview.gl_context import GlUnavailableError, standalone_context
 from dualstage.app.preview.gl_preview import GlPreviewRenderer
 from dualstage.app.preview.gpu_data import CHUNK_TERMS
@@ -435,6 +436,13 @@ def test_bad_use_is_refused_with_a_reason(ctx, glossy, monkeypatch) -> None:
     renderer.release()
     with pytest.raises(InputError, match="texels: a"):
         GlPreviewRenderer(ctx, glossy.transport, glossy.texels + 200, glossy.omega, glossy.calib)
+    # a transport with more terms than one buffer texture addresses is refused, with what to do
+    terms = glossy.transport.terms
+    monkeypatch.setattr(GlFunctions, "max_texture_buffer_size", lambda self: terms - 1)
+    refused = rf"{terms} terms exceed this GPU's limit of {terms - 1} .*fewer terms per pixel"
+    with pytest.raises(InputError, match=refused):
+        glossy.renderer(ctx)
+    monkeypatch.undo()
 
     def no_egl(**_):
         raise OSError("libEGL.so.1: cannot open shared object file")

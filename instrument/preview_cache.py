@@ -36,7 +36,7 @@ from .field_kernel import field_array
 from .relight_dataset import field_fisheye
 
 #: The ``preview/`` layout this version writes and reads.
-PREVIEW_VERSION = 2  # 2: rows over the scan's pixel domain too (``pixel_size``)
+PREVIEW_VERSION = 3  # 2: rows over the scan's pixel domain too (``pixel_size``); 3: the support bits
 #: Terms a frame sums when the budget is left to ``write_preview``: a 200 x 200 scan at 300 terms a pixel,
 #: where the benchmark's glossy ball is within 1 % relative L2 of exact under the sun and sky and a
 #: 2-degree light (0.85 % and 0.89 % worst; 160 a pixel: 1.5 % and 1.6 %). The gather sums them in
@@ -159,6 +159,7 @@ def write_preview(
         },
         "size": size,
         "pixel_size": transport.pixel_size,
+        "nonnegative": transport.nonnegative,
         "rows": rows,
         "cols": cols,
         "terms": transport.terms,
@@ -198,14 +199,18 @@ def _write_group(
         del root["preview"]
     group = root.create_group("preview")
     compressors = zarr.codecs.BloscCodec(cname="lz4", clevel=1, shuffle="shuffle")
+    assert transport.support is not None  # TransportCompressor always keeps it
     for name, data in (
         ("offsets", transport.offsets),
         ("index", transport.index),
         ("values", transport.values),
+        ("support", transport.support),
         ("texels", texels),
         ("solid_angle", omega),
     ):
-        chunks = (min(max(1, data.shape[0]), 2**20), *data.shape[1:])
+        # at most 2^20 rows and about 2^22 elements a chunk (the support: 8192 pixels of 512 words)
+        per_row = int(np.prod(data.shape[1:], dtype=np.int64))
+        chunks = (min(max(1, data.shape[0]), 2**20, max(1, 2**22 // max(1, per_row))), *data.shape[1:])
         array = group.create_array(
             name, shape=data.shape, chunks=chunks, dtype=data.dtype, compressors=compressors
         )
@@ -261,6 +266,7 @@ def load_preview(path: str | os.PathLike[str]) -> PreviewCache:
     transport = PreviewTransport(
         int(attrs["rows"]), int(attrs["cols"]), int(attrs["size"]),
         read("offsets"), read("index"), read("values"), pixel_size=int(attrs.get("pixel_size", 0)),
+        support=read("support").astype(np.uint32, copy=False), nonnegative=bool(attrs["nonnegative"]),
     )  # fmt: skip
     fisheye = FisheyeCalibration.from_dict(attrs["fisheye"], source=f"{path}: preview fisheye")
     return PreviewCache(transport, read("texels"), read("solid_angle"), fisheye)

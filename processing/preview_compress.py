@@ -22,6 +22,7 @@ is the ``selection`` rule, at a total of ``round(budget * P)`` terms over ``P`` 
 
 ``coarse`` keeps the whole ``coarse x coarse`` top-left block of every pixel whatever the rule. Values
 are stored as float32 (``dtype="float16"`` halves them, at a cost near bright lights: ``dtype`` below).
+Each pixel's support bits (``preview_support``) are kept on the same pass.
 The measurements behind the defaults are in docs/preview.md.
 
 A field is far larger than memory (40 000 pixels of 51 000 texels is 12 GB), so ``TransportCompressor``
@@ -42,6 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import InputError
 from .haar import haar2, haar_size, level_of
 from .pixel_tiles import tile_positions, tile_side
+from .preview_support import support_bits, support_words, texel_cells
 from .preview_transport import PreviewTransport
 from .relight import FieldLike
 
@@ -125,6 +127,10 @@ class TransportCompressor:
         self._pixels = self.rows * self.cols
         self.selection = selection
         _check_geometry(self.rows, self.cols, self._texels, self.size)
+        # every pixel's support bits (preview_support): 2 KB a pixel at S = 256
+        self._cells = texel_cells(self._texels, self.size)
+        self._support = np.zeros((self._pixels, support_words(self.size)), dtype=np.uint32)
+        self._nonnegative = True  # no reflectance value below zero so far (PreviewTransport.nonnegative)
         q = haar_size(self.rows, self.cols)
         self.coarse = int(coarse)
         side = np.arange(self.size * self.size)
@@ -165,11 +171,15 @@ class TransportCompressor:
         if not np.isfinite(data).all():
             raise InputError(f"field block at ({row}, {col}): reflectance must be finite")
         self._seen[row : row + h, col : col + w] = True
+        self._nonnegative = self._nonnegative and not (data < 0).any()
         pixel = ((row + np.arange(h))[:, None] * self.cols + (col + np.arange(w))[None, :]).ravel()
         flat = data.reshape(h * w, n, 3)
         batch = max(1, BATCH_BYTES // (self.size * self.size * 3 * 4))
         for start in range(0, h * w, batch):
             coefficients = self._fisheye_transform(flat[start : start + batch])
+            self._support[pixel[start : start + batch]] = support_bits(
+                flat[start : start + batch], self._cells, self.size
+            )
             if 0 in self._selections:
                 self._candidates(0, coefficients, pixel[start : start + batch])
             if self.tile:
@@ -273,7 +283,7 @@ class TransportCompressor:
         dtype = np.float16 if self.dtype == "float16" and peak <= FLOAT16_MAX else np.float32
         return PreviewTransport(
             self.rows, self.cols, self.size, offsets, index[order], values[order].astype(dtype),
-            pixel_size=self.pixel_size,
+            pixel_size=self.pixel_size, support=self._support, nonnegative=self._nonnegative,
         )  # fmt: skip
 
 

@@ -20,6 +20,10 @@ image, and one inverse 2-D Haar transform over ``Q x Q`` gives the image. At the
 this is 3-15 x more accurate on a glossy ball than per-pixel rows (docs/preview.md). With ``pixel_size``
 0 the rows are the scan pixels ``p = row * cols + col`` themselves (the per-pixel scheme, kept for
 comparison).
+
+**Support bits** (``support``, optional): per scan pixel, where its reflectance function is non-zero
+(``preview_support``); the relit image is then gated so that a pixel none of whose support is lit stays
+black, as it is exactly.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .errors import InputError
 from .haar import haar2, inverse_haar2
+from .preview_support import gate, lit_cells, support_words, texel_cells
 
 FloatArray = NDArray[np.float64]
 
@@ -55,6 +60,14 @@ class PreviewTransport:
     pixel_size : int
         ``Q``, the pixel domain's side (``haar.haar_size(rows, cols)``) when the rows are transformed over
         the scan's pixels; 0 when they are the pixels themselves.
+    support : ndarray of uint32, shape (rows * cols, W), optional
+        Each scan pixel's support bits (``preview_support.support_bits``, ``W = support_words(S)``); None:
+        no gate.
+    nonnegative : bool
+        Every reflectance value it was compressed from is >= 0 (the virtual stage's truth; not a measured
+        field, whose noise is negative as often as positive). Lighting is radiance, never negative, so the
+        exact relight is then >= 0 too, and the relit image is clamped at zero: that can only bring it
+        closer.
     """
 
     rows: int
@@ -64,6 +77,8 @@ class PreviewTransport:
     index: NDArray[np.uint32]
     values: NDArray[np.floating]
     pixel_size: int = 0
+    support: NDArray[np.uint32] | None = None
+    nonnegative: bool = False
 
     def __post_init__(self) -> None:
         q = self.pixel_size
@@ -85,6 +100,12 @@ class PreviewTransport:
             )
         if t and int(self.index.max()) >= self.size * self.size:
             raise InputError(f"preview transport: an index is outside the {self.size} x {self.size} domain")
+        shape = (self.rows * self.cols, support_words(self.size))
+        if self.support is not None and (self.support.shape != shape or self.support.dtype != np.uint32):
+            raise InputError(
+                f"preview transport: support must be uint32 {shape}, got {self.support.dtype} "
+                f"{self.support.shape}"
+            )
 
     @property
     def row_count(self) -> int:
@@ -98,7 +119,8 @@ class PreviewTransport:
 
     @property
     def nbytes(self) -> int:
-        return int(self.offsets.nbytes + self.index.nbytes + self.values.nbytes)
+        support = 0 if self.support is None else self.support.nbytes
+        return int(self.offsets.nbytes + self.index.nbytes + self.values.nbytes + support)
 
 
 def lighting_image(lighting: ArrayLike, texels: ArrayLike, size: int) -> FloatArray:
@@ -117,7 +139,8 @@ def relight_transport(transport: PreviewTransport, lighting: ArrayLike, texels: 
     """The relit image (R, C, 3) from the compressed transport on the CPU (the GPU's reference).
 
     ``lighting`` (N, 3) is radiance times solid angle per field texel (``relight_dataset``'s lighting),
-    ``texels`` (N, 2) their fisheye ``(row, col)``.
+    ``texels`` (N, 2) their fisheye ``(row, col)``. Gated by the transport's ``support`` when it has
+    one (``preview_support.gate``), clamped at zero when it is ``nonnegative``.
     """
     coefficients = haar2(lighting_image(lighting, texels, transport.size), axes=(0, 1)).reshape(-1, 3)
     count = transport.row_count
@@ -130,4 +153,9 @@ def relight_transport(transport: PreviewTransport, lighting: ArrayLike, texels: 
     if transport.pixel_size:
         q = transport.pixel_size
         out = inverse_haar2(out.reshape(q, q, 3), axes=(0, 1))[: transport.rows, : transport.cols]
-    return out.reshape(transport.rows, transport.cols, 3)
+    image = out.reshape(transport.rows, transport.cols, 3)
+    if transport.nonnegative:
+        image = np.maximum(image, 0.0)
+    if transport.support is None:
+        return image
+    return gate(image, transport.support, lit_cells(lighting, texel_cells(texels, transport.size)))

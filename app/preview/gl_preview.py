@@ -8,7 +8,8 @@ triangle):
    through the fisheye model, each looked up in the mipmapped lat-long map at the level of its size;
    ``refine`` x ``refine`` where the cells disagree, ``source_refine`` x ``source_refine`` at the texels a
    first draw, ``source_mark.vert``, marks round the map's compact sources: ``source_points``), times its
-   solid angle; zero elsewhere.
+   solid angle; zero elsewhere. A compute pass (``lit_cells.comp``) then lists the support cells holding a
+   lit texel, for the gate in pass 4.
 2. **Haar** (``haar_level.frag``), one draw per level: the lighting image's orthonormal 2-D Haar transform
    in ``processing.haar``'s Mallat layout (scaling images ping-pong, details stored into one buffer).
 3. **gather** (``gather.frag`` then ``reduce.frag``): per transport row, the sparse dot product of its
@@ -17,7 +18,9 @@ triangle):
    per row.
 4. **image** (``inverse_haar_level.frag``, one draw per level, then ``arrange.frag``): the inverse Haar
    transform over the scan's ``Q x Q`` pixel domain (when the transport is transformed across pixels),
-   times ``2 ** exposure_ev``: the linear relit image (RGBA32F), upright.
+   times ``2 ** exposure_ev``, clamped at zero for a non-negative field, gated by the transport's support
+   bits (a pixel none of whose support is lit is black: ``processing.preview_support``): the linear relit
+   image (RGBA32F), upright.
 5. **tone mapping** (``tonemap.frag``): linear clip, sRGB or filmic into an 8-bit target, this renderer's
    own or a widget's framebuffer.
 
@@ -41,6 +44,7 @@ from numpy.typing import ArrayLike, NDArray
 from dualstage.instrument.environment import EnvironmentMap
 from dualstage.processing.errors import InputError
 from dualstage.processing.fisheye import FisheyeCalibration
+from dualstage.processing.preview_support import GATE_CELLS, cell_side, cells_across, support_words
 from dualstage.processing.preview_transport import PreviewTransport
 from dualstage.processing.rotation import check_rotation
 
@@ -152,6 +156,12 @@ class GlPreviewRenderer:
                 f"preview transport: {terms.shape[0]} terms exceed this GPU's limit of {limit} texels a "
                 "buffer texture (GL_MAX_TEXTURE_BUFFER_SIZE); compress with fewer terms per pixel"
             )
+        support = transport.support
+        if support is not None and support.size > limit:
+            raise InputError(
+                f"preview transport: its {support.size} words of support bits exceed this GPU's limit of "
+                f"{limit} texels a buffer texture (GL_MAX_TEXTURE_BUFFER_SIZE); scan fewer pixels"
+            )
         self.ctx = ctx
         self.rows, self.cols, self.size = transport.rows, transport.cols, size
         self.pixel_size = transport.pixel_size
@@ -187,6 +197,7 @@ class GlPreviewRenderer:
         self._gather, self._reduce = program("gather.frag"), program("reduce.frag")
         self._inverse, self._arrange = program("inverse_haar_level.frag"), program("arrange.frag")
         self._tonemap = program("tonemap.frag")
+        self._lit_cells = ctx.compute_shader(shader_source("lit_cells.comp"))
         self._marks = ctx.program(
             vertex_shader=shader_source("source_mark.vert"), fragment_shader=shader_source("source_mark.frag")
         )
@@ -205,6 +216,11 @@ class GlPreviewRenderer:
         inverse_lens, phi_max = inverse_lens_profile(calibration, LENS_SAMPLES)
         self._inverse_lens = texture((LENS_SAMPLES + 1, 1), 1, inverse_lens.tobytes())
         self._source_texture, self._source_fbo = target((size, size), "f1")
+        # the lit cells' count and list (lit_cells.comp), and each pixel's support bits (one word if none)
+        self._cells = cells_across(size)
+        self._lit = ctx.buffer(reserve=4 * (1 + GATE_CELLS))
+        self._support = ctx.buffer(support.tobytes() if support is not None else bytes(4))
+        self._support_texture = BufferTexture(ctx, gl, self._support, 1, "u4")
         self._chunks = ctx.buffer(packed.chunks.tobytes() if chunk_count else bytes(8))
         self._chunk_offsets = ctx.buffer(packed.chunk_offsets.tobytes())
         self._terms = ctx.buffer(terms.tobytes() if terms.size else bytes(16))
@@ -231,7 +247,10 @@ class GlPreviewRenderer:
         self._set(self._gather, chunk_count=chunk_count, width=partial_width)
         self._set(self._reduce, partials=0, partial_width=partial_width, width=self._row_shape[0])
         self._set(self._inverse, scaling_in=0, coefficients=1)
-        self._set(self._arrange, image=0, rows=self.rows)
+        self._set(self._arrange, image=0, rows=self.rows, cols=self.cols, words=support_words(size),
+                  gate=support is not None, capacity=GATE_CELLS,
+                  nonnegative=transport.nonnegative)  # fmt: skip
+        self._set(self._lit_cells, lighting=0, side=cell_side(size), cells=self._cells, capacity=GATE_CELLS)
         self._set(self._tonemap, relit=0)
 
     @staticmethod
@@ -299,6 +318,13 @@ class GlPreviewRenderer:
         self._lens.use(6)
         self._source_texture.use(3)
         self._draws[self._lighting].render(moderngl.TRIANGLES, vertices=3)
+        # the cells with a lit texel, for the gate (read by the image pass)
+        self._lit.write(bytes(4))
+        self._lit.bind_to_storage_buffer(2)
+        self.lighting_texture.use(0)
+        groups = -(-self._cells // 8)
+        self._lit_cells.run(groups, groups)
+        self.ctx.memory_barrier(moderngl.SHADER_STORAGE_BARRIER_BIT)
 
     def haar_pass(self) -> None:
         """Pass 2: the coefficient buffer = the lighting image's Haar transform, one draw per level."""
@@ -352,6 +378,8 @@ class GlPreviewRenderer:
         self._relit_fbo.use()
         self._relit_fbo.viewport = (0, 0, self.cols, self.rows)
         image.use(0)
+        self._support_texture.use(7)
+        self._lit.bind_to_storage_buffer(2)
         self._arrange["scale"].value = float(2.0**exposure_ev)
         self._draws[self._arrange].render(moderngl.TRIANGLES, vertices=3)
 
@@ -463,7 +491,8 @@ class GlPreviewRenderer:
         for obj in (*self._draws.values(), *self._draws, self._environment, self._solid_angles, self._lens,
                     self._lens_buffer,
                     self._inverse_lens, self._mark_draw, self._mark_buffer, self._marks, self._source_texture,
-                    self._source_fbo, self._chunks, self._chunk_offsets, self._term_texture, self._terms,
+                    self._source_fbo, self._lit_cells, self._lit, self._support_texture, self._support,
+                    self._chunks, self._chunk_offsets, self._term_texture, self._terms,
                     self.lighting_texture, self._lighting_fbo, self._coefficient_texture, self._coefficients,
                     self.relit_texture, self._relit_fbo, self.display_texture,
                     self._display_fbo, *(o for pair in pairs for o in pair)):  # fmt: skip

@@ -31,6 +31,7 @@ from dualstage.processing.errors import InputError
 from dualstage.processing.haar import haar2, haar_size
 from dualstage.processing.preview_compress import compress_transport
 from dualstage.processing.preview_quality import quality
+from dualstage.processing.preview_support import GATE_CELLS, lit_cells, texel_cells
 from dualstage.processing.preview_transport import PreviewTransport, lighting_image, relight_transport
 from dualstage.processing.rotation import euler_to_matrix
 
@@ -291,6 +292,44 @@ def test_across_pixels_the_gpu_equals_the_cpu_reference(ctx, request, scene) -> 
     exact = scan.relit(lighting) * 2**-0.5
     np.testing.assert_allclose(expected, exact, rtol=1e-4, atol=1e-6 * expected.max())
     renderer.release()
+
+
+def test_the_gate_blacks_the_pixels_no_light_reaches_as_the_cpu_does(ctx, glossy) -> None:
+    """Under a 2-degree sun a truncated transport across pixels leaks light onto pixels that cannot see it;
+    the lit-cell pass and the gate make them black on the GPU, and leave the others as they were."""
+    size = glossy.transport.size
+    env = EnvironmentMap.load(SUN, size=256)
+    probe = glossy.renderer(ctx)
+    probe.set_environment(env)
+    probe.render(ROTATIONS[0])
+    lighting = probe.read_lighting().astype(np.float64)
+    probe.release()
+    cells = texel_cells(glossy.texels, size)
+    lit = lit_cells(lighting, cells)
+    assert 0 < lit.size <= GATE_CELLS
+    field = glossy.field.copy()
+    field[:, :3, np.isin(cells, lit)] = 0.0  # the scan's left half does not see the sun
+    transport = compress_transport(field, glossy.texels, size, budget=800, across_pixels=True)
+    assert not transport.nonnegative  # a processed field: the bounce subtraction leaves residue below 0
+    images = []
+    clamped = dataclasses.replace(transport, nonnegative=True)
+    for kept in (transport, dataclasses.replace(transport, support=None), clamped):
+        renderer = glossy.renderer(ctx, kept)
+        renderer.set_environment(env)
+        images.append(renderer.render(ROTATIONS[0]).astype(np.float64))
+        np.testing.assert_array_equal(renderer.read_lighting(), lighting)  # the same lit cells
+        renderer.release()
+    gated, ungated, clamped_image = images
+    assert gated.min() < 0
+    np.testing.assert_array_equal(clamped_image, np.maximum(gated, 0.0))
+    # the leak: 8 % of the lit half's peak at 800 terms a pixel (24 pixels)
+    assert np.abs(ungated[:, :3]).max() > 0.01 * ungated[:, 3:].max()
+    assert not gated[:, :3].any()
+    assert gated[:, 3:].max() > 0
+    np.testing.assert_array_equal(gated[:, 3:], ungated[:, 3:])
+    cpu = relight_transport(transport, lighting, glossy.texels)
+    assert not cpu[:, :3].any()
+    np.testing.assert_allclose(gated, cpu, rtol=1e-4, atol=1e-6 * cpu.max())
 
 
 # -- the whole frame against the exact relight -----------------------------------------------------------

@@ -27,6 +27,7 @@ from dualstage.instrument.relight_dataset import field_fisheye, relight_dataset
 from dualstage.processing.errors import InputError
 from dualstage.processing.preview_compress import LEVEL_WEIGHT, compress_transport
 from dualstage.processing.preview_quality import quality
+from dualstage.processing.preview_support import support_bits, texel_cells
 from dualstage.processing.preview_transport import relight_transport
 from dualstage.processing.rotation import euler_to_matrix
 
@@ -89,8 +90,14 @@ def test_process_stores_a_preview_that_load_preview_returns(scans) -> None:
     # What process stored is what compressing the field again gives.
     field, _ = _field(dataset)
     again = compress_transport(field, texels, 128, budget=2048)
-    for name in ("offsets", "index", "values"):
+    for name in ("offsets", "index", "values", "support"):
         np.testing.assert_array_equal(getattr(transport, name), getattr(again, name))
+    assert transport.nonnegative is again.nonnegative is bool(np.all(field[...] >= 0))
+    # each pixel's support bits: a bit a cell of 1 x 1 texels at S = 128, set where its function is not 0
+    assert transport.support is not None and transport.support.shape == (100, 128 * 128 // 32)
+    np.testing.assert_array_equal(
+        transport.support, support_bits(field[...].reshape(100, -1, 3), texel_cells(texels, 128), 128)
+    )
     attrs = preview_attributes(dataset.path)
     assert attrs["version"] == PREVIEW_VERSION and attrs["scheme"]["selection"] == "global"
     assert attrs["scheme"]["level_weight"] == LEVEL_WEIGHT

@@ -170,6 +170,8 @@ def _scene(scene: str, args: argparse.Namespace, ctx: Any) -> dict[str, Any]:
                 k: round(v / max(compressor.energy, 1e-300), 6) for k, v in compressor.kept_energy.items()
             },
             "megabytes": round(transport.nbytes / 1e6, 1),
+            "support_megabytes": round(0 if transport.support is None else transport.support.nbytes / 1e6, 1),
+            "nonnegative": transport.nonnegative,
             "seconds": round(compress_s, 1),
         },
         "preview_frames_per_second": round(preview_fps, 1),

@@ -128,8 +128,8 @@ class TransportCompressor:
         self.selection = selection
         _check_geometry(self.rows, self.cols, self._texels, self.size)
         # every pixel's support bits (preview_support): 2 KB a pixel at S = 256
-        self._cells = texel_cells(self._texels, self.size)
-        self._support = np.zeros((self._pixels, support_words(self.size)), dtype=np.uint32)
+        self._cells = texel_cells(self._texels, self.size, self._pixels)
+        self._support = np.zeros((self._pixels, support_words(self.size, self._pixels)), dtype=np.uint32)
         self._nonnegative = True  # no reflectance value below zero so far (PreviewTransport.nonnegative)
         q = haar_size(self.rows, self.cols)
         self.coarse = int(coarse)
@@ -178,7 +178,7 @@ class TransportCompressor:
         for start in range(0, h * w, batch):
             coefficients = self._fisheye_transform(flat[start : start + batch])
             self._support[pixel[start : start + batch]] = support_bits(
-                flat[start : start + batch], self._cells, self.size
+                flat[start : start + batch], self._cells, self._support.shape[1]
             )
             if 0 in self._selections:
                 self._candidates(0, coefficients, pixel[start : start + batch])

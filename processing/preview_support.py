@@ -6,7 +6,8 @@ facing away from a lamp in a dark room. The compressed transport does not know t
 coefficients across pixels leaves every pixel a faint residue of its neighbours' light (about 1 % of the
 image's mean pixel under a 2-degree sun on the benchmark's glossy ball: docs/preview.md). So the cache also
 keeps, per scan pixel, one bit per fisheye cell (``SUPPORT_CELLS`` a side of the ``S x S`` domain; 2 x 2
-texels at S = 256): set where any of the cell's texels is non-zero in the pixel's reflectance function.
+texels at S = 256; fewer cells for a scan so large that the bits would pass ``SUPPORT_BITS``): set where any
+of the cell's texels is non-zero in the pixel's reflectance function.
 
 Per frame the lit cells are those holding a texel whose lighting is positive in any channel. A pixel none of
 whose support cells is lit is black, exactly (the bits over-cover the support, never under-cover it). The
@@ -29,43 +30,49 @@ from .errors import InputError
 #: Cells a side of the ``S x S`` Haar domain (fewer when S is smaller): 2 x 2 texels at S = 256. At 4 x 4
 #: texels the glossy ball's p95 under a 2-degree sun is 0.020-0.073, at 2 x 2 0.016-0.036 (docs/preview.md).
 SUPPORT_CELLS = 128
+#: Most bits of a whole scan (128 MiB): a 200 x 200 scan keeps 128 x 128 cells (82 MB), a 400 x 400 one
+#: 64 x 64, a 1000 x 1000 one 32 x 32.
+SUPPORT_BITS = 2**30
 #: Most lit cells the gate tests a pixel against; beyond it every pixel passes.
 GATE_CELLS = 256
 
 
-def cell_side(size: int) -> int:
+def cells_across(size: int, pixels: int) -> int:
+    """Support cells a side of the ``S x S`` domain (a power of two) for a scan of ``pixels``: at most
+    ``SUPPORT_CELLS`` and ``S``, and fewer while the scan's bits would pass ``SUPPORT_BITS``."""
+    cells = min(SUPPORT_CELLS, int(size))
+    while cells > 1 and cells * cells * max(1, int(pixels)) > SUPPORT_BITS:
+        cells //= 2
+    return cells
+
+
+def cell_side(size: int, pixels: int) -> int:
     """Texels a side of one support cell on the ``S x S`` domain."""
-    return max(1, int(size) // SUPPORT_CELLS)
+    return int(size) // cells_across(size, pixels)
 
 
-def cells_across(size: int) -> int:
-    """Support cells a side of the ``S x S`` domain."""
-    return int(size) // cell_side(size)
+def support_words(size: int, pixels: int) -> int:
+    """uint32 words a pixel's bits take: ``ceil(cells_across(S, pixels)^2 / 32)``."""
+    return -(-(cells_across(size, pixels) ** 2) // 32)
 
 
-def support_words(size: int) -> int:
-    """uint32 words a pixel's bits take: ``ceil(cells_across(S)^2 / 32)``."""
-    return -(-(cells_across(size) ** 2) // 32)
-
-
-def texel_cells(texels: ArrayLike, size: int) -> NDArray[np.int64]:
+def texel_cells(texels: ArrayLike, size: int, pixels: int) -> NDArray[np.int64]:
     """Flat support cell ``(row // side) * cells + col // side`` of each texel; ``texels`` (N, 2) fisheye
-    ``(row, col)`` inside the domain."""
+    ``(row, col)`` inside the domain, of a scan of ``pixels``."""
     where = np.asarray(texels, dtype=np.int64)
     if where.ndim != 2 or where.shape[1] != 2:
         raise InputError(f"texels: expected shape (N, 2), got {where.shape}")
-    side, across = cell_side(size), cells_across(size)
+    side, across = cell_side(size, pixels), cells_across(size, pixels)
     return (where[:, 0] // side) * across + where[:, 1] // side
 
 
-def support_bits(reflectance: ArrayLike, cells: NDArray[np.int64], size: int) -> NDArray[np.uint32]:
+def support_bits(reflectance: ArrayLike, cells: NDArray[np.int64], words: int) -> NDArray[np.uint32]:
     """The bits of ``reflectance`` (b, N, 3) (b pixels' functions at the N texels whose cells are ``cells``,
-    from ``texel_cells``): ``(b, support_words(S))`` uint32, cell ``k`` at bit ``k % 32`` of word
+    from ``texel_cells``): ``(b, words)`` uint32 (``support_words``), cell ``k`` at bit ``k % 32`` of word
     ``k // 32``."""
     data = np.asarray(reflectance)
     if data.ndim != 3 or data.shape[1:] != (cells.shape[0], 3):
         raise InputError(f"reflectance: expected shape (b, {cells.shape[0]}, 3), got {data.shape}")
-    words = support_words(size)
     mask = np.zeros((data.shape[0], words * 32), dtype=bool)
     pixel, texel = np.nonzero((data != 0).any(axis=2))
     mask[pixel, cells[texel]] = True

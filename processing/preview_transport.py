@@ -61,8 +61,8 @@ class PreviewTransport:
         ``Q``, the pixel domain's side (``haar.haar_size(rows, cols)``) when the rows are transformed over
         the scan's pixels; 0 when they are the pixels themselves.
     support : ndarray of uint32, shape (rows * cols, W), optional
-        Each scan pixel's support bits (``preview_support.support_bits``, ``W = support_words(S)``); None:
-        no gate.
+        Each scan pixel's support bits (``preview_support.support_bits``,
+        ``W = support_words(S, rows * cols)``); None: no gate.
     nonnegative : bool
         Every reflectance value it was compressed from is >= 0 (the virtual stage's truth; not a measured
         field, whose noise is negative as often as positive). Lighting is radiance, never negative, so the
@@ -100,7 +100,7 @@ class PreviewTransport:
             )
         if t and int(self.index.max()) >= self.size * self.size:
             raise InputError(f"preview transport: an index is outside the {self.size} x {self.size} domain")
-        shape = (self.rows * self.cols, support_words(self.size))
+        shape = (self.rows * self.cols, support_words(self.size, self.rows * self.cols))
         if self.support is not None and (self.support.shape != shape or self.support.dtype != np.uint32):
             raise InputError(
                 f"preview transport: support must be uint32 {shape}, got {self.support.dtype} "
@@ -158,4 +158,5 @@ def relight_transport(transport: PreviewTransport, lighting: ArrayLike, texels: 
         image = np.maximum(image, 0.0)
     if transport.support is None:
         return image
-    return gate(image, transport.support, lit_cells(lighting, texel_cells(texels, transport.size)))
+    cells = texel_cells(texels, transport.size, transport.rows * transport.cols)
+    return gate(image, transport.support, lit_cells(lighting, cells))

@@ -217,7 +217,8 @@ class GlPreviewRenderer:
         self._inverse_lens = texture((LENS_SAMPLES + 1, 1), 1, inverse_lens.tobytes())
         self._source_texture, self._source_fbo = target((size, size), "f1")
         # the lit cells' count and list (lit_cells.comp), and each pixel's support bits (one word if none)
-        self._cells = cells_across(size)
+        pixels = self.rows * self.cols
+        self._cells = cells_across(size, pixels)
         self._lit = ctx.buffer(reserve=4 * (1 + GATE_CELLS))
         self._support = ctx.buffer(support.tobytes() if support is not None else bytes(4))
         self._support_texture = BufferTexture(ctx, gl, self._support, 1, "u4")
@@ -247,10 +248,11 @@ class GlPreviewRenderer:
         self._set(self._gather, chunk_count=chunk_count, width=partial_width)
         self._set(self._reduce, partials=0, partial_width=partial_width, width=self._row_shape[0])
         self._set(self._inverse, scaling_in=0, coefficients=1)
-        self._set(self._arrange, image=0, rows=self.rows, cols=self.cols, words=support_words(size),
+        self._set(self._arrange, image=0, rows=self.rows, cols=self.cols, words=support_words(size, pixels),
                   gate=support is not None, capacity=GATE_CELLS,
                   nonnegative=transport.nonnegative)  # fmt: skip
-        self._set(self._lit_cells, lighting=0, side=cell_side(size), cells=self._cells, capacity=GATE_CELLS)
+        self._set(self._lit_cells, lighting=0, side=cell_side(size, pixels), cells=self._cells,
+                  capacity=GATE_CELLS)  # fmt: skip
         self._set(self._tonemap, relit=0)
 
     @staticmethod

@@ -304,7 +304,7 @@ def test_the_gate_blacks_the_pixels_no_light_reaches_as_the_cpu_does(ctx, glossy
     probe.render(ROTATIONS[0])
     lighting = probe.read_lighting().astype(np.float64)
     probe.release()
-    cells = texel_cells(glossy.texels, size)
+    cells = texel_cells(glossy.texels, size, 4 * 6)
     lit = lit_cells(lighting, cells)
     assert 0 < lit.size <= GATE_CELLS
     field = glossy.field.copy()

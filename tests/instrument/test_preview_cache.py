@@ -96,7 +96,7 @@ def test_process_stores_a_preview_that_load_preview_returns(scans) -> None:
     # each pixel's support bits: a bit a cell of 1 x 1 texels at S = 128, set where its function is not 0
     assert transport.support is not None and transport.support.shape == (100, 128 * 128 // 32)
     np.testing.assert_array_equal(
-        transport.support, support_bits(field[...].reshape(100, -1, 3), texel_cells(texels, 128), 128)
+        transport.support, support_bits(field[...].reshape(100, -1, 3), texel_cells(texels, 128, 100), 512)
     )
     attrs = preview_attributes(dataset.path)
     assert attrs["version"] == PREVIEW_VERSION and attrs["scheme"]["selection"] == "global"

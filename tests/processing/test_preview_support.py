@@ -12,6 +12,7 @@ from dualstage.processing.errors import InputError
 from dualstage.processing.preview_compress import compress_transport
 from dualstage.processing.preview_support import (
     GATE_CELLS,
+    SUPPORT_BITS,
     cell_side,
     cells_across,
     gate,
@@ -28,24 +29,31 @@ def domain(size):
     return np.stack(np.divmod(np.arange(size * size), size), axis=-1)
 
 
-def test_cells_are_two_texels_at_256_and_one_below() -> None:
-    assert (cell_side(256), cells_across(256), support_words(256)) == (2, 128, 512)
-    assert (cell_side(512), cells_across(512)) == (4, 128)
-    assert (cell_side(64), cells_across(64), support_words(64)) == (1, 64, 128)
-    assert (cell_side(4), support_words(4)) == (1, 1)  # 16 cells in one word
-    np.testing.assert_array_equal(texel_cells([[0, 0], [1, 1], [2, 5], [255, 255]], 256), [0, 0, 130, 16383])
+def test_cells_are_two_texels_at_256_and_fewer_for_a_large_scan() -> None:
+    pixels = 200 * 200
+    assert (cell_side(256, pixels), cells_across(256, pixels), support_words(256, pixels)) == (2, 128, 512)
+    assert (cell_side(512, pixels), cells_across(512, pixels)) == (4, 128)
+    assert (cell_side(64, pixels), cells_across(64, pixels), support_words(64, pixels)) == (1, 64, 128)
+    assert (cell_side(4, 1), support_words(4, 1)) == (1, 1)  # 16 cells in one word
+    # the whole scan's bits stay within SUPPORT_BITS (128 MiB)
+    assert cells_across(256, 400 * 400) == 64 and cells_across(256, 1000 * 1000) == 32
+    for scan in (1, pixels, 400 * 400, 1000 * 1000, 4000 * 4000):
+        assert cells_across(512, scan) ** 2 * scan <= SUPPORT_BITS or cells_across(512, scan) == 1
+    np.testing.assert_array_equal(
+        texel_cells([[0, 0], [1, 1], [2, 5], [255, 255]], 256, pixels), [0, 0, 130, 16383]
+    )
 
 
 def test_a_bit_is_set_exactly_where_a_cell_holds_a_non_zero_texel() -> None:
     rng = np.random.default_rng(3)
     size = 32
     texels = domain(size)
-    cells = texel_cells(texels, size)
+    cells = texel_cells(texels, size, 5)
     field = np.where(rng.random((5, size * size, 1)) < 0.01, rng.random((5, size * size, 3)), 0.0)
     field[2, 7, 1] = -1e-30  # any channel, any sign
     field[4] = 0.0
-    bits = support_bits(field, cells, size)
-    assert bits.dtype == np.uint32 and bits.shape == (5, support_words(size))
+    bits = support_bits(field, cells, support_words(size, 5))
+    assert bits.dtype == np.uint32 and bits.shape == (5, support_words(size, 5))
     unpacked = (bits[:, :, None] >> np.arange(32, dtype=np.uint32)) & 1
     expected = np.zeros((5, size * size), dtype=bool)
     for p in range(5):
@@ -59,7 +67,7 @@ def test_the_gate_never_changes_the_exact_relight_and_blacks_what_no_light_reach
     size, rows, cols = 16, 6, 5
     texels = domain(size)
     n = texels.shape[0]
-    cells = texel_cells(texels, size)
+    cells = texel_cells(texels, size, rows * cols)
     # each pixel sees a random disc of the domain; the light is a few lamps in the dark
     centre = rng.uniform(0, size, (rows * cols, 2))
     radius = rng.uniform(1, 6, rows * cols)
@@ -68,7 +76,7 @@ def test_the_gate_never_changes_the_exact_relight_and_blacks_what_no_light_reach
     lighting = np.zeros((n, 3))
     lighting[rng.choice(n, 6, replace=False)] = rng.uniform(0.5, 2.0, (6, 3))
     exact = np.einsum("pnk,nk->pk", field, lighting).reshape(rows, cols, 3)
-    support = support_bits(field, cells, size)
+    support = support_bits(field, cells, support_words(size, rows * cols))
     lit = lit_cells(lighting, cells)
     assert 0 < lit.size <= 6
     np.testing.assert_array_equal(gate(exact, support, lit), exact)
@@ -99,12 +107,12 @@ def test_the_gate_keeps_negatives_and_many_lit_cells_turn_it_off() -> None:
     np.testing.assert_array_equal(gate(image, support, np.array([3])), [[[1.0, -2.0, 3.0], [0, 0, 0]]])
     np.testing.assert_array_equal(gate(image, support, np.array([2])), np.zeros((1, 2, 3)))
     every = np.arange(GATE_CELLS + 1)
-    wide = np.zeros((2, support_words(256)), dtype=np.uint32)
+    wide = np.zeros((2, support_words(256, 2)), dtype=np.uint32)
     np.testing.assert_array_equal(gate(image, wide, every), image)
     with pytest.raises(InputError, match="support: expected 2 pixels"):
         gate(image, support[:1], np.array([3]))
     with pytest.raises(InputError, match=r"reflectance: expected shape \(b, 2, 3\)"):
-        support_bits(np.zeros((1, 3, 3)), np.zeros(2, np.int64), 4)
+        support_bits(np.zeros((1, 3, 3)), np.zeros(2, np.int64), 1)
 
 
 def test_a_transport_refuses_support_bits_of_the_wrong_shape() -> None:

@@ -50,6 +50,7 @@ from dualstage.processing.rotation import check_rotation
 
 from .buffer_texture import BufferTexture, GlFunctions
 from .gpu_data import (
+    coefficient_slots,
     lens_profile,
     min_texel_solid_angle,
     pack_terms,
@@ -244,7 +245,7 @@ class GlPreviewRenderer:
         self._set(self._marks, fisheye=(calibration.cx, calibration.cy, calibration.radius),
                   roll=(math.cos(calibration.roll), math.sin(calibration.roll)), inverse_samples=LENS_SAMPLES,
                   phi_max=phi_max, size=size, inverse_lens=0)  # fmt: skip
-        self._set(self._haar, scaling_in=0, size=size)
+        self._set(self._haar, scaling_in=0)
         self._set(self._gather, chunk_count=chunk_count, width=partial_width)
         self._set(self._reduce, partials=0, partial_width=partial_width, width=self._row_shape[0])
         self._set(self._inverse, scaling_in=0, coefficients=1)
@@ -446,9 +447,10 @@ class GlPreviewRenderer:
         return image[self.texels[:, 0], self.texels[:, 1]].copy()
 
     def read_coefficients(self) -> NDArray[np.float32]:
-        """The last Haar pass, ``(S, S, 3)`` float32 in ``processing.haar``'s layout (``[row, col]``)."""
-        data = np.frombuffer(self._coefficients.read(), dtype=np.float32)
-        return data.reshape(self.size, self.size, 4)[..., :3].copy()
+        """The last Haar pass, ``(S, S, 3)`` float32 in ``processing.haar``'s layout (``[row, col]``),
+        taken from the buffer's ``coefficient_slots`` order."""
+        data = np.frombuffer(self._coefficients.read(), dtype=np.float32).reshape(-1, 4)
+        return data[coefficient_slots(self.size), :3].reshape(self.size, self.size, 3)
 
     @staticmethod
     def _read(fbo: moderngl.Framebuffer, shape: tuple[int, int], dtype: str) -> NDArray[np.generic]:

@@ -20,11 +20,44 @@ from dualstage.processing.preview_transport import PreviewTransport
 CHUNK_TERMS = 64
 
 
+def _spread_bits(v: NDArray[np.int64]) -> NDArray[np.int64]:
+    """The low 16 bits of ``v`` moved to the even bit positions (``haar_level.frag``'s ``spread``)."""
+    v = (v | (v << 8)) & 0x00FF00FF
+    v = (v | (v << 4)) & 0x0F0F0F0F
+    v = (v | (v << 2)) & 0x33333333
+    return (v | (v << 1)) & 0x55555555
+
+
+def coefficient_slots(size: int) -> NDArray[np.int64]:
+    """Where the GPU keeps each Haar coefficient: ``(S * S,)``, the buffer slot of the coefficient at
+    ``processing.haar``'s Mallat flat index ``row * S + col``.
+
+    The scaling coefficient is slot 0. The level whose details sit in the ``h x h`` blocks of the Mallat
+    layout (``h = 1, 2, ... S / 2``) fills slots ``[h^2, 4 h^2)``: its positions ``(i, j)`` in Morton
+    (Z) order, and the three details of one position side by side, horizontal, vertical, diagonal:
+    slot ``h^2 + 3 morton(i, j) + t``. A transport row's terms gather round a lobe in the fisheye image,
+    so in this order they share cache lines: the gather was 5 % faster than in the Mallat layout, where
+    each level's neighbouring positions are a row of ``S`` coefficients apart (docs/preview.md).
+    """
+    if size < 1 or size & (size - 1) or size > 65536:
+        raise InputError(f"Haar domain: S must be a power of two up to 65536, got {size}")
+    rows, cols = np.divmod(np.arange(size * size, dtype=np.int64), size)
+    top = np.maximum(rows, cols)
+    h = np.ones_like(top)
+    nonzero = top > 0
+    h[nonzero] = 1 << np.floor(np.log2(top[nonzero])).astype(np.int64)  # the level's block side
+    kind = (rows >= h).astype(np.int64) * 2 + (cols >= h) - 1  # 0 horizontal, 1 vertical, 2 diagonal
+    i, j = rows % h, cols % h
+    slots = h * h + 3 * ((_spread_bits(i) << 1) | _spread_bits(j)) + kind
+    slots[0] = 0
+    return slots
+
+
 class PackedTerms(NamedTuple):
-    """The gather's storage buffers, uint32: ``terms`` (T, 4) ``(index, r, g, b)`` with the values as
-    float32 bits; ``chunks`` (K, 2) ``[start, end)`` term ranges, each within one row and at most
-    ``CHUNK_TERMS`` long; ``chunk_offsets`` (M + 1,): row ``m``'s chunks are
-    ``chunk_offsets[m]:chunk_offsets[m + 1]``."""
+    """The gather's storage buffers, uint32: ``terms`` (T, 4) ``(slot, r, g, b)``, the lighting
+    coefficient's ``coefficient_slots`` slot and the values as float32 bits; ``chunks`` (K, 2)
+    ``[start, end)`` term ranges, each within one row and at most ``CHUNK_TERMS`` long;
+    ``chunk_offsets`` (M + 1,): row ``m``'s chunks are ``chunk_offsets[m]:chunk_offsets[m + 1]``."""
 
     terms: NDArray[np.uint32]
     chunks: NDArray[np.uint32]
@@ -33,16 +66,17 @@ class PackedTerms(NamedTuple):
 
 def pack_terms(transport: PreviewTransport, chunk: int = CHUNK_TERMS) -> PackedTerms:
     """The transport as ``PackedTerms`` (float16 values convert exactly). Within each row the terms go up
-    by coefficient index (the cache stores them largest first): the gather then walks the lighting's
+    by coefficient slot (the cache stores them largest first): the gather then walks the lighting's
     coefficients in order, measured 17 % faster on llvmpipe for rows across pixels."""
     count = transport.terms
     if count >= 2**32:
         raise InputError(f"preview transport: {count} terms do not fit the GPU's 32-bit offsets")
     offsets = transport.offsets.astype(np.int64)
     row = np.repeat(np.arange(offsets.size - 1), np.diff(offsets))
-    order = np.lexsort((transport.index, row))
+    slots = coefficient_slots(transport.size)[transport.index]
+    order = np.lexsort((slots, row))
     terms = np.empty((count, 4), dtype=np.uint32)
-    terms[:, 0] = transport.index[order]
+    terms[:, 0] = slots[order]
     terms[:, 1:] = np.asarray(transport.values, dtype=np.float32)[order].view(np.uint32)
     per_row = -(-np.diff(offsets) // chunk)  # ceil: chunks of each row
     chunk_offsets = np.concatenate([[0], np.cumsum(per_row)])

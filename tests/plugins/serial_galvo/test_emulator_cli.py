@@ -28,7 +28,7 @@ def test_emulator_serves_until_ctrl_c():
         finally:
             galvo.close()
         process.send_signal(signal.SIGINT)
-        process.wait(timeout=10)
+        process.wait(timeout=30)  # generous: on a loaded machine the interpreter can take seconds to exit
         out, err = process.stdout.read(), process.stderr.read()  # not communicate(): readline buffered some
     finally:
         if process.poll() is None:

@@ -36,11 +36,11 @@ def coefficient_slots(size: int) -> NDArray[np.int64]:
     layout (``h = 1, 2, ... S / 2``) fills slots ``[h^2, 4 h^2)``: its positions ``(i, j)`` in Morton
     (Z) order, and the three details of one position side by side, horizontal, vertical, diagonal:
     slot ``h^2 + 3 morton(i, j) + t``. A transport row's terms gather round a lobe in the fisheye image,
-    so in this order they share cache lines: the gather was 5 % faster than in the Mallat layout, where
+    so in this order they share cache lines: the gather was 3-5 % faster than in the Mallat layout, where
     each level's neighbouring positions are a row of ``S`` coefficients apart (docs/preview.md).
     """
-    if size < 1 or size & (size - 1) or size > 65536:
-        raise InputError(f"Haar domain: S must be a power of two up to 65536, got {size}")
+    if size < 1 or size & (size - 1) or size > 16384:  # 16384: a 4 GB coefficient buffer on the GPU
+        raise InputError(f"Haar domain: S must be a power of two up to 16384, got {size}")
     rows, cols = np.divmod(np.arange(size * size, dtype=np.int64), size)
     top = np.maximum(rows, cols)
     h = np.ones_like(top)

@@ -34,7 +34,7 @@ def test_slots_are_a_permutation_by_level_in_morton_order(size) -> None:
 
 
 def test_a_bad_domain_is_refused() -> None:
-    for size in (0, 3, 48):
+    for size in (0, 3, 48, 32768):
         with pytest.raises(InputError, match="power of two"):
             coefficient_slots(size)
 

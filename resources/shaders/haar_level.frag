@@ -2,10 +2,11 @@
 // One level of processing/haar.py's orthonormal 2-D Haar transform (its Mallat layout, stored by slot).
 // Drawn over the (s/2) x (s/2) blocks of the current s x s scaling image: block (i, j) = a b / c d at rows
 // 2i, 2i+1 and columns 2j, 2j+1 (texel y = row, x = col). Its scaling goes to this pass's colour output
-// (the next level's input, ping-pong) and its three details are stored in the coefficient buffer (S x S slots; the gather
-// reads it as a buffer texture) at their slots of app/preview/gpu_data.coefficient_slots: the level's
-// positions in Morton order from slot h^2 (h = s / 2), the three details of one position side by side, so
-// that a transport row's terms share cache lines. The last level (s = 2) stores its scaling at slot 0.
+// (the next level's input, ping-pong). Its three details go to the coefficient buffer (S x S slots, which
+// the gather reads as a buffer texture) at their slots of app/preview/gpu_data.coefficient_slots: the
+// level's positions in Morton order from slot h^2 (h = s / 2), the three details of a position side by
+// side, so that a transport row's terms share cache lines. The last level (s = 2) stores its scaling at
+// slot 0.
 uniform sampler2D scaling_in;  // the s x s scaling image (level 0: the lighting image)
 layout(std430, binding = 0) writeonly buffer Coefficients { vec4 coefficients[]; };
 uniform int half_size;         // s / 2

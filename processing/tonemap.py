@@ -42,3 +42,25 @@ def to_display_8bit(image: ArrayLike, *, exposure_ev: float = 0.0) -> NDArray[np
     if not np.all(np.isfinite(img)):
         raise InputError("image: radiance must be finite to be displayed")
     return np.asarray(np.round(srgb_encode(img * 2.0**exposure_ev) * 255.0), dtype=np.uint8)
+
+
+#: Percent of a frame's lit pixels that ``auto_exposure_ev`` keeps within the display's white.
+AUTO_EXPOSURE_PERCENTILE = 99.0
+
+
+def auto_exposure_ev(image: ArrayLike, percentile: float = AUTO_EXPOSURE_PERCENTILE) -> float:
+    """The exposure (EV) at which ``percentile`` % of the lit pixels of ``image`` (linear, ``(H, W, 3)``)
+    stay within the display's white in every channel: ``-log2`` of that percentile of each pixel's
+    brightest channel, over the pixels with any light (a black backdrop does not count). 0 for an image with
+    no light. The curves clip at 1 (linear, sRGB) or roll off towards it (filmic), so the brightest 1 % are
+    left to clip: a sun's glint or a lamp seen directly should not set the exposure of the whole frame."""
+    img = np.asarray(image, dtype=np.float64)
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise InputError(f"image: expected (H, W, 3) linear radiance, got shape {img.shape}")
+    if not 0.0 < percentile <= 100.0:
+        raise InputError(f"auto exposure: the percentile must be in (0, 100], got {percentile!r}")
+    brightest = img.max(axis=2)
+    lit = brightest[np.isfinite(brightest) & (brightest > 0.0)]
+    if lit.size == 0:
+        return 0.0
+    return float(-np.log2(np.percentile(lit, percentile)))

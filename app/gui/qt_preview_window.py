@@ -40,6 +40,7 @@ from PySide6.QtWidgets import (
 from dualstage.instrument.environment import EnvironmentMap
 from dualstage.instrument.relight_dataset import relight_dataset
 from dualstage.processing.envmap.io import READ_SUFFIXES
+from dualstage.processing.tonemap import auto_exposure_ev
 
 from ..cli.relight_options import write_image
 from ..preview.gl_preview import GlPreviewRenderer
@@ -190,7 +191,16 @@ class QtPreviewWindow(QMainWindow):
         self.background_box = QCheckBox("Environment behind the object")
         self.background_box.setChecked(True)
         self.background_box.toggled.connect(self._display_from_panel)
-        look.addRow("Exposure", self.exposure_box)
+        self.auto_exposure_button = QPushButton("Auto")
+        self.auto_exposure_button.setToolTip(
+            "Set the exposure from the exact relight: 99 % of the lit pixels shown stay within white"
+        )
+        self.auto_exposure_button.setEnabled(False)  # until the first exact relight
+        self.auto_exposure_button.clicked.connect(self.auto_exposure)
+        exposure_row = QHBoxLayout()
+        exposure_row.addWidget(self.exposure_box, 1)
+        exposure_row.addWidget(self.auto_exposure_button)
+        look.addRow("Exposure", exposure_row)
         look.addRow("Tone curve", self.tonemap_combo)
         look.addRow(self.background_box)
         layout.addWidget(look_box)
@@ -264,6 +274,17 @@ class QtPreviewWindow(QMainWindow):
         self.view.background = self.background_box.isChecked()
         self.gl.settings_changed()
 
+    def auto_exposure(self) -> None:
+        """Set the exposure from the last exact relight as shown (``tonemap.auto_exposure_ev``): the
+        backdrop counts only while the environment is shown behind the object."""
+        if self.gl is None or self.gl.exact is None:
+            return
+        image = self.gl.exact[1]
+        if not self.view.background:
+            image = image * self.gl.foreground[..., None]
+        low, high = self.exposure_box.minimum(), self.exposure_box.maximum()
+        self.exposure_box.setValue(float(np.clip(auto_exposure_ev(image), low, high)))
+
     def _show_rate(self) -> None:
         if self.gl is not None and self.gl.frames:
             ms = self.gl.last_frame_ms
@@ -331,6 +352,7 @@ class QtPreviewWindow(QMainWindow):
             self.exact_busy = False
             if self.gl is not None:
                 self.gl.show_exact(revision, image)
+                self.auto_exposure_button.setEnabled(self.gl.exact is not None)
             self._show_mode()
 
         def failed(exc: BaseException) -> None:

@@ -167,6 +167,23 @@ def test_exposure_tone_curve_background_and_environment(qtbot, window, tmp_path)
     assert window.env_label.text() == "probe.exr"
 
 
+def test_auto_exposure_sets_the_ev_from_the_exact_relight_as_shown(qtbot, window):
+    gl = window.gl
+    assert window.auto_exposure_button.isEnabled()  # the first pose is refined
+    exact = relight_dataset(window.dataset, window.environment.rotated(window.view.rotation))
+    qtbot.mouseClick(window.auto_exposure_button, Qt.MouseButton.LeftButton)
+    expected = tonemap.auto_exposure_ev(exact)
+    assert expected != pytest.approx(0.0, abs=0.1)  # the default would not do
+    assert window.exposure_box.value() == pytest.approx(expected, abs=0.005)  # the box has 2 decimals
+    np.testing.assert_allclose(_scan_pixels(gl), _exact_display(window, window.view.rotation), atol=1)
+    # without the backdrop only the object's pixels count
+    window.background_box.setChecked(False)
+    qtbot.mouseClick(window.auto_exposure_button, Qt.MouseButton.LeftButton)
+    assert window.exposure_box.value() == pytest.approx(
+        tonemap.auto_exposure_ev(exact * gl.foreground[..., None]), abs=0.005
+    )
+
+
 def test_exports_are_exact(qtbot, window, tmp_path):
     still = tmp_path / "still.exr"
     window.save_still(still)

@@ -1,7 +1,9 @@
 """The options ``dualstage render`` and ``dualstage truth`` share, and how both write their image.
 
-``--env FILE|builtin:NAME``, ``--rotate YAW,PITCH,ROLL`` (degrees, as ``envmap convert``), ``--exposure EV``,
-``--out FILE.exr|FILE.png``: EXR is linear radiance (float32), PNG is 8-bit sRGB (processing.tonemap).
+``--env FILE|builtin:NAME``, ``--rotate YAW,PITCH,ROLL`` (degrees, as ``envmap convert``), ``--exposure
+EV|auto``, ``--out FILE.exr|FILE.png``: EXR is linear radiance (float32), PNG is 8-bit sRGB
+(processing.tonemap). ``auto`` picks the EV from the image itself (``tonemap.auto_exposure_ev``, as the
+relighting window's *Auto*) and says which.
 """
 
 from __future__ import annotations
@@ -31,11 +33,17 @@ OUTPUT_SUFFIXES = (".exr", ".png")
 Renderer = Callable[..., NDArray[np.float64]]
 
 
-def _exposure(text: str) -> float:
+#: ``--exposure auto``: the EV is chosen from the rendered image.
+AUTO = "auto"
+
+
+def _exposure(text: str) -> float | str:
+    if text.strip().lower() == AUTO:
+        return AUTO
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of EV, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected a number of EV or 'auto', got {text!r}") from None
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"expected a finite number of EV, got {text!r}")
     return value
@@ -55,8 +63,9 @@ def add_relight_options(parser: argparse.ArgumentParser) -> None:
         "roll about +x); missing values are 0; write negative values as --rotate=-90,0,0",
     )  # fmt: skip
     parser.add_argument(
-        "--exposure", type=_exposure, default=0.0, metavar="EV",
-        help="scale the image by 2**EV (default 0); negative values as --exposure=-2",
+        "--exposure", type=_exposure, default=0.0, metavar="EV|auto",
+        help="scale the image by 2**EV (default 0); negative values as --exposure=-2; auto: the EV at "
+        "which 99 %% of the image's lit pixels stay within white (a still image only)",
     )  # fmt: skip
     parser.add_argument(
         "--out", required=True, type=Path, metavar="FILE",
@@ -108,9 +117,16 @@ def render_image(args: argparse.Namespace, render: Renderer, *, unit: str, desc:
             bar.n = done
             bar.refresh()
 
+        auto = args.exposure == AUTO
         image = render(
-            args.dataset, args.env, rotation=rotation, exposure_ev=args.exposure, progress=progress
-        )
+            args.dataset, args.env, rotation=rotation, exposure_ev=0.0 if auto else args.exposure,
+            progress=progress,
+        )  # fmt: skip
+    exposure = ""
+    if auto:
+        ev = tonemap.auto_exposure_ev(image)
+        image = image * 2.0**ev
+        exposure = f" at {ev:+.2f} EV (auto)"
     note = write_image(out, image)
-    print(f"{out}: {image.shape[1]} x {image.shape[0]} {what} under {args.env}{note}")
+    print(f"{out}: {image.shape[1]} x {image.shape[0]} {what} under {args.env}{exposure}{note}")
     return 0

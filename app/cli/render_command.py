@@ -1,4 +1,4 @@
-"""``dualstage render DATASET --env FILE|builtin:NAME [--rotate Y,P,R] [--exposure EV] --out FILE``.
+"""``dualstage render DATASET --env FILE|builtin:NAME [--rotate Y,P,R] [--exposure EV|auto] --out FILE``.
 
 Relights a processed dataset (``dualstage process``) under an environment map. ``--method exact`` (the
 default): every reflectance function summed against the environment resampled into the calibration's
@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from dualstage.processing.errors import InputError
 
-from .relight_options import add_relight_options, render_image, rotation_matrix
+from .relight_options import AUTO, add_relight_options, render_image, rotation_matrix
 
 METHODS = ("exact", "preview")
 
@@ -56,6 +56,11 @@ def run(args: argparse.Namespace) -> int:
     if args.turntable is not None:
         if args.method == "preview":
             raise InputError("--turntable renders exact frames; leave out --method preview")
+        if args.exposure == AUTO:
+            raise InputError(
+                "--exposure auto: every frame of a turntable needs the same exposure; give it in EV (render "
+                "a still of the first pose with --exposure auto: it prints the EV it chose)"
+            )
         return _turntable(args)
     if args.method == "preview":
         from dualstage.app.preview.headless import render_preview  # noqa: PLC0415 (OpenGL: only when asked)

@@ -62,6 +62,28 @@ def test_process_then_render_and_truth(scan, tmp_path, capsys) -> None:
     assert np.abs(picture.astype(int) - truth.astype(int)).max() < 40
 
 
+def test_exposure_auto_picks_the_ev_from_the_image_and_says_which(scan, tmp_path, capsys) -> None:
+    from dualstage.processing import tonemap  # noqa: PLC0415
+
+    if "field" not in zarr.open_group(scan, mode="r"):  # not yet processed by the test above
+        assert main(["process", str(scan)]) == 0
+    env = ["--env", "builtin:sun-sky", "--rotate", "40"]
+    plain, auto = tmp_path / "plain.exr", tmp_path / "auto.exr"
+    assert main(["render", str(scan), *env, "--out", str(plain)]) == 0
+    assert main(["render", str(scan), *env, "--exposure", "auto", "--out", str(auto)]) == 0
+    out = capsys.readouterr().out
+    linear = read_envmap(plain).astype(np.float64)
+    ev = tonemap.auto_exposure_ev(linear)
+    assert abs(ev) > 0.5  # not the default
+    assert f"at {ev:+.2f} EV (auto)" in out
+    np.testing.assert_allclose(read_envmap(auto), linear * 2.0**ev, rtol=1e-6)
+    _one_line_error(
+        capsys, ["render", str(scan), *env, "--exposure", "auto", "--turntable", "8", "--out",
+                 str(tmp_path / "t.mp4")], "same exposure",
+    )  # fmt: skip
+    _one_line_error(capsys, ["render", str(scan), *env, "--exposure", "bright", "--out", "a.exr"], "'auto'")
+
+
 def test_errors_are_one_line(scan, tmp_path, capsys) -> None:
     incomplete, _ = record(tmp_path / "incomplete", rows=1, cols=2, block=(1, 1), skip=((0, 0, 1),))
     _one_line_error(capsys, ["process", str(incomplete.path)], "1 of 6 blocks", "dualstage scan --resume")

@@ -313,6 +313,7 @@ class QtPreviewWindow(QMainWindow):
             self.env_label.setText(Path(spec).name if not spec.startswith("builtin:") else "")
             if self.gl is not None:
                 self.gl.set_environment(env)
+                self.auto_exposure_button.setEnabled(False)  # until the new map's exact relight
 
         def failed(exc: BaseException) -> None:
             self.env_label.setText("")

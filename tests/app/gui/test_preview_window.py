@@ -148,7 +148,9 @@ def test_exposure_tone_curve_background_and_environment(qtbot, window, tmp_path)
     # the environment chooser, then a map file dropped on the window
     window.env_combo.setCurrentIndex(window.env_combo.findData("builtin:studio"))
     qtbot.waitUntil(lambda: window.environment_spec == "builtin:studio", timeout=10_000)
+    assert not window.auto_exposure_button.isEnabled()  # the old map's exact image is gone
     qtbot.waitUntil(lambda: window.view.showing_exact, timeout=30_000)
+    assert window.auto_exposure_button.isEnabled()
     studio = EnvironmentMap.load("builtin:studio", size=512).rotated(window.view.rotation)
     np.testing.assert_allclose(
         _scan_pixels(gl),

@@ -18,6 +18,7 @@ import errno
 import math
 import os
 import select
+import signal
 import sys
 import threading
 import time
@@ -356,6 +357,21 @@ class ControllerEmulator:
         self._call(action)
 
 
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def _stop_on_signals() -> None:
+    """Make Ctrl-C (SIGINT) and ``kill`` (SIGTERM) stop the emulator the same clean way.
+
+    Explicitly, because a process inherits an ignored SIGINT (a shell's ``&`` without job control, or a
+    parent that ignores it), and Python then leaves it ignored: the emulator would serve on after Ctrl-C.
+    SIGTERM, by default, would kill it without removing its ``--link``.
+    """
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _interrupt)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Serve an emulated controller on a new pty until Ctrl-C."""
     parser = argparse.ArgumentParser(
@@ -373,6 +389,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     spec = ControllerSpec(serial=args.serial, max_power=args.max_power, slew_rate=args.slew_rate)
     controller = EmulatedController(spec)
     controller.set_interlock(not args.interlock_open)
+    _stop_on_signals()
     with ControllerEmulator(controller, link=args.link) as emulator:
         print(f"serial galvo controller emulator ({spec.model}, serial {spec.serial}) on {emulator.port}")
         print(f"give the serial-galvo and serial-laser plugins the option port={emulator.port}")

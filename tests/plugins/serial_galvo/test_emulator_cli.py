@@ -3,13 +3,31 @@
 import signal
 import subprocess
 import sys
+from pathlib import Path
+
+import pytest
 
 from dualstage.plugins.serial_galvo.galvo import SerialGalvo
 
+EMULATOR = ["-m", "dualstage.plugins.serial_galvo.emulator", "--serial", "CLI42"]
+# Starts the emulator ignoring SIGINT, as a child of a shell's `&` (no job control) or of a parent that
+# ignores Ctrl-C does; Python then leaves SIGINT ignored unless the program installs its own handler.
+IGNORING_SIGINT = [
+    "-c",
+    "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+    "os.execv(sys.executable, [sys.executable, *sys.argv[1:]])",
+]
 
-def test_emulator_serves_until_ctrl_c():
+
+@pytest.mark.parametrize(
+    ("stop", "inherited"),
+    [(signal.SIGINT, []), (signal.SIGINT, IGNORING_SIGINT), (signal.SIGTERM, [])],
+    ids=["ctrl-c", "ctrl-c-when-started-ignoring-it", "kill"],
+)
+def test_emulator_serves_until_stopped_and_removes_its_link(tmp_path: Path, stop, inherited) -> None:
+    link = tmp_path / "ttyGALVO"
     process = subprocess.Popen(
-        [sys.executable, "-m", "dualstage.plugins.serial_galvo.emulator", "--serial", "CLI42"],
+        [sys.executable, *inherited, *EMULATOR, "--link", str(link)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -18,7 +36,8 @@ def test_emulator_serves_until_ctrl_c():
         first = process.stdout.readline()
         assert "serial galvo controller emulator" in first
         port = first.rsplit(" on ", 1)[1].strip()
-        galvo = SerialGalvo(port, timeout=1.0)
+        assert link.resolve() == Path(port).resolve()
+        galvo = SerialGalvo(str(link), timeout=1.0)
         galvo.connect()
         try:
             assert galvo.describe()["serial_number"] == "CLI42"
@@ -27,7 +46,7 @@ def test_emulator_serves_until_ctrl_c():
             assert galvo.position() == (5, 6)
         finally:
             galvo.close()
-        process.send_signal(signal.SIGINT)
+        process.send_signal(stop)
         process.wait(timeout=30)  # generous: on a loaded machine the interpreter can take seconds to exit
         out, err = process.stdout.read(), process.stderr.read()  # not communicate(): readline buffered some
     finally:
@@ -38,3 +57,4 @@ def test_emulator_serves_until_ctrl_c():
         process.stderr.close()
     assert process.returncode == 0, err
     assert "port=" in out
+    assert not link.is_symlink()  # a stopped emulator leaves no dangling port name behind

@@ -29,6 +29,8 @@ from dualstage.instrument.plugin import PluginKind
 from dualstage.instrument.registry import PluginRegistry
 from dualstage.instrument.scan_plan import ScanPlan
 
+from .progress_bar import progress_bar
+
 if TYPE_CHECKING:
     from dualstage.instrument.dataset import Dataset
 
@@ -119,12 +121,7 @@ def _timed(path: Path, scheduler: str | None, label: str, *, warm_up: Path | Non
     if warm_up is not None:  # thread pools, workers' imports and per-process maps: not the pipeline
         process_dataset(warm_up, scheduler=scheduler)
 
-    with tqdm(total=0, unit="block", desc=label, file=sys.stderr, leave=False) as bar:
-
-        def progress(done: int, total: int) -> None:
-            bar.total, bar.n = total, done
-            bar.refresh()
-
+    with progress_bar(label, "block", leave=False) as progress:
         summary = process_dataset(path, scheduler=scheduler, progress=progress)
     return {"seconds": summary["seconds"], "raw_mb_per_s": summary["raw_mb_per_s"]}
 

@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from tqdm import tqdm
+from .progress_bar import progress_bar
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -33,18 +33,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 def run(args: argparse.Namespace) -> int:
     from dualstage.instrument.process_dataset import process_dataset  # noqa: PLC0415 (dask: 1 s to load)
 
-    bar = tqdm(total=0, unit="block", desc="processing", file=sys.stderr, delay=0.5)
-
-    def progress(done: int, total: int) -> None:
-        if bar.total != total:
-            bar.reset(total=total)
-        bar.n = done
-        bar.refresh()
-
-    try:
+    with progress_bar("processing", "block") as progress:
         summary = process_dataset(args.dataset, scheduler=args.scheduler, progress=progress)
-    finally:
-        bar.close()
     for line in summary["notes"]:
         print(f"dualstage process: note: {line}", file=sys.stderr)
     note = ""

@@ -4,8 +4,8 @@ Relights a processed dataset (``dualstage process``) under an environment map. `
 default): every reflectance function summed against the environment resampled into the calibration's
 fisheye, energy kept (docs/radiometry.md). ``--method preview``: one frame of the real-time preview, the
 dataset's preview cache relit on the GPU through OpenGL in a headless EGL context (docs/preview.md).
-The image is the view along the scan rays, row 0 at the top; EXR is linear radiance in the map's units,
-PNG is 8-bit sRGB.
+The image is the view along the scan rays, row 0 at the top; EXR is linear radiance in the map's units
+(times 2**EV with ``--exposure``), PNG is 8-bit sRGB.
 
 ``--turntable FRAMES`` writes an animation instead: the environment turned about +z through 360 degrees
 (from ``--rotate``), every frame an exact relight, ``--batch`` frames per pass over the field; ``--out``
@@ -15,12 +15,10 @@ PNG is 8-bit sRGB.
 from __future__ import annotations
 
 import argparse
-import sys
-
-from tqdm import tqdm
 
 from dualstage.processing.errors import InputError
 
+from .progress_bar import progress_bar
 from .relight_options import AUTO, add_relight_options, render_image, rotation_matrix
 
 METHODS = ("exact", "preview")
@@ -75,12 +73,7 @@ def _turntable(args: argparse.Namespace) -> int:
     from dualstage.app.turntable import check_animation_output, write_turntable  # noqa: PLC0415
 
     out = check_animation_output(args.out)
-    with tqdm(total=args.turntable, unit="frame", desc="turntable", file=sys.stderr, delay=0.5) as bar:
-
-        def progress(done: int, total: int) -> None:
-            bar.n = done
-            bar.refresh()
-
+    with progress_bar("turntable", "frame", total=args.turntable) as progress:
         write_turntable(
             args.dataset, args.env, out, frames=args.turntable, start=rotation_matrix(args),
             exposure_ev=args.exposure, fps=args.fps, batch=args.batch, progress=progress,

@@ -20,6 +20,7 @@ sphere for the ideal lens; over the image circle that sums to ``4 pi``.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -120,6 +121,23 @@ class FisheyeCalibration:
             raise InputError(f"{source}: {exc}") from None
 
 
+def _radial_forward_and_derivative(s: FloatArray, radial: tuple[float, ...]) -> tuple[FloatArray, FloatArray]:
+    """``g(s)`` and ``dg/ds`` together, for non-empty ``radial``: Horner's rule in ``s^2`` for both.
+
+    ``g(s) = s + s (1 - s^2) p(s^2)`` with ``p(t) = sum_k c_k t^k``, so
+    ``g'(s) = 1 + (1 - 3 s^2) p(s^2) + 2 s^2 (1 - s^2) p'(s^2)``. (Powers of an array are slow; this is
+    what Newton's method in :func:`_radial_inverse` spends its time on.)
+    """
+    s2 = s * s
+    poly = np.zeros_like(s)
+    dpoly = np.zeros_like(s)  # p'(s^2), by the same recurrence: (t q)' = q + t q'
+    for c in reversed(radial):
+        dpoly = dpoly * s2 + poly
+        poly = poly * s2 + c
+    one_minus = 1.0 - s2
+    return s + s * one_minus * poly, 1.0 + (1.0 - 3.0 * s2) * poly + 2.0 * s2 * one_minus * dpoly
+
+
 def _radial_forward(s: FloatArray, radial: tuple[float, ...]) -> FloatArray:
     """Measured normalised radius ``r = g(s)`` for ideal equisolid radius ``s``."""
     if not radial:
@@ -135,14 +153,7 @@ def _radial_derivative(s: FloatArray, radial: tuple[float, ...]) -> FloatArray:
     """``dg/ds``."""
     if not radial:
         return np.ones_like(s)
-    s2 = s * s
-    poly = np.zeros_like(s)
-    for c in reversed(radial):
-        poly = poly * s2 + c
-    dpoly = np.zeros_like(s)  # d(poly)/ds, few terms: evaluate directly
-    for k, c in enumerate(radial[1:], start=1):
-        dpoly = dpoly + 2 * k * c * s ** (2 * k - 1)
-    return 1.0 + (1.0 - 3.0 * s2) * poly + s * (1.0 - s2) * dpoly
+    return _radial_forward_and_derivative(s, radial)[1]
 
 
 def _radial_inverse(r: FloatArray, radial: tuple[float, ...]) -> FloatArray:
@@ -151,7 +162,8 @@ def _radial_inverse(r: FloatArray, radial: tuple[float, ...]) -> FloatArray:
         return r
     s = np.clip(r, 0.0, None).astype(np.float64, copy=True)
     for _ in range(50):
-        step = (_radial_forward(s, radial) - r) / _radial_derivative(s, radial)
+        g, slope = _radial_forward_and_derivative(s, radial)
+        step = (g - r) / slope
         s -= step
         if np.all(np.abs(step) < 1e-15):
             break
@@ -284,10 +296,24 @@ def solid_angle_map(calib: FisheyeCalibration, *, supersample: int = 4) -> Float
     """Steradians of the sphere each pixel sees, shape ``(height, width)``; sums to ``4 pi`` over the circle.
 
     Each pixel's share is integrated over ``supersample`` x ``supersample`` sub-pixel points, so pixels
-    cut by the rim get only the part inside the image circle.
+    cut by the rim get only the part inside the image circle. A fresh array each call (the last few
+    calibrations' maps are kept: relighting asks for the same one at every frame).
     """
     if supersample < 1:
         raise InputError(f"supersample must be at least 1, got {supersample}")
+    try:
+        kept = _kept_solid_angle_map(calib, supersample)
+    except TypeError:  # unhashable (``radial`` given as a list): computed afresh
+        kept = _solid_angle_map(calib, supersample)
+    return kept.copy()
+
+
+@functools.lru_cache(maxsize=4)
+def _kept_solid_angle_map(calib: FisheyeCalibration, supersample: int) -> FloatArray:
+    return _solid_angle_map(calib, supersample)
+
+
+def _solid_angle_map(calib: FisheyeCalibration, supersample: int) -> FloatArray:
     offsets = (np.arange(supersample) + 0.5) / supersample
     total = np.zeros((calib.height, calib.width))
     rows0, cols0 = np.meshgrid(np.arange(calib.height), np.arange(calib.width), indexing="ij")

@@ -168,3 +168,26 @@ def test_port_coverage_is_the_share_of_each_pixel_in_the_port(roll_deg):
     assert not (wall & (cover > 0)).any()
     assert np.array_equal(wall | (cover > 0), fisheye.valid_mask(calib) | (cover > 0))
     assert ((cover > 0) & (cover < 1)).sum() > 20  # edge pixels exist and are fractional
+
+
+@pytest.mark.parametrize("radial", [(0.03,), (0.03, -0.02), (0.05, 0.01, -0.03, 0.02)])
+def test_the_lens_curve_derivative_and_inverse(radial):
+    # g(s) = s + s (1 - s^2) p(s^2): its derivative against a central difference (step 1e-6, so the
+    # difference is good to about 1e-10), and Newton's inverse to rounding.
+    s = np.linspace(0.0, 1.0, 2001)
+    h = 1e-6
+    difference = (fisheye._radial_forward(s + h, radial) - fisheye._radial_forward(s - h, radial)) / (2 * h)
+    np.testing.assert_allclose(fisheye._radial_derivative(s, radial), difference, rtol=0, atol=1e-9)
+    r = fisheye._radial_forward(s, radial)
+    np.testing.assert_allclose(fisheye._radial_inverse(r, radial), s, rtol=0, atol=1e-14)
+
+
+def test_the_solid_angle_map_is_a_fresh_array_each_call():
+    # Kept between calls for speed: a caller that scales its copy must not change the next caller's.
+    calib = CALIBRATIONS[2]
+    first = fisheye.solid_angle_map(calib)
+    first *= 0.0
+    again = fisheye.solid_angle_map(calib)
+    assert again.sum() == pytest.approx(4 * math.pi, rel=1e-3)
+    listed = FisheyeCalibration(**{**vars(calib), "radial": [0.03, -0.02]})  # unhashable: not kept
+    np.testing.assert_array_equal(fisheye.solid_angle_map(listed), again)

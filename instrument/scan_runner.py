@@ -95,6 +95,7 @@ class ScanRunner:
         self._pause_requested = False
         self._abort_requested = False
         self._thread: threading.Thread | None = None
+        self._finished = threading.Event()  # set when the worker thread of ``start`` has returned
         self.error: Exception | None = None
         self._frame_times: collections.deque[float] = collections.deque(maxlen=64)
         layout = dataset.layout
@@ -131,6 +132,10 @@ class ScanRunner:
                 self.run()
             except Exception as exc:  # kept for the caller; the state and journal say "failed"
                 self.error = exc
+            finally:
+                self._finished.set()
+
+        self._finished.clear()
 
         self._thread = threading.Thread(target=work, name="scan-runner", daemon=True)
         self._thread.start()
@@ -139,7 +144,7 @@ class ScanRunner:
     @property
     def alive(self) -> bool:
         """Whether the worker thread of ``start`` is still scanning."""
-        return self._thread is not None and self._thread.is_alive()
+        return self._thread is not None and not self._finished.is_set()
 
     def pause(self) -> None:
         with self._cond:
@@ -163,8 +168,12 @@ class ScanRunner:
 
     def wait(self, timeout: float | None = None) -> ScanState:
         """Wait for the worker thread to finish (``start``); returns the final state."""
+        # An event, not Thread.join: a join that Ctrl-C interrupts (KeyboardInterrupt inside its lock wait)
+        # can leave the thread marked as stopped while it still runs (CPython 3.11, bpo-45274's fix), and
+        # every later join then returns at once: the command closed the instrument under the running scan
+        # ("not connected", "cannot schedule new futures after shutdown") and never journaled its abort.
         if self._thread is not None:
-            self._thread.join(timeout)
+            self._finished.wait(timeout)
         return self.state
 
     # --- the scan ---------------------------------------------------------------------------------

@@ -224,7 +224,15 @@ def calibration_from_dict(data: dict[str, Any], *, source: str = "calibration") 
 def load_calibration(path: str | Path) -> Calibration:
     """Read a ``.toml`` or ``.json`` calibration file."""
     file = Path(path)
-    return calibration_from_dict(read_settings(file), source=str(file))
+    data = read_settings(file)
+    if isinstance(data, dict) and "version" not in data and "fisheye" not in data:
+        # Most likely another file given by mistake (a scan plan, a stage config): say so, not "12 missing".
+        found = ", ".join(sorted(data)[:4]) or "nothing"
+        raise InputError(
+            f"{file}: not a calibration (it has no 'version' or 'fisheye'; it has {found}): give a file "
+            "that dualstage calibrate or the calibration wizard wrote"
+        )
+    return calibration_from_dict(data, source=str(file))
 
 
 def save_calibration(calibration: Calibration, path: str | Path) -> Path:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 from collections import Counter
 from pathlib import Path
@@ -121,10 +122,36 @@ def dataset_info(dataset: Dataset) -> dict[str, Any]:
         "journal": journal_summary(events),
         "raw_bytes": layout.raw_nbytes,
         "raw_bytes_on_disk": disk_bytes(dataset.path / "raw"),
-        "field": (dataset.path / "field" / "zarr.json").is_file(),
+        "field": field_state(dataset.path) == "processed",
+        "field_state": field_state(dataset.path),
         "preview": (dataset.path / "preview" / "zarr.json").is_file(),
         "resume": None if complete else f"dualstage scan --resume {dataset.path}",
         "plan": dataset.plan,
         "instrument": dataset.instrument,
         "calibration": calibration_summary(dataset.calibration),
     }
+
+
+def field_state(path: Path) -> str:
+    """``"processed"``, ``"interrupted"`` (``field/`` is there without the attributes that ``dualstage
+    process`` writes last: it was stopped, and the field is unusable until it runs again) or ``"none"``."""
+    meta = Path(path) / "field" / "zarr.json"
+    if not meta.is_file():
+        return "none"
+    try:
+        attributes = json.loads(meta.read_text()).get("attributes", {})
+    except (OSError, ValueError, AttributeError):
+        return "interrupted"
+    return "processed" if isinstance(attributes, dict) and "units" in attributes else "interrupted"
+
+
+def missing_field_error(dataset: Dataset) -> InputError:
+    """The error for a dataset without a usable field, saying what to run: ``dualstage process``, or first
+    ``dualstage scan --resume`` if the scan is unfinished (``process`` refuses an incomplete scan)."""
+    path = dataset.path
+    if not dataset.is_complete():
+        return InputError(
+            f"{path}: has no reflectance field yet, and the scan is unfinished: "
+            f"finish it with `dualstage scan --resume {path}`, then run `dualstage process {path}`"
+        )
+    return InputError(f"{path}: has no reflectance field yet; run `dualstage process {path}`")

@@ -31,6 +31,7 @@ from dualstage.processing.preview_transport import PreviewTransport, relight_tra
 from dualstage.processing.relight import relight_with_lighting
 
 from .dataset import Dataset, software_version
+from .dataset_info import missing_field_error
 from .environment import EnvironmentMap
 from .field_kernel import field_array
 from .relight_dataset import field_fisheye
@@ -74,9 +75,7 @@ def field_fingerprint(dataset: Dataset) -> str:
     field = root.get("field")
     array = field.get("reflectance") if isinstance(field, zarr.Group) else None
     if not isinstance(field, zarr.Group) or not isinstance(array, zarr.Array):
-        raise InputError(
-            f"{dataset.path}: has no reflectance field yet; run `dualstage process {dataset.path}`"
-        )
+        raise missing_field_error(dataset)
     digest = hashlib.blake2b(digest_size=16)
     digest.update(json.dumps(field.attrs.asdict(), sort_keys=True, default=str).encode())
     digest.update(json.dumps([list(array.shape), str(array.dtype), list(array.chunks)]).encode())

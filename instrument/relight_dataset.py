@@ -26,6 +26,7 @@ from dualstage.processing.relight import relight_with_lighting
 
 from .calibration import calibration_from_dict
 from .dataset import Dataset
+from .dataset_info import field_state, missing_field_error
 from .environment import Environment, EnvironmentMap
 from .field_kernel import field_array
 from .plugin import PluginKind
@@ -59,11 +60,9 @@ def _check_exposure(exposure_ev: float) -> float:
 
 def field_fisheye(dataset: Dataset) -> FisheyeCalibration:
     """The fisheye the field was processed in (its attributes' calibration); InputError if unprocessed."""
+    if field_state(dataset.path) != "processed":
+        raise missing_field_error(dataset)
     root = zarr.open_group(os.fspath(dataset.path), mode="r")
-    if "field" not in root or "units" not in root["field"].attrs:
-        raise InputError(
-            f"{dataset.path}: has no reflectance field yet; run `dualstage process {dataset.path}`"
-        )
     calibration = root["field"].attrs.get("calibration")
     if not isinstance(calibration, dict):
         raise InputError(f"{dataset.path}: field: the calibration it was made with is missing")

@@ -167,22 +167,25 @@ class ScanPlan(_Section):
         moves = points * (len(self.exposures) if self.bracket == "pass" else 1)
         seconds = points * frame_time + moves * move_s + self.dark_frames * frame_time
         size = (frames + darks) * int(np.prod(frame_shape)) * bytes_per_sample
-        return Estimate(points=points, frames=frames + darks, seconds=seconds, raw_bytes=size)
+        return Estimate(points=points, frames=frames + darks, seconds=seconds, raw_bytes=size, darks=darks)
 
 
 @dataclass(frozen=True)
 class Estimate:
-    """What a plan costs: scan points, frames (darks included), seconds on the instrument, raw bytes."""
+    """What a plan costs: scan points, frames (darks included), seconds on the instrument, raw bytes, and
+    how many of the frames are dark frames (the progress of a scan counts the others)."""
 
     points: int
     frames: int
     seconds: float
     raw_bytes: int
+    darks: int = 0
 
     def describe(self) -> str:
+        dark = f" ({self.darks} dark)" if self.darks else ""
         return (
-            f"{self.points} points, {self.frames} frames, at least {_duration(self.seconds)} of exposures, "
-            f"{self.raw_bytes / 1e9:.2f} GB raw"
+            f"{self.points} points, {self.frames} frames{dark}, at least {_duration(self.seconds)} of "
+            f"exposures, {self.raw_bytes / 1e9:.2f} GB raw"
         )
 
 

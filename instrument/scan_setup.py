@@ -6,6 +6,7 @@ so a plan refused in one is refused in the other with the same words.
 
 from __future__ import annotations
 
+import math
 import shutil
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -13,6 +14,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from dualstage.processing.bounce_light import SPHERE_TOLERANCE
+from dualstage.processing.fisheye import solid_angle_map
 
 from .calibration import Calibration, calibration_from_dict
 from .dataset import Dataset, Layout
@@ -78,20 +82,33 @@ def default_calibration(registry: PluginRegistry, name: str, instrument: Instrum
     return calibration_from_dict(extra(instrument), source=f"{name} calibration")
 
 
-def check_scan(plan: ScanPlan, instrument: Instrument, calibration: Calibration) -> None:
-    """``ValueError`` naming the first thing that stops ``plan`` on ``instrument`` with ``calibration``."""
+def check_scan(
+    plan: ScanPlan, instrument: Instrument, calibration: Calibration, *, source: str = "plan"
+) -> None:
+    """``ValueError`` naming the first thing that stops ``plan`` on ``instrument`` with ``calibration``;
+    ``source`` names the plan in the message (its file, where it came from one)."""
     height, width, _ = instrument.camera.shape
     f = calibration.fisheye
     if (f.width, f.height) != (width, height):
         raise ValueError(
             f"calibration: fisheye size {f.width}x{f.height} does not match the camera's {width}x{height}"
         )
+    # What `dualstage process` will need (processing.bounce_light): the frame holds the whole image circle,
+    # so its texels' solid angles sum to 4 pi. Checked here, or a camera resized without its circle would
+    # scan to the end and only then be refused.
+    sphere = float(solid_angle_map(calibration.fisheye_calibration()).sum())
+    if abs(sphere / (4.0 * math.pi) - 1.0) > SPHERE_TOLERANCE:
+        raise ValueError(
+            f"calibration: the image circle (centre {f.cx:.1f}, {f.cy:.1f}, radius {f.radius:.1f} px) does "
+            f"not fit in the camera's {width}x{height} frame (its texels see {sphere:.2f} sr of the sphere's "
+            "4 pi): give the camera's cx, cy and radius with its size, or calibrate"
+        )
     problems = plan.problems(
         galvo=instrument.galvo.limits, camera=instrument.camera.limits, laser=instrument.laser.limits
     )
     if problems:
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-        raise ValueError(f"plan: {problems[0]}{more}")
+        raise ValueError(f"{source}: {problems[0]}{more}")
 
 
 def check_new_dataset_path(out: Path, *, field: str = "--out", resume: str | None = None) -> None:
@@ -133,6 +150,16 @@ def free_bytes(out: Path) -> int:
     return shutil.disk_usage(target).free
 
 
+def check_space(plan: ScanPlan, instrument: Instrument, out: Path, *, field: str = "--out") -> None:
+    """``ValueError`` naming ``field`` if the scan's raw frames will not fit in the free space at ``out``."""
+    estimate = scan_estimate(plan, instrument)
+    free = free_bytes(out)
+    if estimate.raw_bytes > free:
+        raise ValueError(
+            f"{field}: {estimate.raw_bytes / 1e9:.2f} GB of raw frames will not fit in {free / 1e9:.2f} GB"
+        )
+
+
 def create_scan_dataset(
     out: Path,
     plan: ScanPlan,
@@ -151,12 +178,7 @@ def create_scan_dataset(
     ``field`` and ``resume`` word the messages about ``out`` (``check_new_dataset_path``)."""
     check_new_dataset_path(out, field=field, resume=resume)
     check_scan(plan, instrument, calibration)
-    estimate = scan_estimate(plan, instrument)
-    free = free_bytes(out)
-    if estimate.raw_bytes > free:
-        raise ValueError(
-            f"{field}: {estimate.raw_bytes / 1e9:.1f} GB of raw frames will not fit in {free / 1e9:.1f} GB"
-        )
+    check_space(plan, instrument, out, field=field)
     description = instrument.describe()
     if instrument_name is not None:
         description.setdefault("plugins", {}).setdefault("instrument", {})["name"] = instrument_name

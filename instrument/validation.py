@@ -26,6 +26,11 @@ def describe_validation_error(error: ValidationError, source: str, *, unknown: s
         message = unknown
     elif first["type"] == "missing":
         message = "missing"
+    elif first["type"] in ("tuple_type", "list_type"):
+        # Most often one value where a list goes: show it as a one-item list (TOML and JSON write it alike).
+        given = first.get("input")
+        example = json.dumps([given]) if isinstance(given, str | int | float) else "[...]"
+        message = f"expected a list, e.g. {example}"
     elif isinstance(first.get("input"), str | int | float) and not isinstance(first.get("input"), bool):
         message = f"{message} (got {first['input']!r})"  # the operator sees what was read
     more = f" (and {error.error_count() - 1} more)" if error.error_count() > 1 else ""

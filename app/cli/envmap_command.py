@@ -103,7 +103,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--rotate",
         metavar="YAW,PITCH,ROLL",
         help="rotate the environment by these angles in degrees (yaw about +z, pitch about +y, "
-        "roll about +x); missing values are 0; write negative values as --rotate=-90,0,0",
+        "roll about +x), e.g. -90,0,0; missing values are 0",
     )
     convert.set_defaults(func=_convert)
 

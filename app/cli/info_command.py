@@ -4,7 +4,8 @@ The summary is a few lines to read at a glance: the scan, the frames, how much i
 missing, the journal (sessions, pauses, errors), the instrument and calibration, whether the field has been
 processed, and the command that resumes an unfinished scan. ``--json`` prints everything as one object:
 the layout, plan, instrument, a calibration summary, the software version, completeness, the blocks done
-and missing, a summary of the journal's events, the raw bytes on disk, and whether ``field/`` exists.
+and missing, a summary of the journal's events, the raw bytes on disk, and whether the field is processed
+(``field``; ``field_state``: processed, interrupted or none).
 """
 
 from __future__ import annotations
@@ -126,6 +127,8 @@ def format_summary(info: dict[str, Any]) -> str:
     ]
     if info["field"]:
         lines.append("field       processed (field/)")
+    elif info.get("field_state") == "interrupted" and info["complete"]:
+        lines.append(f"field       processing was interrupted: run dualstage process {path} again")
     elif info["complete"]:
         lines.append(f"field       not processed yet: dualstage process {path}")
     else:

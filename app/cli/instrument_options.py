@@ -29,7 +29,10 @@ def instrument_options(args: argparse.Namespace) -> dict[str, Any]:
             raise ValueError(f"--option: expected KEY=VALUE, got {item!r}")
         try:
             options[key] = json.loads(value)
-        except json.JSONDecodeError:
+        except json.JSONDecodeError as exc:
+            if value.lstrip().startswith(("{", "[")):  # meant as JSON: a plain word is a string value
+                reason = f"{exc.msg} at character {exc.pos}"
+                raise ValueError(f"--option {key}: not valid JSON ({reason})") from None
             options[key] = value
     if args.scene is not None:
         options["scene"] = args.scene

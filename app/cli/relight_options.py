@@ -1,23 +1,21 @@
 """The options ``dualstage render`` and ``dualstage truth`` share, and how both write their image.
 
 ``--env FILE|builtin:NAME``, ``--rotate YAW,PITCH,ROLL`` (degrees, as ``envmap convert``), ``--exposure
-EV|auto``, ``--out FILE.exr|FILE.png``: EXR is linear radiance (float32), PNG is 8-bit sRGB
-(processing.tonemap). ``auto`` picks the EV from the image itself (``tonemap.auto_exposure_ev``, as the
-relighting window's *Auto*) and says which.
+EV|auto``, ``--out FILE.exr|FILE.png``: EXR is linear radiance (float32) times 2**EV, PNG is
+8-bit sRGB of that (processing.tonemap). ``auto`` picks the EV from the image itself
+(``tonemap.auto_exposure_ev``, as the relighting window's *Auto*) and says which.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-import sys
 from collections.abc import Callable
 from pathlib import Path
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from tqdm import tqdm
 
 from dualstage.processing import tonemap
 from dualstage.processing.envmap import write_envmap
@@ -25,6 +23,7 @@ from dualstage.processing.errors import InputError
 from dualstage.processing.rotation import euler_to_matrix
 
 from .envmap_command import parse_rotation
+from .progress_bar import progress_bar
 
 OUTPUT_SUFFIXES = (".exr", ".png")
 
@@ -60,11 +59,11 @@ def add_relight_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--rotate", metavar="YAW,PITCH,ROLL",
         help="rotate the environment by these angles in degrees (yaw about +z, pitch about +y, "
-        "roll about +x); missing values are 0; write negative values as --rotate=-90,0,0",
+        "roll about +x), e.g. -90,0,0; missing values are 0",
     )  # fmt: skip
     parser.add_argument(
         "--exposure", type=_exposure, default=0.0, metavar="EV|auto",
-        help="scale the image by 2**EV (default 0); negative values as --exposure=-2; auto: the EV at "
+        help="scale the image by 2**EV (default 0; e.g. -2 for a quarter); auto: the EV at "
         "which 99 %% of the image's lit pixels stay within white (a still image only)",
     )  # fmt: skip
     parser.add_argument(
@@ -81,8 +80,11 @@ def rotation_matrix(args: argparse.Namespace) -> NDArray[np.float64] | None:
 def check_output(path: Path) -> Path:
     """``--out`` before the work: a known suffix in an existing folder."""
     if path.suffix.lower() not in OUTPUT_SUFFIXES:
+        # An .mp4 is an animation: `render` writes one with --turntable (which does not come here).
+        animation = path.suffix.lower() == ".mp4"
+        hint = "; an .mp4 is written by dualstage render --turntable FRAMES" if animation else ""
         raise InputError(
-            f"--out {path}: expected a .exr or .png file, got suffix {path.suffix or '(none)'!r}"
+            f"--out {path}: expected a .exr or .png file, got suffix {path.suffix or '(none)'!r}{hint}"
         )
     if not path.parent.is_dir():
         raise InputError(f"--out {path}: the folder {path.parent} does not exist")
@@ -110,13 +112,7 @@ def render_image(args: argparse.Namespace, render: Renderer, *, unit: str, desc:
     image to ``args.out``; shared by ``render`` and ``truth``."""
     out = check_output(args.out)
     rotation = rotation_matrix(args)
-    with tqdm(total=0, unit=unit, desc=desc, file=sys.stderr, delay=0.5) as bar:
-
-        def progress(done: int, total: int) -> None:
-            bar.total = total
-            bar.n = done
-            bar.refresh()
-
+    with progress_bar(desc, unit) as progress:
         auto = args.exposure == AUTO
         image = render(
             args.dataset, args.env, rotation=rotation, exposure_ev=0.0 if auto else args.exposure,

@@ -27,6 +27,7 @@ from dualstage.instrument.scan_setup import (
     ScanSetup,
     check_new_dataset_path,
     check_scan,
+    check_space,
     create_scan_dataset,
     default_calibration,
     frames_done,
@@ -87,10 +88,12 @@ def _new_setup(args: argparse.Namespace) -> ScanSetup | None:
     options = instrument_options(args)
     instrument = registry.build_instrument(args.instrument, options={args.instrument: options})
     calibration = _calibration(registry, args.instrument, instrument, args.calibration)
-    check_scan(plan, instrument, calibration)
+    check_scan(plan, instrument, calibration, source=str(args.plan) if args.plan else "plan")
     free = free_bytes(args.out if args.out is not None else Path.cwd())
     print(f"scan: {scan_estimate(plan, instrument).describe()}; {free / 1e9:.1f} GB free", file=sys.stderr)
     if args.dry_run:
+        if args.out is not None:
+            check_space(plan, instrument, args.out)
         print(
             "scan: dry run: the plan fits the instrument and the calibration; nothing moved", file=sys.stderr
         )

@@ -251,6 +251,10 @@ def parse_builtin(spec: str) -> tuple[str, dict[str, float]]:
             raise InputError(f"{spec}: parameter {key} must be a number (degrees), got {value!r}") from None
         if not math.isfinite(number):
             raise InputError(f"{spec}: parameter {key} must be finite, got {value!r}")
+        if key == "elevation" and not -90.0 <= number <= 90.0:  # azimuth wraps; an elevation does not
+            raise InputError(
+                f"{spec}: parameter elevation must be -90 to 90 degrees above the horizon, got {value}"
+            )
         params[key] = number
     return name, params
 

@@ -10,6 +10,10 @@ import pytest
 
 from dualstage.app.cli import main as cli
 from dualstage.instrument.dataset import TELEMETRY, Dataset, Layout
+from dualstage.instrument.dataset_info import field_state
+from dualstage.instrument.process_dataset import process_dataset
+
+from ..virtual_datasets import record
 
 DUALSTAGE = Path(sys.executable).with_name("dualstage")
 
@@ -95,3 +99,28 @@ def test_a_bad_path_is_one_line_and_exit_status_2(tmp_path, kind):
     assert len(result.stderr.strip().splitlines()) == 1 and str(path) in result.stderr, result.stderr
     assert result.stderr.startswith("dualstage info: error: ") and "Traceback" not in result.stderr
     assert result.stdout == ""
+
+
+def test_an_interrupted_processing_is_reported_as_such_not_as_processed(tmp_path, capsys):
+    # `dualstage process` removes the old field, then writes the new one block by block and its attributes
+    # last; stopped between, the field is unusable (render refuses it), and info must not call it processed.
+    dataset, _ = record(tmp_path / "scan", rows=4, cols=4)
+    process_dataset(dataset.path)
+    assert field_state(dataset.path) == "processed"
+
+    def stop(done, total):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        process_dataset(dataset.path, progress=stop)
+    assert field_state(dataset.path) == "interrupted"
+    assert cli.main(["info", str(dataset.path), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["field"] is False and info["field_state"] == "interrupted"
+    assert cli.main(["info", str(dataset.path)]) == 0
+    assert f"processing was interrupted: run dualstage process {dataset.path} again" in (
+        capsys.readouterr().out
+    )
+    render = ["render", str(dataset.path), "--env", "builtin:studio", "--out", str(tmp_path / "x.exr")]
+    assert cli.main(render) == 2
+    assert "run `dualstage process" in capsys.readouterr().err

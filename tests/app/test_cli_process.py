@@ -93,9 +93,11 @@ def test_errors_are_one_line(scan, tmp_path, capsys) -> None:
     _one_line_error(
         capsys,
         ["render", str(incomplete.path), *env, "--out", str(tmp_path / "a.exr")],
-        "no reflectance field",
+        "no reflectance field yet, and the scan is unfinished: finish it with `dualstage scan --resume",
     )
     _one_line_error(capsys, ["render", str(scan), *env, "--out", str(tmp_path / "a.jpg")], "expected a .exr")
+    mp4 = ["render", str(scan), *env, "--out", str(tmp_path / "a.mp4")]
+    _one_line_error(capsys, mp4, "an .mp4 is written by dualstage render --turntable FRAMES")
     _one_line_error(capsys, ["render", str(scan), *env, "--rotate", "x", "--out", "a.exr"], "--rotate")
     _one_line_error(capsys, ["render", str(scan), "--env", "builtin:moon", "--out", "a.exr"], "moon")
     _one_line_error(

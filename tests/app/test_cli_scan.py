@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -13,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zarr
+
+from dualstage.app.cli import main as cli
 
 DUALSTAGE = Path(sys.executable).with_name("dualstage")
 SMALL = json.dumps({"camera": {"width": 64, "height": 64, "cx": 32.4, "cy": 31.7, "radius": 30.5}})
@@ -102,7 +105,7 @@ def test_bad_plan_and_calibration_are_refused_before_anything_moves(tmp_path) ->
                    "--out", tmp_path / "c", check=False)  # fmt: skip
     assert result.returncode == 2 and "plan: region:" in result.stderr and "galvo limits" in result.stderr
     dry = _scan("--grid", "4x4", "--dry-run")
-    assert "16 points" in dry.stderr and "nothing moved" in dry.stderr
+    assert "16 points, 72 frames (8 dark)" in dry.stderr and "nothing moved" in dry.stderr
     (tmp_path / "used").mkdir()
     (tmp_path / "used" / "journal.jsonl").write_text("")
     result = _scan("--grid", "4x4", "--dry-run", "--out", tmp_path / "used", check=False)
@@ -112,3 +115,62 @@ def test_bad_plan_and_calibration_are_refused_before_anything_moves(tmp_path) ->
     )
     result = _scan("--grid", "four", "--out", tmp_path / "d", check=False)
     assert result.returncode == 2 and "--grid: expected WIDTHxHEIGHT" in result.stderr
+
+
+@pytest.mark.skipif(shutil.disk_usage("/proc").free != 0, reason="needs a file system with no free space")
+@pytest.mark.parametrize("dry_run", [True, False])
+def test_a_scan_that_will_not_fit_is_refused_by_the_dry_run_too(dry_run, capsys):
+    # /proc has no free space: the dry run is there to say, before anything moves, what the scan would say.
+    argv = ["scan", "--grid", "4x4", "--out", "/proc/dualstage-scan"] + (["--dry-run"] if dry_run else [])
+    assert cli.main(argv) == 2
+    assert "--out: 0.06 GB of raw frames will not fit in 0.00 GB" in capsys.readouterr().err
+
+
+def test_a_camera_resized_without_its_image_circle_is_refused_before_the_scan(capsys):
+    # The virtual stage's default circle (radius 187.5 px about (193.6, 190.8)) on a 64 x 64 frame: the field
+    # could never be processed, so the scan must not start (it used to run to the end, then process refused).
+    resized = 'overrides={"camera": {"width": 64, "height": 64}}'
+    assert cli.main(["scan", "--grid", "4x4", "--dry-run", "--option", resized]) == 2
+    err = capsys.readouterr().err
+    assert "calibration: the image circle (centre 193.6, 190.8, radius 187.5 px) does not fit" in err
+    assert "in the camera's 64x64 frame" in err
+    assert "give the camera's cx, cy and radius with its size, or calibrate" in err
+    assert cli.main(["scan", "--grid", "4x4", "--dry-run", "--option", f"overrides={SMALL}"]) == 0
+
+
+def test_an_option_meant_as_json_that_does_not_parse_says_so(capsys):
+    assert cli.main(["scan", "--grid", "4x4", "--dry-run", "--option", "overrides={bad"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("dualstage scan: error: --option overrides: not valid JSON (Expecting property")
+    assert err.endswith("at character 1)\n") and err.count("\n") == 1
+
+
+def test_a_plan_over_the_instruments_limits_is_refused_naming_its_file(tmp_path, capsys):
+    plan = tmp_path / "bright.toml"
+    plan.write_text("rows = 4\ncols = 4\nlaser_power_w = 5\n")
+    assert cli.main(["scan", str(plan), "--dry-run"]) == 2
+    expected = f"dualstage scan: error: {plan}: laser_power_w: 5 W exceeds the laser's 0.02 W\n"
+    assert capsys.readouterr().err == expected
+
+
+def test_sigterm_stops_a_scan_as_ctrl_c_does_and_resume_finishes_it(tmp_path, reference) -> None:
+    # `kill` or a system shutting down: the laser off, the abort journaled, what was written kept.
+    plan, expected = reference
+    out = tmp_path / "terminated"
+    command = [DUALSTAGE, "scan", str(plan), "--scene", "diffuse-sphere", "--seed", "5",
+               "--option", f"overrides={SMALL}", "--out", str(out)]  # fmt: skip
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    journal = out / "journal.jsonl"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (journal.exists() and '"block"' in journal.read_text()):
+        time.sleep(0.002)
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 130, err
+    assert f"interrupted; resume with: dualstage scan --resume {out}" in err
+    # A clean abort: the scan thread finished before the instrument was closed (no note of an error met
+    # while stopping, as when the command stopped waiting for it too soon).
+    assert json.loads(journal.read_text().splitlines()[-1]).keys() == {"event", "time"}
+    assert json.loads(journal.read_text().splitlines()[-1])["event"] == "abort"
+    _scan("--resume", out)
+    np.testing.assert_array_equal(_frames(out), expected)

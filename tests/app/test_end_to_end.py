@@ -1,5 +1,9 @@
 """scan -> process -> render against truth, on the virtual stage, as an operator would run them.
 
+The commands run in this process (``dualstage.app.cli.main.main``, the console script's entry point): the
+same code, without an interpreter's start-up per command. tests/app/test_cli_scan.py and
+test_cli_process.py run them as subprocesses.
+
 The bounds are the issue's: relative L2 at most 3 % for the diffuse and glossy spheres and the sphere on a
 plane, at most 5 % for the mirror sphere under the sun-and-sky map. The measured errors are printed (run
 with -s) and quoted in the closing note.
@@ -8,23 +12,20 @@ with -s) and quoted in the closing note.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from dualstage.app.cli.main import main
 from dualstage.processing.envmap import read_envmap
 
-DUALSTAGE = Path(sys.executable).with_name("dualstage")
 CAMERA = json.dumps({"camera": {"width": 192, "height": 192, "cx": 96.8, "cy": 95.4, "radius": 93.7}})
 PLAN = "rows = 12\ncols = 12\nblock = [4, 4]\nexposures = [2e-7, 0.0005, 0.004, 0.032]\ndark_frames = 2\n"
 
 
 def _dualstage(*args: object) -> None:
-    result = subprocess.run([DUALSTAGE, *map(str, args)], capture_output=True, text=True, check=False)
-    assert result.returncode == 0, result.stderr
+    assert main([str(arg) for arg in args]) == 0
 
 
 @pytest.mark.parametrize(

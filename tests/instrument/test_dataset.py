@@ -435,10 +435,13 @@ def test_info_of_a_complete_dataset(tmp_path):
     for block in dataset.all_blocks():
         write(dataset, *block)
     dataset.journal.append("done")
-    zarr.open_group(tmp_path / "scan", mode="r+").create_group("field")
+    field = zarr.open_group(tmp_path / "scan", mode="r+").create_group("field")
     info = dataset.info()
     assert info["complete"] is True and info["completeness"] == 1.0 and info["resume"] is None
-    assert info["blocks"]["missing"] == [] and info["field"] is True
+    # `process` writes the field's attributes last: without them it was stopped half way
+    assert info["blocks"]["missing"] == [] and info["field"] is False and info["field_state"] == "interrupted"
+    field.attrs["units"] = "1/sr"
+    assert dataset.info()["field"] is True and dataset.info()["field_state"] == "processed"
 
 
 def test_create_fsyncs_every_file_and_directory_it_made(tmp_path, monkeypatch):

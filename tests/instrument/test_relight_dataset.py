@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -112,6 +113,12 @@ def test_an_unprocessed_dataset_has_nothing_to_relight(tmp_path) -> None:
     dataset, _ = record(tmp_path / "scan", rows=1, cols=1, block=(1, 1), dark_frames=0)
     with pytest.raises(InputError, match="has no reflectance field yet; run `dualstage process"):
         relight_dataset(dataset.path, "builtin:white")
+    # An unfinished scan cannot be processed: the advice is to finish it first (not to run process, which
+    # would send the operator on to --resume).
+    unfinished, _ = record(tmp_path / "unfinished", rows=2, cols=3, skip=((1, 0, 1),))
+    advice = f"the scan is unfinished: finish it with `dualstage scan --resume {unfinished.path}`, then run"
+    with pytest.raises(InputError, match=re.escape(advice)):
+        relight_dataset(unfinished.path, "builtin:white")
 
 
 def test_only_simulated_datasets_have_a_ground_truth(scanned, tmp_path) -> None:

@@ -38,6 +38,8 @@ def test_blocks_cover_every_pixel_once_in_serpentine_order() -> None:
         ({"rows": 0}, "rows: Input should be greater than or equal to 1"),
         ({"exposures": []}, "exposures: give at least one exposure time"),
         ({"exposures": [0.01, -1]}, "exposures.1: Input should be greater than 0"),
+        ({"exposures": 0.004}, "exposures: expected a list, e.g. [0.004]"),
+        ({"block": "8x8"}, 'block: expected a list, e.g. ["8x8"]'),
         ({"region": {"x_min": 10, "x_max": 0}}, "region: x_min must be below x_max"),
         ({"trigger": "hardware", "bracket": "point"}, "hardware timing needs bracket = 'pass'"),
         ({"cols": 64, "region": {"x_min": 0, "x_max": 10}}, "smaller than one command unit per scan pixel"),

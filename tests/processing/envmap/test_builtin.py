@@ -103,6 +103,10 @@ def test_parameters_are_parsed_and_checked():
         envmap.load_envmap("builtin:directional?angle=wide")
     with pytest.raises(InputError, match="angle must be in"):
         envmap.load_envmap("builtin:directional?angle=0", size=8)
+    for spec in ("builtin:directional?elevation=100", "builtin:sun-sky?elevation=-90.5"):
+        with pytest.raises(InputError, match=r"elevation must be -90 to 90 degrees above the horizon"):
+            envmap.parse_builtin(spec)
+    assert envmap.parse_builtin("builtin:sun-sky?elevation=-90&azimuth=400")[1]["azimuth"] == 400.0
 
 
 def test_load_envmap_reads_files_and_infers_the_layout(tmp_path):

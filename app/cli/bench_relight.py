@@ -185,7 +185,7 @@ def _scene(scene: str, args: argparse.Namespace, ctx: Any) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from dualstage.app.preview.gl_context import standalone_context  # noqa: PLC0415
+    from dualstage.app.preview.gl_context import release_standalone, standalone_context  # noqa: PLC0415
 
     if not (2 <= args.rows <= 512 and 2 <= args.cols <= 512 and 16 <= args.fisheye <= 512):
         raise ValueError("--rows/--cols must be 2-512 and --fisheye 16-512")
@@ -194,6 +194,6 @@ def run(args: argparse.Namespace) -> int:
         renderer = str(ctx.info["GL_RENDERER"])
         scenes = [_scene(s.strip(), args, ctx) for s in args.scenes.split(",") if s.strip()]
     finally:
-        ctx.release()
+        release_standalone(ctx)
     print(json.dumps({"benchmark": "relight", "renderer": renderer, "floors": FLOORS, "scenes": scenes}))
     return 0

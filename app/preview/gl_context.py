@@ -9,6 +9,9 @@ EGL, which needs no display: Mesa's EGL (Debian's ``libegl1``, ``libegl-mesa0``,
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+
 import moderngl
 
 #: OpenGL version the shaders are written for (``#version 430 core``).
@@ -27,7 +30,7 @@ class GlUnavailableError(OSError):
 def standalone_context() -> moderngl.Context:
     """A headless OpenGL 4.3+ core context through EGL; :class:`GlUnavailableError` if there is none.
 
-    The caller owns it: ``ctx.release()`` when done.
+    The caller owns it: :func:`release_standalone` when done (not ``ctx.release()`` alone).
     """
     try:
         ctx = moderngl.create_standalone_context(backend="egl", require=REQUIRED_VERSION)
@@ -37,6 +40,23 @@ def standalone_context() -> moderngl.Context:
             f"OpenGL 4.3 through EGL is not available: {INSTALL_HINT} ({reason})"
         ) from None
     return ctx
+
+
+def release_standalone(ctx: moderngl.Context) -> None:
+    """Release a :func:`standalone_context` and leave no EGL context current on this thread.
+
+    moderngl's ``release`` (glcontext's EGL backend) frees the context but leaves it current, and with
+    libglvnd a thread whose EGL context is still current cannot make a GLX context current: a
+    ``QOpenGLWidget`` opened afterwards in the same process (an export, then the relighting window) would
+    stay blank ("Failed to make context current"). ``eglReleaseThread`` unbinds it.
+    """
+    ctx.release()
+    name = ctypes.util.find_library("EGL") or "libEGL.so.1"
+    try:
+        egl = ctypes.CDLL(name)
+    except OSError:  # no libEGL: then standalone_context could not have made the context
+        return
+    egl.eglReleaseThread()
 
 
 def wrap_current_context() -> moderngl.Context:

@@ -16,7 +16,7 @@ from dualstage.instrument.environment import EnvironmentMap
 from dualstage.instrument.preview_cache import load_preview
 from dualstage.processing.errors import InputError
 
-from .gl_context import standalone_context
+from .gl_context import release_standalone, standalone_context
 from .gl_preview import GlPreviewRenderer
 
 
@@ -48,7 +48,7 @@ def render_preview(
         image = renderer.render(exposure_ev=exposure_ev)
         renderer.release()
     finally:
-        ctx.release()
+        release_standalone(ctx)
     if progress is not None:
         progress(1, 1)
     return image.astype(np.float64)

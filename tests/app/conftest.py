@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from dualstage.app.preview.gl_context import GlUnavailableError, standalone_context
+from dualstage.app.preview.gl_context import GlUnavailableError, release_standalone, standalone_context
 
 
 @pytest.fixture(scope="module")
@@ -16,4 +16,4 @@ def ctx():
     except GlUnavailableError as exc:
         pytest.skip(str(exc))
     yield context
-    context.release()
+    release_standalone(context)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from dualstage.app.cli.main import main
-from dualstage.app.preview.gl_context import GlUnavailableError, standalone_context
+from dualstage.app.preview.gl_context import GlUnavailableError, release_standalone, standalone_context
 from dualstage.processing.envmap import read_envmap
 
 from ..virtual_datasets import record
@@ -21,7 +21,7 @@ DUALSTAGE = Path(sys.executable).with_name("dualstage")
 @pytest.fixture(scope="module")
 def egl() -> None:
     try:
-        standalone_context().release()
+        release_standalone(standalone_context())
     except GlUnavailableError as exc:
         pytest.skip(str(exc))
 

@@ -61,16 +61,20 @@ def expand(pyramid: PyramidLayout, nodes: FloatArray) -> FloatArray:
 
     ``nodes`` shape ``(nodes,)``; returns ``(H, W)``.
     """
-    h0, w0 = pyramid.shapes[0]
-    total = np.zeros((h0, w0))
-    for k, ((h, w), start) in enumerate(zip(pyramid.shapes, pyramid.offsets, strict=True)):
+    # Coarse to fine: each level adds its own nodes to the sum of the levels above, doubled in both
+    # directions (and cropped at an odd edge). That is about 4/3 of one level-0 image of work, where adding
+    # every level up-sampled to full size would be one image per level.
+    total: FloatArray | None = None
+    for (h, w), start in zip(reversed(pyramid.shapes), reversed(pyramid.offsets), strict=True):
         level = nodes[start : start + h * w].reshape(h, w)
-        block = 2**k
-        if block == 1:
-            total += level
+        if total is None:
+            total = level.astype(np.float64, copy=True)
             continue
-        up = np.broadcast_to(level[:, None, :, None], (h, block, w, block)).reshape(h * block, w * block)
-        total += up[:h0, :w0]
+        above_h, above_w = total.shape
+        doubled = np.empty((2 * above_h, 2 * above_w))
+        doubled.reshape(above_h, 2, above_w, 2)[...] = total[:, None, :, None]
+        total = doubled[:h, :w] + level
+    assert total is not None  # a pyramid has at least its level 0
     return total
 
 

@@ -43,8 +43,6 @@ BATCH_SAMPLES = 1 << 17
 #: Balancing stops once every source pixel passes on its energy to within this fraction.
 BALANCE_TOLERANCE = 5e-3
 MAX_BALANCE_ITERATIONS = 400
-#: Over-relaxation of the column step: measured to cut the iterations by about a third.
-BALANCE_RELAXATION = 1.5
 _SEED = 20030625  # fixed: a resampling is deterministic
 
 
@@ -177,18 +175,28 @@ class GatherOperator:
         target = self.target_solid_angles * (omega.sum() / self.target_solid_angles.sum())
         matrix_t = self.matrix.T.tocsr()
         reached = filtering.expand(self.pyramid, np.asarray(matrix_t @ np.ones(self.texels.size))) > 0
-        active = on_map & reached
-        b = np.ones(omega.shape)
+        # Only the active source pixels are scaled: the loop works on them alone (a flat index list), and
+        # scatters them into one reused full-size image for the pyramid's block sums.
+        active = np.flatnonzero((on_map & reached).reshape(-1))
+        omega_active = omega.reshape(-1)[active]
+        b_active = np.ones(active.size)
+        weighted = np.zeros(omega.size)
         a = np.ones(self.texels.size)
         for _ in range(MAX_BALANCE_ITERATIONS):
-            rows = np.asarray(self.matrix @ filtering.reduce(self.pyramid, omega * b))
+            weighted[active] = omega_active * b_active
+            rows = np.asarray(self.matrix @ filtering.reduce(self.pyramid, weighted.reshape(omega.shape)))
             a = np.where(rows > 0, 1.0 / np.where(rows > 0, rows, 1.0), 0.0)
-            share = b * filtering.expand(self.pyramid, np.asarray(matrix_t @ (a * target)))
-            worst = float(np.max(np.abs(share[active] - 1.0), initial=0.0))
+            passed = filtering.expand(self.pyramid, np.asarray(matrix_t @ (a * target))).reshape(-1)
+            share = b_active * passed[active]
+            worst = float(np.max(np.abs(share - 1.0), initial=0.0))
             if worst < BALANCE_TOLERANCE:
                 break
-            b = np.where(active, b / np.where(active, share, 1.0) ** BALANCE_RELAXATION, 1.0)
-        return a, b
+            # Over-relaxed column step, share ** 1.5 (measured to cut the iterations by about a third),
+            # written as share * sqrt(share): a general power costs several times as much.
+            b_active /= share * np.sqrt(share)
+        b = np.ones(omega.size)
+        b[active] = b_active
+        return a, b.reshape(omega.shape)
 
 
 def gather_operator(

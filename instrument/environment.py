@@ -8,11 +8,19 @@
   against, and the right quadrature for diffuse and glossy light even under a sun smaller than a texel.
 
 Rotations follow docs/conventions.md: ``L'(d) = L(R^-1 d)``.
+
+The fisheye resampling (1-2 s for a 512-row map into a 384 px fisheye) is remembered for the last few
+(map, rotation, fisheye) triples across ``EnvironmentMap`` objects, so that relighting the same pose again
+(the relighting window's still export at rest, a render after a preview) does not resample again. A map's
+image is read-only, so the object's identity names its contents.
 """
 
 from __future__ import annotations
 
 import os
+import threading
+import weakref
+from collections import OrderedDict
 from typing import Protocol
 
 import numpy as np
@@ -25,6 +33,9 @@ from dualstage.processing.fisheye import FisheyeCalibration
 from dualstage.processing.rotation import check_rotation
 
 FloatArray = NDArray[np.float64]
+
+#: How many fisheye resamplings are remembered (each is H x W x 3 float64: 3.5 MB at 384 px).
+FISHEYE_CACHE_SIZE = 8
 
 
 class Environment(Protocol):
@@ -43,12 +54,17 @@ class EnvironmentMap:
     """An environment map (``(H, W, 3)`` linear radiance in ``layout``) turned by ``rotation``."""
 
     def __init__(self, image: ArrayLike, layout: str, *, rotation: ArrayLike | None = None) -> None:
-        self.image = np.asarray(image, dtype=np.float64)
+        array = np.asarray(image, dtype=np.float64)
+        # A copy the caller cannot change under the cache (rotated() shares it); a read-only view may still
+        # see a writeable base change, so only a read-only array owning its data is kept as it is.
+        if array.flags.writeable or not array.flags.owndata:
+            array = array.copy()
+            array.flags.writeable = False
+        self.image = array
         self.layout = layouts.check_layout(layout)
         layouts.layout_size(self.layout, self.image.shape)
         self.rotation = np.eye(3) if rotation is None else check_rotation(rotation)
         self._latlong: FloatArray | None = None
-        self._fisheye: dict[FisheyeCalibration, FloatArray] = {}
 
     @classmethod
     def load(
@@ -92,8 +108,38 @@ class EnvironmentMap:
         return np.asarray(np.einsum("mk,mkc->mc", weight, flat[index]))
 
     def fisheye_radiance(self, calib: FisheyeCalibration) -> FloatArray:
-        if calib not in self._fisheye:
-            self._fisheye[calib] = envmap.envmap_to_fisheye(
-                self.image, self.layout, calib, rotation=self.rotation
-            )
-        return self._fisheye[calib]
+        """Read-only ``(H, W, 3)``; see the module for the cache."""
+        return _FISHEYE_CACHE.get(self, calib)
+
+
+class _FisheyeCache:
+    """The last :data:`FISHEYE_CACHE_SIZE` fisheye resamplings, keyed by map image (its identity, held
+    weakly), layout, rotation and calibration; safe from several threads (the GUI relights off its own)."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._lock = threading.Lock()
+        self._entries: OrderedDict[tuple[object, ...], tuple[weakref.ref[FloatArray], FloatArray]] = (
+            OrderedDict()
+        )
+
+    def get(self, env: EnvironmentMap, calib: FisheyeCalibration) -> FloatArray:
+        key = (id(env.image), env.layout, env.rotation.tobytes(), calib)
+        with self._lock:
+            entry = self._entries.get(key)
+            if entry is not None and entry[0]() is env.image:  # not another image at a reused address
+                self._entries.move_to_end(key)
+                return entry[1]
+        result = envmap.envmap_to_fisheye(env.image, env.layout, calib, rotation=env.rotation)
+        result.flags.writeable = False
+        with self._lock:
+            for dead in [k for k, (image, _) in self._entries.items() if image() is None]:
+                del self._entries[dead]  # a map no longer in use: free its resamplings now
+            self._entries[key] = (weakref.ref(env.image), result)
+            self._entries.move_to_end(key)
+            while len(self._entries) > self.size:
+                self._entries.popitem(last=False)
+        return result
+
+
+_FISHEYE_CACHE = _FisheyeCache(FISHEYE_CACHE_SIZE)

@@ -43,6 +43,13 @@ BATCH_SAMPLES = 1 << 17
 #: Balancing stops once every source pixel passes on its energy to within this fraction.
 BALANCE_TOLERANCE = 5e-3
 MAX_BALANCE_ITERATIONS = 400
+#: A source pixel whose share is off by more than :data:`BALANCE_STALL_OFF` and moves by less than
+#: :data:`BALANCE_STALL_RESPONSE` of each column step, :data:`BALANCE_STALL_ITERATIONS` steps in a row, cannot
+#: be balanced (``GatherOperator.balance``). Pixels that are merely slow sit within a percent of 1 and move
+#: by several percent of the step (measured: 512-row maps into 64-384 px fisheyes).
+BALANCE_STALL_OFF = 4 * BALANCE_TOLERANCE
+BALANCE_STALL_RESPONSE = 1e-2
+BALANCE_STALL_ITERATIONS = 5
 _SEED = 20030625  # fixed: a resampling is deterministic
 
 
@@ -166,7 +173,7 @@ class GatherOperator:
         source pixel's energy ``L_i Omega_i`` on whole: Sinkhorn's alternate row and column scaling, run until
         the worst source pixel's share is within :data:`BALANCE_TOLERANCE` of 1. Source pixels that no look-up
         reaches keep ``b = 1`` (their light is lost; :func:`choose_supersample` and the mip levels make that
-        rare).
+        rare), and so do the few that cannot be balanced (below).
         """
         omega = self.source_solid_angles
         on_map = omega > 0
@@ -176,10 +183,15 @@ class GatherOperator:
         matrix_t = self.matrix.T.tocsr()
         reached = filtering.expand(self.pyramid, np.asarray(matrix_t @ np.ones(self.texels.size))) > 0
         # Only the active source pixels are scaled: the loop works on them alone (a flat index list), and
-        # scatters them into one reused full-size image for the pyramid's block sums.
+        # scatters them into one reused full-size image for the pyramid's block sums; a pixel given up on
+        # (below) stays in that image at b = 1.
         active = np.flatnonzero((on_map & reached).reshape(-1))
         omega_active = omega.reshape(-1)[active]
         b_active = np.ones(active.size)
+        scaled = np.ones(active.size, dtype=bool)
+        stalled = np.zeros(active.size, dtype=np.int64)
+        previous = np.ones(active.size)  # share before the last column step
+        step = np.zeros(active.size)  # log of the factor that step divided b by
         weighted = np.zeros(omega.size)
         a = np.ones(self.texels.size)
         for _ in range(MAX_BALANCE_ITERATIONS):
@@ -188,12 +200,28 @@ class GatherOperator:
             a = np.where(rows > 0, 1.0 / np.where(rows > 0, rows, 1.0), 0.0)
             passed = filtering.expand(self.pyramid, np.asarray(matrix_t @ (a * target))).reshape(-1)
             share = b_active * passed[active]
-            worst = float(np.max(np.abs(share - 1.0), initial=0.0))
-            if worst < BALANCE_TOLERANCE:
+            off = scaled & (np.abs(share - 1.0) >= BALANCE_TOLERANCE)
+            if not off.any():
                 break
+            # A pixel whose share stays put while its b grows owns the target pixels that reach it: they
+            # carry less than its energy (a sliver of solid angle at a lat-long pole or the fisheye's rim,
+            # 1 of 524 288 pixels for a 512-row map into a 128 px fisheye). Scaling it on would only let it
+            # drown those target pixels (b grew to 1e33 in 400 steps) while every other pixel waits; so it
+            # is given up on, back at b = 1, and the rest balance around it.
+            response = np.abs(np.log(share / previous))
+            far = np.abs(share - 1.0) > BALANCE_STALL_OFF
+            still = off & far & (response < BALANCE_STALL_RESPONSE * step)
+            stalled = np.where(still, stalled + 1, 0)
+            stuck = stalled >= BALANCE_STALL_ITERATIONS
+            if stuck.any():
+                scaled &= ~stuck
+                b_active[stuck] = 1.0
+                stalled[stuck] = 0
             # Over-relaxed column step, share ** 1.5 (measured to cut the iterations by about a third),
             # written as share * sqrt(share): a general power costs several times as much.
-            b_active /= share * np.sqrt(share)
+            factor = np.where(scaled, share * np.sqrt(share), 1.0)
+            b_active /= factor
+            previous, step = share, np.abs(np.log(factor))
         b = np.ones(omega.size)
         b[active] = b_active
         return a, b.reshape(omega.shape)

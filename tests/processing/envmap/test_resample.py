@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from dualstage.processing import envmap, fisheye
-from dualstage.processing.envmap.resample import choose_supersample
+from dualstage.processing.envmap.domains import fisheye_domain
+from dualstage.processing.envmap.resample import choose_supersample, gather_operator
 from dualstage.processing.rotation import euler_to_matrix, quaternion_to_matrix
 
 LATLONG = (512, 1024)
@@ -139,6 +140,26 @@ def test_yaw_moves_the_light_ahead_of_an_angular_map_to_plus_x():
     row, col = np.unravel_index(np.argmax(out[..., 0]), out.shape[:2])
     d = envmap.pixel_to_direction("angular", out.shape, row + 0.5, col + 0.5)
     assert d[0] > math.cos(math.radians(4))
+
+
+def test_a_source_pixel_that_cannot_be_balanced_is_left_alone_and_the_rest_balance():
+    # Off-centre by half a pixel, this 128 px fisheye reaches one pixel of the lat-long pole row only
+    # through texels that carry less than its solid angle: its share stays 0.88 however large b grows.
+    # Balancing used to scale it to b ~ 1e33 over all 400 steps (one texel of a uniform map came out 1.2).
+    calib = fisheye.FisheyeCalibration(width=128, height=128, cx=63.5, cy=63.5, radius=63.0)
+    domain = fisheye_domain(calib)
+    s = choose_supersample(domain, envmap.solid_angle_map("latlong", LATLONG))
+    op = gather_operator("latlong", LATLONG, domain, rotation=np.eye(3), supersample=s)
+    a, b = op.balance()
+    uniform = a[:, None] * op.apply(np.ones((*LATLONG, 3)) * b[..., None])
+    np.testing.assert_allclose(uniform, 1.0, rtol=1e-12)  # every texel the circle touches, rim included
+    # Every source pixel passes its energy on to the tolerance (0.5 %) but that one, left at b = 1.
+    omega = op.source_solid_angles
+    target = op.target_solid_angles * (omega.sum() / op.target_solid_angles.sum())
+    passed = envmap.filtering.expand(op.pyramid, op.matrix.T @ (a * target))
+    share = b * passed
+    off = np.argwhere((omega > 0) & (passed > 0) & (np.abs(share - 1.0) > 5e-3))
+    assert len(off) == 1 and off[0][0] == 0 and b[tuple(off[0])] == 1.0
 
 
 def test_bad_arguments():

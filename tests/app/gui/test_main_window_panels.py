@@ -128,7 +128,10 @@ def test_layout_and_choices_persist_across_runs(qtbot, make_window, tmp_path):
     first.docks["log"].hide()
     first.fisheye.scale_combo.setCurrentText("log")
     first.fisheye.grid_box.setChecked(False)
-    first.resize(1480, 880)
+    # Not the first start's size, and within the screen: restoring clamps a larger window to it.
+    screen = first.screen().availableGeometry()
+    size = (min(1480, screen.width()), min(880, screen.height()))
+    first.resize(*size)
     first.close()
 
     second = make_window("persist.ini")
@@ -140,7 +143,7 @@ def test_layout_and_choices_persist_across_runs(qtbot, make_window, tmp_path):
     assert second.scan_panel.output_path().parent == tmp_path / "scans"  # a new name in the same folder
     assert not second.docks["log"].isVisible()
     assert second.fisheye.scale_combo.currentText() == "log" and not second.fisheye.grid_box.isChecked()
-    assert (second.width(), second.height()) == (1480, 880)
+    assert (second.width(), second.height()) == size
 
 
 def test_closing_during_a_scan_asks_then_stops_keeping_what_was_written(qtbot, window, tmp_path):

@@ -52,7 +52,7 @@ from dualstage.processing.sphere_fit import fit_albedo, fit_direct_scale, spot_n
 
 from .calibration import Calibration, calibration_from_dict
 from .calibration_steps import STEPS, CalibrationCancelled, CalibrationSettings, CalibrationStep, StepResult
-from .instrument_bundle import Instrument
+from .instrument import Instrument
 from .response_sweep import CHECKED_CODES, exposure_sweep, fit_response, sweep_wall
 
 FloatArray = NDArray[np.float64]

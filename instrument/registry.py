@@ -14,7 +14,7 @@ from importlib import metadata
 from typing import Any
 
 from .devices import Camera, Galvo, Laser
-from .instrument_bundle import Instrument
+from .instrument import Instrument
 from .plugin import ENTRY_POINT_GROUP, PluginKind, PluginSpec
 
 _KIND_PROTOCOLS: dict[PluginKind, type] = {

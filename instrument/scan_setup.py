@@ -20,7 +20,7 @@ from dualstage.processing.fisheye import solid_angle_map
 
 from .calibration import Calibration, calibration_from_dict
 from .dataset import Dataset, Layout
-from .instrument_bundle import Instrument
+from .instrument import Instrument
 from .plugin import PluginKind
 from .registry import PluginRegistry
 from .scan_plan import Estimate, ScanPlan, plan_from_dict

@@ -24,7 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dualstage.instrument.calibration import calibration_from_dict
-from dualstage.instrument.instrument_bundle import Instrument
+from dualstage.instrument.instrument import Instrument
 from dualstage.instrument.plugin import PluginKind
 from dualstage.instrument.registry import PluginRegistry
 from dualstage.instrument.scan_plan import ScanPlan

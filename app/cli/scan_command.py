@@ -19,10 +19,12 @@ from pathlib import Path
 from tqdm import tqdm
 
 from dualstage.instrument.calibration import Calibration, load_calibration
-from dualstage.instrument.instrument_bundle import Instrument
+from dualstage.instrument.engine.events import RunEvent
+from dualstage.instrument.engine.states import RunState
+from dualstage.instrument.instrument import Instrument
 from dualstage.instrument.registry import PluginRegistry
 from dualstage.instrument.scan_plan import load_plan, plan_from_dict
-from dualstage.instrument.scan_runner import ScanEvent, ScanRunner, ScanState
+from dualstage.instrument.scan_runner import ScanRunner
 from dualstage.instrument.scan_setup import (
     ScanSetup,
     check_new_dataset_path,
@@ -127,14 +129,14 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     stopped_for: list[str] = []
 
-    def listen(event: ScanEvent) -> None:
+    def listen(event: RunEvent) -> None:
         if event.frame is not None:
             bar.update(1)
             if event.l_avg is not None:
                 bar.set_postfix(
                     L_avg=f"{sum(event.l_avg) / 3:.3g}", sat=f"{event.saturated or 0:.2%}", refresh=False
                 )
-        if event.state is ScanState.PAUSED and event.message.startswith("paused:"):
+        if event.state is RunState.PAUSED and event.message.startswith("paused:"):
             stopped_for.append(event.message)  # nobody at a command line to fix it: stop cleanly
             runner.abort()
 
@@ -159,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
         instrument.close()
     if runner.error is not None:
         raise runner.error
-    if runner.state is ScanState.DONE:
+    if runner.state is RunState.DONE:
         print(f"{dataset.path}: complete", file=sys.stderr)
         return 0
     reason = stopped_for[0] if stopped_for else runner.message

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from dualstage.instrument.calibration_steps import CalibrationStep, StepResult
 from dualstage.instrument.errors import DeviceError
-from dualstage.instrument.instrument_bundle import Instrument
+from dualstage.instrument.instrument import Instrument
 
 
 class StepStatus(StrEnum):

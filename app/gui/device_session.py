@@ -16,7 +16,7 @@ from typing import Any
 
 from dualstage.instrument.calibration import Calibration
 from dualstage.instrument.devices import Frame
-from dualstage.instrument.instrument_bundle import Instrument
+from dualstage.instrument.instrument import Instrument
 from dualstage.instrument.registry import PluginRegistry
 from dualstage.instrument.scan_setup import default_calibration
 

@@ -43,7 +43,7 @@ from PySide6.QtWidgets import (
 from dualstage.instrument.calibration import Calibration, save_calibration
 from dualstage.instrument.calibration_procedure import CalibrationRun
 from dualstage.instrument.calibration_steps import CalibrationStep, StepResult
-from dualstage.instrument.instrument_bundle import Instrument
+from dualstage.instrument.instrument import Instrument
 
 from .calibration_wizard_model import (
     CalibrationWizardModel,

@@ -27,7 +27,7 @@ from PySide6.QtWidgets import (
 )
 
 from dualstage.instrument.devices import Frame
-from dualstage.instrument.instrument_bundle import Instrument
+from dualstage.instrument.instrument import Instrument
 from dualstage.instrument.limits import COMMAND_MAX, COMMAND_MIN
 
 from .device_session import ConnectedInstrument, DeviceSession, DeviceState, InstrumentChoice

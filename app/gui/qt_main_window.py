@@ -29,9 +29,10 @@ from PySide6.QtWidgets import (
 )
 
 from dualstage.instrument.calibration import Calibration, load_calibration
+from dualstage.instrument.engine.events import RunEvent
+from dualstage.instrument.engine.states import RunState
 from dualstage.instrument.registry import PluginRegistry
 from dualstage.instrument.scan_plan import plan_from_dict
-from dualstage.instrument.scan_runner import ScanEvent, ScanState
 from dualstage.instrument.scan_setup import free_bytes
 
 from .device_session import ConnectedInstrument, DeviceSession, InstrumentChoice
@@ -79,7 +80,7 @@ class QtMainWindow(QMainWindow):
         self.calibration_wizard: QtCalibrationWizard | None = None  # while it is open
         self.relight_windows: list[QtPreviewWindow] = []
         self.session: ScanSession | None = None
-        self.finished_event: ScanEvent | None = None  # the last scan's end, once the window has shown it
+        self.finished_event: RunEvent | None = None  # the last scan's end, once the window has shown it
         self.picked: tuple[int, int] | None = None
         self.progress_mode = "energy"
         self._shown_versions: dict[str, int] = {}
@@ -398,7 +399,7 @@ class QtMainWindow(QMainWindow):
     def toggle_pause(self) -> None:
         if self.session is None or not self.controller.active:
             return
-        if self.session.state is ScanState.PAUSED:
+        if self.session.state is RunState.PAUSED:
             self.controller.resume()
         else:
             self.controller.pause()
@@ -436,36 +437,36 @@ class QtMainWindow(QMainWindow):
             session.record.pick_direction(*self.picked)
         self.bounce.clear()
         self.instrument_panel.set_locked(True)
-        self.scan_panel.set_state(ScanState.RUNNING)
+        self.scan_panel.set_state(RunState.RUNNING)
         self.scan_status.setText(f"scanning into {session.setup.dataset.path}")
         if session.setup.calibration is not self.calibration:  # a resumed dataset brings its own
             self._set_calibration(session.setup.calibration, f"recorded in {session.setup.dataset.path}")
 
-    def _scan_state(self, event: ScanEvent) -> None:
+    def _scan_state(self, event: RunEvent) -> None:
         self.scan_panel.set_state(event.state, event.message)
         self.scan_panel.show_progress(event)
         self._update_scan_actions(event.state)
         path = self.session.setup.dataset.path if self.session else ""
-        if event.state is ScanState.PAUSED:
+        if event.state is RunState.PAUSED:
             self.scan_status.setText(f"paused: {path} (F6 resumes)")
-        elif event.state is ScanState.RUNNING:
+        elif event.state is RunState.RUNNING:
             self.scan_status.setText(f"scanning into {path}")
-        elif event.state is ScanState.STOPPING:
+        elif event.state is RunState.STOPPING:
             self.scan_status.setText(f"stopping: {path}")
         if (
-            event.state in (ScanState.PAUSED, ScanState.RUNNING, ScanState.STOPPING)
+            event.state in (RunState.PAUSED, RunState.RUNNING, RunState.STOPPING)
             and event.message != "starting"
         ):
             detail = event.message if event.message not in ("", event.state.value) else ""
             log.info("scan %s%s", event.state.value, f": {detail}" if detail else "")
-        if event.state is ScanState.PAUSED and event.message.startswith("paused:"):
+        if event.state is RunState.PAUSED and event.message.startswith("paused:"):
             self._error(
                 "The scan paused: a device or the disk failed",
                 event.message.removeprefix("paused: "),
                 "Fix the cause, then press Resume (F6); or Abort (Shift+F5). Finished blocks are kept.",
             )
 
-    def _scan_finished(self, event: ScanEvent) -> None:
+    def _scan_finished(self, event: RunEvent) -> None:
         self.finished_event = event
         self._update_scan_actions(event.state)
         self._update_calibrate_when_idle()
@@ -480,9 +481,9 @@ class QtMainWindow(QMainWindow):
         out = self.scan_panel.output_path()
         if out is not None and path is not None and out == path:  # that name is taken now: propose the next
             self.scan_panel.out_edit.setText(str(default_dataset_path(out.parent)))
-        if event.state is ScanState.DONE:
+        if event.state is RunState.DONE:
             self.scan_status.setText(f"complete: {path} (next: dualstage process {path})")
-        elif event.state is ScanState.FAILED:
+        elif event.state is RunState.FAILED:
             self.scan_status.setText(f"failed: {path}")
             self._error(
                 "The scan failed",
@@ -495,11 +496,11 @@ class QtMainWindow(QMainWindow):
             self._close_after_scan = False
             self.close()
 
-    def _update_scan_actions(self, state: ScanState | None) -> None:
-        running = state in (ScanState.RUNNING, ScanState.PAUSING, ScanState.PAUSED)
-        self.actions_by_key["pause"].setEnabled(state in (ScanState.RUNNING, ScanState.PAUSED))
+    def _update_scan_actions(self, state: RunState | None) -> None:
+        running = state in (RunState.RUNNING, RunState.PAUSING, RunState.PAUSED)
+        self.actions_by_key["pause"].setEnabled(state in (RunState.RUNNING, RunState.PAUSED))
         self.actions_by_key["abort"].setEnabled(running)
-        self.actions_by_key["start"].setEnabled(not running and state is not ScanState.STOPPING)
+        self.actions_by_key["start"].setEnabled(not running and state is not RunState.STOPPING)
         self._update_calibrate_action()
 
     # --- relighting -------------------------------------------------------------------------------

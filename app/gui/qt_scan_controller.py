@@ -14,8 +14,9 @@ from pathlib import Path
 from PySide6.QtCore import QObject, Signal, Slot
 
 from dualstage.instrument.calibration import Calibration
+from dualstage.instrument.engine.events import RunEvent
+from dualstage.instrument.engine.states import RunState
 from dualstage.instrument.scan_plan import ScanPlan
-from dualstage.instrument.scan_runner import ScanEvent, ScanState
 from dualstage.instrument.scan_setup import ScanSetup, create_scan_dataset, reopen_scan
 
 from .device_session import ConnectedInstrument, DeviceSession, InstrumentChoice
@@ -24,15 +25,15 @@ from .scan_session import ScanSession
 
 log = logging.getLogger(__name__)
 
-FINAL_STATES = (ScanState.DONE, ScanState.IDLE, ScanState.FAILED)
+FINAL_STATES = (RunState.DONE, RunState.IDLE, RunState.FAILED)
 
 
 class QtScanController(QObject):
     """See the module docstring."""
 
     started = Signal(object)  # the ScanSession
-    state_changed = Signal(object)  # a ScanEvent without a frame
-    finished = Signal(object)  # the last ScanEvent
+    state_changed = Signal(object)  # a RunEvent without a frame
+    finished = Signal(object)  # the last RunEvent
     failed_to_start = Signal(str, object, str)  # what, the exception, what to do
     instrument_adopted = Signal(object)  # ConnectedInstrument of a resumed dataset
     _from_scan = Signal(object)
@@ -128,7 +129,7 @@ class QtScanController(QObject):
             self.session.abort()
 
     @Slot(object)
-    def _on_scan_event(self, event: ScanEvent) -> None:
+    def _on_scan_event(self, event: RunEvent) -> None:
         self.state_changed.emit(event)
         if event.state in FINAL_STATES and self.session is not None and event.message != "starting":
             log.info("scan %s: %s", event.state.value, event.message)

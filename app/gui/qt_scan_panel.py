@@ -20,7 +20,8 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from dualstage.instrument.scan_runner import ScanEvent, ScanState
+from dualstage.instrument.engine.events import RunEvent
+from dualstage.instrument.engine.states import RunState
 
 from .qt_plan_editor import QtPlanEditor
 from .qt_steady_label import steady_label
@@ -163,15 +164,15 @@ class QtScanPanel(QWidget):
     def set_calibration_text(self, text: str) -> None:
         self.calibration_label.setText(f"calibration: {text}")
 
-    def set_state(self, state: ScanState | None, message: str = "") -> None:
+    def set_state(self, state: RunState | None, message: str = "") -> None:
         """Enable the buttons that make sense in ``state`` (None: no scan yet)."""
-        running = state in (ScanState.RUNNING, ScanState.PAUSING, ScanState.PAUSED, ScanState.STOPPING)
+        running = state in (RunState.RUNNING, RunState.PAUSING, RunState.PAUSED, RunState.STOPPING)
         self._running = running
         self._update_start()
         self.resume_dataset_button.setEnabled(not running)
-        self.pause_button.setEnabled(state in (ScanState.RUNNING, ScanState.PAUSED))
-        self.pause_button.setText("Resume" if state is ScanState.PAUSED else "Pause")
-        self.abort_button.setEnabled(running and state is not ScanState.STOPPING)
+        self.pause_button.setEnabled(state in (RunState.RUNNING, RunState.PAUSED))
+        self.pause_button.setText("Resume" if state is RunState.PAUSED else "Pause")
+        self.abort_button.setEnabled(running and state is not RunState.STOPPING)
         self.editor.set_read_only(running)
         self.out_edit.setReadOnly(running)
         self.calibration_button.setEnabled(not running)
@@ -197,7 +198,7 @@ class QtScanPanel(QWidget):
         self.start_button.setEnabled(not self._running and self._instrument_ready and self.editor.is_valid())
         self.start_button.setToolTip(why)
 
-    def show_progress(self, event: ScanEvent) -> None:
+    def show_progress(self, event: RunEvent) -> None:
         self.progress.setMaximum(max(1, event.points_total))
         self.progress.setValue(event.points_done)
         rate = f"{event.frames_per_second:.0f} frames/s" if event.frames_per_second else "- frames/s"

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from dualstage.instrument.scan_runner import ScanEvent
+from dualstage.instrument.engine.events import RunEvent
 
 #: A frame counts as saturated for the progress image when more than this fraction of its samples is.
 SATURATED_FRACTION = 1e-4
@@ -79,7 +79,7 @@ class ScanRecord:
         self.version = 0  # bumped on every change: the GUI redraws only when it moved
 
     # --- scan thread ------------------------------------------------------------------------------
-    def add(self, event: ScanEvent) -> None:
+    def add(self, event: RunEvent) -> None:
         """Record one frame event (events without a frame are ignored)."""
         frame, pixel = event.frame, event.pixel
         if frame is None or pixel is None:

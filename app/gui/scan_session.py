@@ -12,33 +12,35 @@ from collections.abc import Callable
 
 import numpy as np
 
-from dualstage.instrument.scan_runner import ScanEvent, ScanRunner, ScanState
+from dualstage.instrument.engine.events import RunEvent
+from dualstage.instrument.engine.states import RunState
+from dualstage.instrument.scan_runner import ScanRunner
 from dualstage.instrument.scan_setup import ScanSetup
 
 from .latest_value import LatestValue
 from .scan_record import ScanRecord
 
 #: The states in which a scan is still the operator's business (buttons, the device panel locked).
-ACTIVE_STATES = (ScanState.RUNNING, ScanState.PAUSING, ScanState.PAUSED, ScanState.STOPPING)
+ACTIVE_STATES = (RunState.RUNNING, RunState.PAUSING, RunState.PAUSED, RunState.STOPPING)
 
 
 class ScanSession:
     """The scan of ``setup`` (its instrument already connected); see the module docstring."""
 
     def __init__(
-        self, setup: ScanSetup, *, saturation_dn: float, on_state: Callable[[ScanEvent], None]
+        self, setup: ScanSetup, *, saturation_dn: float, on_state: Callable[[RunEvent], None]
     ) -> None:
         self.setup = setup
         plan = setup.plan
         black = setup.calibration.camera.black_level_dn
         self.record = ScanRecord(plan.rows, plan.cols, black_dn=black, saturation_dn=saturation_dn)
-        self.latest = LatestValue[ScanEvent]()
+        self.latest = LatestValue[RunEvent]()
         self._on_state = on_state
         self.runner = ScanRunner(
             setup.instrument, plan, setup.dataset, setup.calibration, listener=self._listen
         )
 
-    def _listen(self, event: ScanEvent) -> None:  # the scan thread
+    def _listen(self, event: RunEvent) -> None:  # the scan thread
         if event.frame is not None:
             self.record.add(event)
             self.latest.put(event)
@@ -73,7 +75,7 @@ class ScanSession:
         self.runner.abort()
 
     @property
-    def state(self) -> ScanState:
+    def state(self) -> RunState:
         return self.runner.state
 
     @property

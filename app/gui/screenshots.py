@@ -22,8 +22,8 @@ from pathlib import Path
 from PySide6.QtCore import QSettings, Qt
 from PySide6.QtWidgets import QWidget
 
+from dualstage.instrument.engine.states import RunState
 from dualstage.instrument.scan_plan import plan_from_dict
-from dualstage.instrument.scan_runner import ScanState
 
 from .application import application
 from .qt_main_window import QtMainWindow
@@ -87,7 +87,7 @@ def take(
         half = grid * grid * 3 // 2
         _wait(lambda: session.record.frames >= half, 300, "half the scan")
         window.controller.pause()
-        _wait(lambda: session.state is ScanState.PAUSED, 60, "the pause")
+        _wait(lambda: session.state is RunState.PAUSED, 60, "the pause")
         window._record_tick(final=True)
         _settle(1.5)  # the plots and the fisheye catch up
         written.append(_save(window, out / "main-window.png", width, jpeg))

@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from dualstage.instrument.instrument_bundle import Instrument
+from dualstage.instrument.instrument import Instrument
 from dualstage.instrument.plugin import PluginKind, PluginSpec, check_options, package_version
 
 from .bench import Bench

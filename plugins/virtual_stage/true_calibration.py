@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from dualstage.instrument.calibration import CALIBRATION_VERSION, RESPONSE_CODES
-from dualstage.instrument.instrument_bundle import Instrument
+from dualstage.instrument.instrument import Instrument
 
 from .bench import Bench, Optics
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from dualstage.instrument.errors import DeviceDisconnected, OutOfLimits
-from dualstage.instrument.instrument_bundle import Instrument
+from dualstage.instrument.instrument import Instrument
 from dualstage.instrument.limits import CameraLimits, GalvoLimits, LaserLimits
 
 

@@ -7,7 +7,7 @@ Each test installs small packages with a ``*.dist-info`` folder into a temporary
 import pytest
 
 from dualstage.instrument.devices import Camera, Galvo, Laser
-from dualstage.instrument.instrument_bundle import Instrument
+from dualstage.instrument.instrument import Instrument
 from dualstage.instrument.plugin import PluginKind
 from dualstage.instrument.registry import PluginError, PluginRegistry, discover
 
@@ -15,7 +15,7 @@ DEVICES = '''
     """Devices that satisfy the dualstage Protocols and do nothing: enough for the registry to build them."""
 
     from dualstage.instrument.devices import DEFAULT_TIMEOUT, TriggerMode
-    from dualstage.instrument.instrument_bundle import Instrument
+    from dualstage.instrument.instrument import Instrument
     from dualstage.instrument.limits import CameraLimits, GalvoLimits, LaserLimits
     from dualstage.instrument.plugin import PluginKind, PluginSpec, check_options
 

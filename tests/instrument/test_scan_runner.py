@@ -11,9 +11,11 @@ import pytest
 
 from dualstage.instrument.calibration import calibration_from_dict
 from dualstage.instrument.dataset import Dataset, DatasetWriteError, Layout
+from dualstage.instrument.engine.events import RunEvent
+from dualstage.instrument.engine.states import RunState
 from dualstage.instrument.errors import DeviceDisconnected
 from dualstage.instrument.scan_plan import ScanPlan
-from dualstage.instrument.scan_runner import ScanEvent, ScanRunner, ScanState
+from dualstage.instrument.scan_runner import ScanRunner
 from dualstage.plugins.virtual_stage.config import stage_config
 from dualstage.plugins.virtual_stage.plugin import build_virtual_stage
 from dualstage.plugins.virtual_stage.true_calibration import calibration_for
@@ -46,10 +48,10 @@ def _pause_listener(also=None):
     paused = threading.Event()
     messages: list[str] = []
 
-    def listen(event: ScanEvent) -> None:
+    def listen(event: RunEvent) -> None:
         if also is not None:
             also(event)
-        if event.state is ScanState.PAUSED:
+        if event.state is RunState.PAUSED:
             messages.append(event.message)
             paused.set()
 
@@ -66,9 +68,9 @@ def _run(instrument, plan, dataset, calibration, listener=None) -> ScanRunner:
 @pytest.mark.parametrize("bracket", ["pass", "point"])
 def test_a_small_scan_runs_to_completion(tmp_path: Path, bracket: str) -> None:
     instrument, plan, dataset, calibration = _setup(tmp_path, bracket=bracket)
-    events: list[ScanEvent] = []
+    events: list[RunEvent] = []
     runner = _run(instrument, plan, dataset, calibration, events.append)
-    assert runner.state is ScanState.DONE and runner.error is None
+    assert runner.state is RunState.DONE and runner.error is None
     assert dataset.is_complete()
     reopened = Dataset.open(dataset.path)
     np.testing.assert_array_equal(reopened.telemetry("command")[0], plan.commands())
@@ -89,7 +91,7 @@ def test_a_small_scan_runs_to_completion(tmp_path: Path, bracket: str) -> None:
 def _reference(tmp_path: Path, **plan_fields: Any) -> np.ndarray:
     """The raw frames of an uninterrupted scan with the same seed."""
     instrument, plan, dataset, calibration = _setup(tmp_path, "reference", **plan_fields)
-    assert _run(instrument, plan, dataset, calibration).state is ScanState.DONE
+    assert _run(instrument, plan, dataset, calibration).state is RunState.DONE
     instrument.close()
     return dataset.frames[:]
 
@@ -97,24 +99,24 @@ def _reference(tmp_path: Path, **plan_fields: Any) -> np.ndarray:
 def test_pause_waits_between_points_and_resume_finishes(tmp_path: Path) -> None:
     instrument, plan, dataset, calibration = _setup(tmp_path, bracket="point")
     paused = threading.Event()
-    seen: list[ScanEvent] = []
+    seen: list[RunEvent] = []
 
-    def listen(event: ScanEvent) -> None:
+    def listen(event: RunEvent) -> None:
         seen.append(event)
         if event.frame is not None and event.points_done == 9:
             runner.pause()
-        if event.state is ScanState.PAUSED:
+        if event.state is RunState.PAUSED:
             paused.set()
 
     runner = ScanRunner(instrument, plan, dataset, calibration, listener=listen)
     runner.start()
     assert paused.wait(30)
-    assert runner.state is ScanState.PAUSED
+    assert runner.state is RunState.PAUSED
     done_at_pause = max(e.points_done for e in seen)
     assert done_at_pause == 10  # the bracket of the 5th point (2 exposures) was finished first
     assert not instrument.laser.enabled  # no beam while paused
     runner.resume()
-    assert runner.wait(60) is ScanState.DONE
+    assert runner.wait(60) is RunState.DONE
     np.testing.assert_array_equal(dataset.frames[:], _reference(tmp_path, bracket="point"))
     instrument.close()
 
@@ -123,20 +125,20 @@ def test_abort_keeps_what_was_written_and_resume_gives_identical_raw_data(tmp_pa
     reference = _reference(tmp_path)
     instrument, plan, dataset, calibration = _setup(tmp_path)
 
-    def listen(event: ScanEvent) -> None:
+    def listen(event: RunEvent) -> None:
         if event.frame is not None and event.points_done == 17:
             runner.abort()
 
     runner = ScanRunner(instrument, plan, dataset, calibration, listener=listen)
     runner.start()
-    assert runner.wait(60) is ScanState.IDLE and "aborted" in runner.message
+    assert runner.wait(60) is RunState.IDLE and "aborted" in runner.message
     done = dataset.done_blocks()
     assert 0 < len(done) < 12
     instrument.close()
     # A new process: a fresh instrument with the same seed, the dataset reopened.
     instrument, _, _, _ = _setup(tmp_path, "unused")
     reopened = Dataset.open(dataset.path, writable=True)
-    assert _run(instrument, plan, reopened, calibration).state is ScanState.DONE
+    assert _run(instrument, plan, reopened, calibration).state is RunState.DONE
     np.testing.assert_array_equal(reopened.frames[:], reference)
     instrument.close()
 
@@ -144,7 +146,7 @@ def test_abort_keeps_what_was_written_and_resume_gives_identical_raw_data(tmp_pa
 def test_camera_timeouts_are_retried(tmp_path: Path) -> None:
     instrument, plan, dataset, calibration = _setup(tmp_path, camera={"dropped_frame_rate": 0.2}, retries=10)
     runner = _run(instrument, plan, dataset, calibration)
-    assert runner.state is ScanState.DONE
+    assert runner.state is RunState.DONE
     attempts = dataset.telemetry("attempts")[:]
     assert attempts.max() > 1 and attempts.min() == 1
 
@@ -169,7 +171,7 @@ def test_a_disconnect_pauses_with_the_error_and_resume_finishes(tmp_path: Path, 
     assert paused.wait(30)
     assert "virtual camera: grab: cable pulled" in messages[0]
     runner.resume()  # the runner reconnects devices that report not connected
-    assert runner.wait(60) is ScanState.DONE
+    assert runner.wait(60) is RunState.DONE
     assert dataset.is_complete()
 
 
@@ -179,7 +181,7 @@ def test_a_laser_that_goes_off_mid_block_pauses_and_the_block_is_taken_again(tmp
     bench = instrument.laser.bench
     frames = {"n": 0}
 
-    def open_sphere(event: ScanEvent) -> None:
+    def open_sphere(event: RunEvent) -> None:
         if event.frame is not None:
             frames["n"] += 1
             if frames["n"] == 6:  # inside the second block: the sphere is opened, the interlock cuts the beam
@@ -193,7 +195,7 @@ def test_a_laser_that_goes_off_mid_block_pauses_and_the_block_is_taken_again(tmp
     assert len(dataset.done_blocks()) == 1  # the first block only: nothing dark was written
     bench.set_interlock(True)
     runner.resume()
-    assert runner.wait(60) is ScanState.DONE
+    assert runner.wait(60) is RunState.DONE
     # every frame is lit: the raw data equal those of a scan that was never interrupted
     np.testing.assert_array_equal(Dataset.open(dataset.path).frames[:], reference)
 
@@ -213,8 +215,8 @@ def test_a_failed_write_pauses_and_loses_nothing(tmp_path: Path, monkeypatch) ->
     monkeypatch.setattr(dataset, "write_block", failing)
     paused = threading.Event()
 
-    def listen(event: ScanEvent) -> None:
-        if event.state is ScanState.PAUSED:
+    def listen(event: RunEvent) -> None:
+        if event.state is RunState.PAUSED:
             assert "no space left on device" in event.message
             paused.set()
 
@@ -223,7 +225,7 @@ def test_a_failed_write_pauses_and_loses_nothing(tmp_path: Path, monkeypatch) ->
     assert paused.wait(30)
     assert len(dataset.done_blocks()) == 2
     runner.resume()
-    assert runner.wait(60) is ScanState.DONE
+    assert runner.wait(60) is RunState.DONE
     np.testing.assert_array_equal(dataset.frames[:], reference)
 
 
@@ -232,7 +234,7 @@ def test_hardware_timed_scan_reacquires_lost_frames(tmp_path: Path) -> None:
         tmp_path, camera={"dropped_frame_rate": 0.2}, trigger="hardware", exposures=(0.002,)
     )
     runner = _run(instrument, plan, dataset, calibration)
-    assert runner.state is ScanState.DONE
+    assert runner.state is RunState.DONE
     attempts = dataset.telemetry("attempts")[:]
     assert attempts.max() >= 2  # some frames were lost in the waveform and taken again
     np.testing.assert_array_equal(dataset.telemetry("command")[0], plan.commands())

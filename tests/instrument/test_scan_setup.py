@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import pytest
 
+from dualstage.instrument.engine.states import RunState
 from dualstage.instrument.registry import PluginRegistry
 from dualstage.instrument.scan_plan import plan_from_dict
-from dualstage.instrument.scan_runner import ScanRunner, ScanState
+from dualstage.instrument.scan_runner import ScanRunner
 from dualstage.instrument.scan_setup import (
     build_recorded,
     create_scan_dataset,
@@ -101,7 +102,7 @@ def test_a_scan_on_separate_device_plugins_is_recorded_and_resumes_on_the_same_p
             runner.abort()
 
     runner = ScanRunner(instrument, setup.plan, setup.dataset, setup.calibration, listener=listen)
-    assert runner.run() is ScanState.IDLE
+    assert runner.run() is RunState.IDLE
     instrument.close()
     rig_parts.forget()
     written = setup.dataset.done_blocks()
@@ -113,7 +114,7 @@ def test_a_scan_on_separate_device_plugins_is_recorded_and_resumes_on_the_same_p
     again.instrument.connect()
     final = ScanRunner(again.instrument, again.plan, again.dataset, again.calibration).run()
     again.instrument.close()
-    assert final is ScanState.DONE
+    assert final is RunState.DONE
     assert again.dataset.is_complete()
 
 

@@ -17,8 +17,8 @@ from PySide6.QtWidgets import QApplication
 from dualstage.app.cli import main as cli
 from dualstage.app.gui import application
 from dualstage.instrument.dataset import Dataset
+from dualstage.instrument.engine.states import RunState
 from dualstage.instrument.registry import PluginRegistry
-from dualstage.instrument.scan_runner import ScanState
 
 from .gui_helpers import SMALL_PLAN, connect, dialog, set_plan, wait_finished
 
@@ -226,7 +226,7 @@ def test_a_question_left_open_when_the_scan_ends_goes_away_and_quit_still_quits(
     qtbot.waitUntil(lambda: dialog("confirm-dialog") is not None, timeout=5_000)
     abort_box = dialog("confirm-dialog")
     wait_finished(qtbot, window)
-    assert window.session.state is ScanState.DONE  # nobody answered: the scan ran to its end
+    assert window.session.state is RunState.DONE  # nobody answered: the scan ran to its end
     assert not abort_box.isVisible()  # and the question about it is gone
     set_plan(window, tmp_path / "second", rows=8, cols=8, block=[2, 4])
     window.start_scan()

@@ -16,7 +16,7 @@ from PySide6.QtWidgets import QMessageBox
 
 from dualstage.app.gui.scan_record import SATURATED_FRACTION
 from dualstage.instrument.dataset import Dataset
-from dualstage.instrument.scan_runner import ScanState
+from dualstage.instrument.engine.states import RunState
 
 from .gui_helpers import connect, dialog, set_plan, wait_finished
 
@@ -78,7 +78,7 @@ def test_scan_to_completion_shows_what_the_dataset_holds(qtbot, window, tmp_path
     # scan, whose blocks take seconds here. docs/desktop-application.md quotes the measured figure.
     assert stall_ms < 250.0
 
-    assert window.session.state is ScanState.DONE
+    assert window.session.state is RunState.DONE
     assert window.scan_panel.start_button.isEnabled(), window.editor.problems()
     assert window.instrument_panel.devices_box.isEnabled()
     assert "complete" in window.scan_status.text()
@@ -129,14 +129,14 @@ def test_pause_and_resume_from_the_keyboard(qtbot, window, tmp_path):
     qtbot.waitUntil(lambda: window.session is not None and window.session.record.frames >= 10, timeout=30_000)
     qtbot.keyClick(window, Qt.Key.Key_F6)
     qtbot.waitUntil(lambda: window.scan_panel.pause_button.text() == "Resume", timeout=10_000)
-    assert window.session.state is ScanState.PAUSED
+    assert window.session.state is RunState.PAUSED
     held = window.session.record.frames
     qtbot.wait(400)
     assert window.session.record.frames == held  # nothing is taken while paused
     assert held < 2 * 64
     qtbot.mouseClick(window.scan_panel.pause_button, Qt.MouseButton.LeftButton)
     wait_finished(qtbot, window)
-    assert window.session.state is ScanState.DONE
+    assert window.session.state is RunState.DONE
     assert Dataset.open(out).is_complete()
     events = [json.loads(line)["event"] for line in (out / "journal.jsonl").read_text().splitlines()]
     assert "pause" in events and events[-1] == "done"
@@ -163,7 +163,7 @@ def test_abort_asks_first_keeps_finished_blocks_and_the_dataset_resumes(qtbot, w
     abort = next(b for b in box.buttons() if b.text() == "Abort scan")
     qtbot.mouseClick(abort, Qt.MouseButton.LeftButton)
     wait_finished(qtbot, window)
-    assert window.session.state is ScanState.IDLE
+    assert window.session.state is RunState.IDLE
     assert "aborted" in window.scan_status.text()
     dataset = Dataset.open(out)
     written = dataset.done_blocks()
@@ -177,7 +177,7 @@ def test_abort_asks_first_keeps_finished_blocks_and_the_dataset_resumes(qtbot, w
     seeded = window.session.record.progress_image("energy")
     assert np.isfinite(seeded).any()  # what was written is in the progress image before anything new
     wait_finished(qtbot, window)
-    assert window.session.state is ScanState.DONE
+    assert window.session.state is RunState.DONE
     dataset = Dataset.open(out)
     assert dataset.is_complete()
     for block, frames in before.items():  # finished frames were not taken again
@@ -195,9 +195,9 @@ def test_a_lost_camera_pauses_with_a_dialog_and_resume_reconnects_and_finishes(q
     qtbot.waitUntil(lambda: dialog("error-dialog") is not None, timeout=20_000)
     box = dialog("error-dialog")
     assert "paused" in box.text().lower() and "Resume" in box.informativeText()
-    assert window.session.state is ScanState.PAUSED
+    assert window.session.state is RunState.PAUSED
     box.accept()
     qtbot.mouseClick(window.scan_panel.pause_button, Qt.MouseButton.LeftButton)  # reads "Resume"
     wait_finished(qtbot, window)
-    assert window.session.state is ScanState.DONE
+    assert window.session.state is RunState.DONE
     assert Dataset.open(out).is_complete()

@@ -7,7 +7,7 @@ from typing import Any
 
 import pytest
 
-from dualstage.instrument.instrument_bundle import Instrument
+from dualstage.instrument.instrument import Instrument
 from dualstage.plugins.virtual_stage.config import StageConfig, stage_config
 from dualstage.plugins.virtual_stage.plugin import build_virtual_stage
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from dualstage.instrument.instrument_bundle import Instrument
+from dualstage.instrument.instrument import Instrument
 from dualstage.plugins.virtual_stage.sphere_optics import wall_gloss_factor
 from dualstage.plugins.virtual_stage.truth import StageTruth
 from dualstage.processing import bounce_light, fisheye, hdr

@@ -1,0 +1,417 @@
+"""The engine: executes any ``Plan`` on an ``Instrument`` and alone owns what makes a run safe.
+
+It owns device retries (a timeout is retried ``retries`` times; then, and on any other device error or a
+failed write, the run pauses with the error, holding what the plan has not yet written, and ``resume()``
+tries the same step again), the journal (start or resume, pauses with their reason, abort, error, done;
+the dataset journals each block itself once it is durably written), pause/resume/abort at the plan's
+checkpoints, the beam (the plan says which beam it wants with ``Beam``; after a pause the engine restores
+it, and on every exit, an error, an abort or the plan's end, it switches the laser off), and the run's
+state (``states.RunState``, every change checked against the transition table) and events.
+
+``run()`` executes in the calling thread and returns the plan's result; an aborted run raises
+``RunAborted``, a failed one re-raises its error. ``start()`` runs in a worker thread: the result is
+``result``, the error ``error``. Events go to ``listener`` from the running thread (the GUI hands them to
+its own). One plan at a time; the engine may run any number of plans one after another.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+from ..dataset import Dataset, DatasetWriteError
+from ..devices import Frame, TriggerMode
+from ..errors import DeviceError, DeviceTimeout
+from ..instrument import Instrument
+from . import messages as m
+from .events import RunEvent
+from .plan import Plan
+from .states import Reason, RunState, check_transition
+
+T = TypeVar("T")
+log = logging.getLogger(__name__)
+
+ABORTED_MESSAGE = "aborted: what was written is kept; resume to finish"
+
+
+class RunAborted(Exception):
+    """The run was aborted (``RunEngine.abort``) before its plan ended; what it wrote is kept."""
+
+
+class RunEngine:
+    """See the module docstring. ``dataset`` (open for writing) takes the plan's writes and journal; a
+    plan that writes nothing (a calibration step) runs without one."""
+
+    def __init__(
+        self,
+        instrument: Instrument,
+        *,
+        dataset: Dataset | None = None,
+        retries: int = 2,
+        listener: Callable[[RunEvent], None] | None = None,
+    ) -> None:
+        self.instrument = instrument
+        self.dataset = dataset
+        self.retries = retries
+        self.listener = listener
+        self._state = RunState.IDLE
+        self._reason = Reason.DONE
+        self._message = ""
+        self._cond = threading.Condition()
+        self._pause_requested = False
+        self._abort_requested = False
+        self._beam: m.Beam | None = None  # the beam the plan wants; None: off
+        self._thread: threading.Thread | None = None
+        self._finished = threading.Event()
+        self._frame_times: collections.deque[float] = collections.deque(maxlen=64)
+        self._points_total = 0
+        self._points_done = 0
+        self.result: Any = None
+        self.error: Exception | None = None
+
+    # --- control (any thread) ---------------------------------------------------------------------
+    @property
+    def state(self) -> RunState:
+        with self._cond:
+            return self._state
+
+    @property
+    def reason(self) -> Reason:
+        """Why the state is what it is (the last transition's reason)."""
+        with self._cond:
+            return self._reason
+
+    @property
+    def message(self) -> str:
+        with self._cond:
+            return self._message
+
+    @property
+    def alive(self) -> bool:
+        """Whether the worker thread of ``start`` is still running its plan."""
+        return self._thread is not None and not self._finished.is_set()
+
+    def pause(self) -> None:
+        """Pause at the plan's next checkpoint (the beam goes off while paused)."""
+        with self._cond:
+            if self._state is RunState.RUNNING:
+                self._pause_requested = True
+                self._set(RunState.PAUSING, Reason.PAUSE_REQUESTED, "pausing after the current point")
+
+    def resume(self) -> None:
+        """Go on after a pause (the operator's or a fault's: the failed step is tried again)."""
+        with self._cond:
+            self._pause_requested = False
+            if self._state in (RunState.PAUSED, RunState.PAUSING):
+                self._set(RunState.RUNNING, Reason.RESUMED, "")
+            self._cond.notify_all()
+
+    def abort(self) -> None:
+        """Stop at the next checkpoint (at once when paused); what was written is kept."""
+        with self._cond:
+            self._abort_requested = True
+            if self._state in (RunState.RUNNING, RunState.PAUSING, RunState.PAUSED):
+                self._set(RunState.STOPPING, Reason.ABORT_REQUESTED, "stopping after the current point")
+            self._cond.notify_all()
+
+    def wait(self, timeout: float | None = None) -> RunState:
+        """Wait for the worker thread of ``start`` to end; returns the state."""
+        # An event, not Thread.join: a join that Ctrl-C interrupts (KeyboardInterrupt inside its lock wait)
+        # can leave the thread marked as stopped while it still runs (CPython 3.11, bpo-45274's fix), and
+        # every later join then returns at once: the command closed the instrument under the running scan.
+        if self._thread is not None:
+            self._finished.wait(timeout)
+        return self.state
+
+    def start(self, plan: Plan[Any]) -> threading.Thread:
+        """Run ``plan`` in a worker thread (the state is ``running`` when this returns)."""
+        self._begin(plan)
+
+        def work() -> None:
+            try:
+                self.result = self._execute_plan(plan)
+            except RunAborted:
+                pass
+            except Exception as exc:  # kept for the caller; the state and the journal say "failed"
+                self.error = exc
+            finally:
+                self._finished.set()
+
+        self._finished.clear()
+        self._thread = threading.Thread(target=work, name=f"engine: {plan.name}", daemon=True)
+        self._thread.start()
+        return self._thread
+
+    def run(self, plan: Plan[T]) -> T:
+        """Run ``plan`` in this thread; its result. ``RunAborted`` when aborted; a failure re-raised."""
+        self._begin(plan)
+        return self._execute_plan(plan)
+
+    # --- the run ----------------------------------------------------------------------------------
+    def _begin(self, plan: Plan[Any]) -> None:
+        with self._cond:
+            if self._state.active:
+                raise RuntimeError(f"{plan.name}: the engine is already running a plan ({self._state})")
+            self._pause_requested = self._abort_requested = False
+            self._points_total, self._points_done = plan.points_total, plan.points_done
+            self._frame_times.clear()
+            self.result, self.error = None, None
+            self._beam = None
+            reason = Reason.RESUMED if plan.resuming else Reason.STARTED
+            self._set(RunState.RUNNING, reason, "")
+
+    def _journal(self, event: str, **fields: Any) -> None:
+        if self.dataset is not None:
+            self.dataset.journal.append(event, **fields)
+
+    def _execute_plan(self, plan: Plan[T]) -> T:
+        self._journal("resume" if plan.resuming else "start")
+        gen = plan.messages
+        try:
+            reply: Any = None
+            while True:
+                try:
+                    msg = gen.send(reply)
+                except StopIteration as stop:
+                    result: T = stop.value
+                    break
+                reply = self._execute(msg)
+        except RunAborted:
+            self._laser_off()
+            self._journal("abort")
+            with self._cond:
+                self._set(RunState.IDLE, Reason.ABORTED, ABORTED_MESSAGE)
+            raise
+        except BaseException as exc:  # laser off on every exit, a KeyboardInterrupt included
+            self._laser_off()
+            with self._cond:
+                aborting = self._abort_requested
+            if aborting and isinstance(exc, Exception):  # a failure while stopping is part of the abort
+                self._journal("abort", note=f"{type(exc).__name__}: {exc}")
+                with self._cond:
+                    self._set(RunState.IDLE, Reason.ABORTED, ABORTED_MESSAGE)
+                raise RunAborted(str(exc)) from exc
+            self._journal("error", message=str(exc))
+            with self._cond:
+                self._set(RunState.FAILED, Reason.FAILED, f"{type(exc).__name__}: {exc}")
+            raise
+        finally:
+            gen.close()
+        self._laser_off()
+        self._journal("done")
+        with self._cond:
+            self._set(RunState.DONE, Reason.DONE, "complete")
+        return result
+
+    def _set(self, state: RunState, reason: Reason, message: str) -> None:
+        """Change state (the caller holds ``_cond``); the transition table is checked."""
+        check_transition(self._state, state)
+        self._state, self._reason, self._message = state, reason, message
+        self._emit(reason)
+
+    def _emit(self, reason: Reason, **fields: Any) -> None:
+        if self.listener is None:
+            return
+        fps = 0.0
+        if len(self._frame_times) >= 2:
+            span = self._frame_times[-1] - self._frame_times[0]
+            fps = (len(self._frame_times) - 1) / span if span > 0 else 0.0
+        left = self._points_total - self._points_done
+        event = RunEvent(
+            state=self._state,
+            reason=reason,
+            points_done=self._points_done,
+            points_total=self._points_total,
+            frames_per_second=fps,
+            eta_s=left / fps if fps > 0 else None,
+            message=self._message,
+            **fields,
+        )
+        try:
+            self.listener(event)
+        except Exception:  # a broken monitor must not stop the run
+            log.exception("run listener failed on %s", event.state)
+
+    # --- the messages -----------------------------------------------------------------------------
+    def _execute(self, msg: m.Msg) -> Any:
+        camera, laser = self.instrument.camera, self.instrument.laser
+        match msg:
+            case m.Checkpoint():
+                self._checkpoint()
+                return None
+            case m.Move(x=x, y=y):
+                return self._retrying(f"move to ({x}, {y})", lambda: self._move(msg))
+            case m.SetExposure(seconds=seconds):
+                return self._retrying("set exposure", lambda: camera.set_exposure(seconds))
+            case m.SetGain(gain=gain):
+                if camera.gain == gain:
+                    return camera.gain
+                return self._retrying("set gain", lambda: camera.set_gain(gain))
+            case m.SetTrigger(mode=mode):
+                return self._retrying(f"set {mode.value} trigger", lambda: camera.set_trigger(mode))
+            case m.Grab(timeout_s=timeout):
+                return self._grab_counted(timeout)
+            case m.Beam(on=True):
+                self._beam = msg
+                return self._retrying("switch the laser on", self._laser_on)
+            case m.Beam(on=False):
+                self._beam = None
+                self._retrying("switch the laser off", lambda: laser.set_enabled(False))
+                return laser.power
+            case m.BeamIntact():
+                # ``enabled`` may be a driver's own record; the interlock is asked of the device itself.
+                intact = lambda: laser.enabled and laser.interlock_closed()  # noqa: E731
+                return self._retrying("read the laser's state", intact)
+            case m.PlayWaveform():
+                return self._retrying(f"play a waveform of {len(msg.points)} points", lambda: self._play(msg))
+            case m.Fault(device=role, what=what, message=text):
+                device = getattr(self.instrument, role)
+                self._pause_for_error(what, DeviceError(device.name, "scan", text))
+                return None
+            case m.WriteBlock(exposure=e, bi=bi, bj=bj):
+                dataset = self._dataset(msg)
+                write = lambda: dataset.write_block(e, bi, bj, msg.frames, msg.telemetry)  # noqa: E731
+                return self._retrying(f"write block ({bi}, {bj}) of exposure {e}", write)
+            case m.WriteDark(exposure=e, frames=frames):
+                dataset = self._dataset(msg)
+                return self._retrying("write dark frames", lambda: dataset.write_dark(e, frames))
+            case m.ReadBlock(exposure=e, bi=bi, bj=bj):
+                return self._dataset(msg).read_block(e, bi, bj)
+            case m.Progress():
+                self._progress(msg)
+                return None
+        raise TypeError(f"the engine does not know the message {msg!r}")
+
+    def _dataset(self, msg: m.Msg) -> Dataset:
+        if self.dataset is None:
+            raise RuntimeError(f"{type(msg).__name__}: this run has no dataset to write to or read from")
+        return self.dataset
+
+    def _move(self, msg: m.Move) -> tuple[int, int]:
+        galvo = self.instrument.galvo
+        galvo.move(int(msg.x), int(msg.y))
+        galvo.wait_settled(timeout=msg.settle_timeout_s)
+        return galvo.position()
+
+    def _grab_counted(self, timeout: float) -> m.Taken:
+        attempts = 0
+
+        def grab() -> Frame:
+            nonlocal attempts
+            attempts += 1
+            return self.instrument.camera.grab(timeout=timeout)
+
+        frame = self._retrying("grab", grab)
+        return m.Taken(frame, attempts)
+
+    def _play(self, msg: m.PlayWaveform) -> dict[int, Frame]:
+        camera, galvo = self.instrument.camera, self.instrument.galvo
+        got: dict[int, Frame] = {}
+        camera.set_trigger(TriggerMode.HARDWARE)
+        galvo.arm_waveform(msg.points, dwell=msg.dwell_s)
+        galvo.start_waveform()
+        while True:
+            try:
+                frame = camera.grab(timeout=msg.grab_timeout_s)
+            except DeviceTimeout:
+                break
+            got[frame.meta.index] = frame
+        galvo.wait_waveform(timeout=msg.settle_timeout_s + msg.dwell_s * len(msg.points))
+        return got
+
+    def _progress(self, msg: m.Progress) -> None:
+        self._points_done += 1
+        self._frame_times.append(time.monotonic())
+        with self._cond:
+            self._emit(
+                Reason.PROGRESS,
+                frame=msg.frame,
+                pixel=msg.pixel,
+                l_avg=msg.l_avg,
+                saturated=msg.frame.meta.saturated_fraction,
+                retakes=msg.retakes,
+            )
+
+    # --- the beam ---------------------------------------------------------------------------------
+    def _laser_on(self) -> float:
+        laser, beam = self.instrument.laser, self._beam
+        if beam is not None and beam.power_w is not None:
+            laser.set_power(beam.power_w)
+        laser.set_enabled(True)
+        return laser.power
+
+    def _restore_beam(self) -> None:
+        if self._beam is not None:
+            self._laser_on()
+
+    def _laser_off(self) -> None:
+        # The laser may be the device that failed; closing the instrument switches it off too.
+        with contextlib.suppress(DeviceError):
+            self.instrument.laser.set_enabled(False)
+
+    # --- checkpoints, retries, pauses -------------------------------------------------------------
+    def _checkpoint(self) -> None:
+        """Honour pause and abort requests."""
+        with self._cond:
+            if self._abort_requested:
+                raise RunAborted
+            if not self._pause_requested:
+                return
+        self._laser_off()  # no beam while nobody is scanning
+        self._journal("pause", reason="operator")
+        with self._cond:
+            if self._pause_requested and self._state is RunState.PAUSING:
+                self._set(RunState.PAUSED, Reason.PAUSED_BY_USER, "paused")
+        self._wait_for_resume()
+        self._retrying("switch the laser on", self._restore_beam)
+
+    def _wait_for_resume(self) -> None:
+        with self._cond:
+            while self._pause_requested or self._state is RunState.PAUSED:
+                if self._abort_requested:
+                    raise RunAborted
+                self._cond.wait(0.1)
+            if self._abort_requested:
+                raise RunAborted
+        self._frame_times.clear()  # the rate (and the time left) is the scanning's, not the pause's
+
+    def _pause_for_error(self, what: str, exc: BaseException) -> None:
+        reason = Reason.WRITE_FAILURE if isinstance(exc, DatasetWriteError) else Reason.DEVICE_FAULT
+        while True:
+            self._laser_off()
+            self._journal("pause", reason=f"{what}: {exc}")
+            with self._cond:
+                if self._abort_requested:
+                    raise RunAborted
+                self._pause_requested = True
+                text = f"paused: {what} failed: {exc}; fix it and resume (or abort)"
+                self._set(RunState.PAUSED, reason, text)
+            self._wait_for_resume()
+            try:
+                for device in self.instrument.devices():  # a lost device may have been plugged back in
+                    if not device.connected:
+                        device.connect()
+                self._restore_beam()
+                return
+            except DeviceError as again:
+                what, exc, reason = "resume", again, Reason.DEVICE_FAULT
+
+    def _retrying(self, what: str, action: Callable[[], T]) -> T:
+        """``action()``; device timeouts retried ``retries`` times, then any error pauses the run."""
+        timeouts = 0
+        while True:
+            try:
+                return action()
+            except DeviceTimeout as exc:
+                timeouts += 1
+                if timeouts <= self.retries:
+                    continue
+                self._pause_for_error(what, exc)
+                timeouts = 0
+            except (DeviceError, DatasetWriteError) as exc:
+                self._pause_for_error(what, exc)

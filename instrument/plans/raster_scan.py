@@ -1,0 +1,225 @@
+"""The raster scan as a plan: dark frames, then every block of the ``ScanPlan`` not yet on disk.
+
+Bracket order ``pass``: one pass over the blocks per exposure (the camera keeps its exposure for a whole
+pass); ``point``: every exposure at each point before the beam moves on. A block's frames and telemetry
+are collected in memory and written (``WriteBlock``) once all are in, so an abort or a crash loses at most
+the block being acquired; which blocks are done is read from the dataset when the plan starts, so the same
+plan both starts and resumes a scan. With ``trigger = "hardware"`` a block is one waveform with a trigger
+per point (``PlayWaveform``); frames lost on the way are taken again by software. If the beam went off
+during a block (an interlock opened) none of its frames is written: the run pauses for the fault and the
+block is taken again once the operator resumes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..dataset_layout import Layout
+from ..devices import Frame, TriggerMode
+from ..engine import messages as m
+from ..engine.plan import Messages, Plan
+from ..scan_plan import ScanPlan
+
+Block = tuple[int, int, int]  # (exposure, bi, bj)
+
+
+class QuickLevel:
+    """The quick ``L_avg`` of a raw frame, DN/s: the solid-angle mean over the image circle of
+    ``(raw - black) / t``, no fill, no flat field (``weights``: (H * W,), summing to 1 over the sphere)."""
+
+    def __init__(self, weights: NDArray[np.float32], black_dn: float) -> None:
+        self.weights = weights
+        self.black = np.float32(black_dn)
+
+    def __call__(self, frame: Frame) -> NDArray[np.float32]:
+        values = frame.image.reshape(-1, frame.image.shape[-1]).astype(np.float32) - self.black
+        return np.asarray(self.weights @ values / np.float32(frame.meta.exposure), dtype=np.float32)
+
+
+def block_size(plan: ScanPlan, bi: int, bj: int) -> int:
+    """Scan points in block (bi, bj)."""
+    rows, cols = plan.block_slices(bi, bj)
+    return int((rows.stop - rows.start) * (cols.stop - cols.start))
+
+
+def raster_scan(
+    plan: ScanPlan,
+    layout: Layout,
+    level: QuickLevel,
+    *,
+    done_blocks: Iterable[Block] = (),
+    done_darks: Iterable[int] = (),
+) -> Plan[None]:
+    """The plan of a raster scan (see the module docstring) that skips ``done_blocks`` and ``done_darks``.
+    ``layout``: the dataset's frames (shape, dtype); ``level``: the telemetry's quick ``L_avg``."""
+    done, darks = set(done_blocks), set(done_darks)
+    total = plan.rows * plan.cols * len(plan.exposures)
+    already = sum(block_size(plan, bi, bj) for _, bi, bj in done)
+    return Plan(
+        "raster scan",
+        _Raster(plan, layout, level).scan(done, darks),
+        points_total=total,
+        points_done=already,
+        resuming=bool(done or darks),
+    )
+
+
+class _BlockBuffer:
+    """One block's frames and telemetry per exposure, filled point by point, written when complete."""
+
+    def __init__(self, plan: ScanPlan, layout: Layout, bi: int, bj: int, exposures: list[int]) -> None:
+        self.rows, self.cols = plan.block_slices(bi, bj)
+        shape = (self.rows.stop - self.rows.start, self.cols.stop - self.cols.start)
+        frame = (layout.height, layout.width, layout.channels)
+        self.frames = {e: np.zeros((*shape, *frame), dtype=layout.dtype) for e in exposures}
+        self.telemetry = {e: empty_telemetry(shape) for e in exposures}
+
+    def store(  # noqa: PLR0917 - one frame's worth of values, each named at the call
+        self,
+        e: int,
+        pixel: tuple[int, int],
+        frame: Frame,
+        command: tuple[int, int],
+        readback: tuple[int, int],
+        attempts: int,
+        l_avg: NDArray[np.float32],
+    ) -> None:
+        at = (pixel[0] - self.rows.start, pixel[1] - self.cols.start)
+        self.frames[e][at] = frame.image
+        meta, telemetry = frame.meta, self.telemetry[e]
+        telemetry["command"][at] = command
+        telemetry["readback"][at] = readback
+        telemetry["timestamp"][at] = meta.timestamp
+        telemetry["exposure"][at] = meta.exposure
+        telemetry["saturated"][at] = meta.saturated_fraction
+        telemetry["l_avg"][at] = l_avg
+        telemetry["frame_index"][at] = meta.index
+        telemetry["attempts"][at] = attempts
+
+
+@dataclass(frozen=True)
+class _Raster:
+    """What every part of the raster plan needs: the plan, the frames' layout, the quick level."""
+
+    plan: ScanPlan
+    layout: Layout
+    level: QuickLevel
+
+    def scan(self, done: set[Block], darks: set[int]) -> Messages[None]:
+        plan = self.plan
+        exposures = range(len(plan.exposures))
+        yield m.Beam(on=True, power_w=plan.laser_power_w)
+        if plan.bracket == "pass":
+            for e in exposures:
+                yield from self.darks(e, darks)
+                for bi, bj in plan.block_order():
+                    if (e, bi, bj) not in done:
+                        yield from self.block(bi, bj, [e])
+            return
+        for e in exposures:
+            yield from self.darks(e, darks)
+        for bi, bj in plan.block_order():
+            todo = [e for e in exposures if (e, bi, bj) not in done]
+            if todo:
+                yield from self.block(bi, bj, todo)
+
+    def set_exposure(self, e: int) -> Messages[None]:
+        yield m.SetExposure(self.plan.exposures[e])
+        yield m.SetGain(self.plan.gain)
+
+    def darks(self, e: int, done: set[int]) -> Messages[None]:
+        plan = self.plan
+        if plan.dark_frames == 0 or e in done:
+            return
+        yield m.Checkpoint()
+        yield m.Beam(on=False)
+        yield from self.set_exposure(e)
+        frames = []
+        for _ in range(plan.dark_frames):
+            taken: m.Taken = yield m.Grab(plan.grab_timeout_s)
+            frames.append(taken.frame.image)
+        yield m.WriteDark(e, np.stack(frames))
+        yield m.Beam(on=True, power_w=plan.laser_power_w)
+
+    def block(self, bi: int, bj: int, exposures: list[int]) -> Messages[None]:
+        plan = self.plan
+        buffer = _BlockBuffer(plan, self.layout, bi, bj, exposures)
+        if plan.trigger == "hardware":
+            yield from self.hardware_block(buffer, bi, bj, exposures[0])
+        else:
+            commands = plan.commands()
+            if len(exposures) == 1:
+                yield from self.set_exposure(exposures[0])
+            for i, j in plan.pixel_order(bi, bj):
+                yield m.Checkpoint()
+                x, y = (int(v) for v in commands[i, j])
+                readback = yield m.Move(x, y, plan.settle_timeout_s)
+                for e in exposures:
+                    if len(exposures) > 1:
+                        yield from self.set_exposure(e)
+                    taken = yield m.Grab(plan.grab_timeout_s)
+                    yield from self.taken(buffer, e, (i, j), (x, y), readback, taken)
+        if not (yield m.BeamIntact()):
+            # The beam went off during the block (an interlock opened, the laser tripped): its frames are
+            # dark, so none is written; once the operator has fixed it the block is taken again.
+            off = "the laser went off during the block (interlock open?)"
+            yield m.Fault("laser", f"block ({bi}, {bj})", off)
+            yield from self.block(bi, bj, exposures)
+            return
+        for e in exposures:
+            yield m.WriteBlock(e, bi, bj, buffer.frames[e], buffer.telemetry[e])
+
+    def hardware_block(self, buffer: _BlockBuffer, bi: int, bj: int, e: int) -> Messages[None]:
+        """One waveform over the block's points with a trigger each; lost frames re-acquired by software."""
+        plan = self.plan
+        commands = plan.commands()
+        pixels = plan.pixel_order(bi, bj)
+        points = np.array([commands[i, j] for i, j in pixels], dtype=np.int32)
+        yield m.Checkpoint()
+        yield from self.set_exposure(e)
+        dwell = 1.25 * plan.exposures[e] + 1e-3  # the exposure, and room for the camera to be ready again
+        play = m.PlayWaveform(points, dwell, plan.grab_timeout_s, plan.settle_timeout_s)
+        got: dict[int, Frame] = yield play
+        yield m.SetTrigger(TriggerMode.SOFTWARE)
+        for k, (i, j) in enumerate(pixels):
+            x, y = (int(v) for v in points[k])
+            if k in got:
+                taken, readback = m.Taken(got[k], 1), (x, y)
+            else:  # lost on the way: take it again by software
+                yield m.Checkpoint()
+                readback = yield m.Move(x, y, plan.settle_timeout_s)
+                again: m.Taken = yield m.Grab(plan.grab_timeout_s)
+                taken = m.Taken(again.frame, again.attempts + 1)
+            yield from self.taken(buffer, e, (i, j), (x, y), readback, taken)
+
+    def taken(  # noqa: PLR0917 - one frame's worth of values, each named at the call
+        self,
+        buffer: _BlockBuffer,
+        e: int,
+        pixel: tuple[int, int],
+        command: tuple[int, int],
+        readback: tuple[int, int],
+        taken: m.Taken,
+    ) -> Messages[None]:
+        l_avg = self.level(taken.frame)
+        buffer.store(e, pixel, taken.frame, command, readback, taken.attempts, l_avg)
+        yield m.Progress(taken.frame, (e, *pixel), tuple(float(v) for v in l_avg), taken.attempts - 1)
+
+
+def empty_telemetry(shape: tuple[int, int]) -> dict[str, NDArray[Any]]:
+    """Zeroed per-point telemetry arrays of a block of ``shape`` (rows, cols)."""
+    return {
+        "command": np.zeros((*shape, 2), dtype=np.int32),
+        "readback": np.zeros((*shape, 2), dtype=np.int32),
+        "timestamp": np.zeros(shape, dtype=np.float64),
+        "exposure": np.zeros(shape, dtype=np.float32),
+        "saturated": np.zeros(shape, dtype=np.float32),
+        "l_avg": np.zeros((*shape, 3), dtype=np.float32),
+        "frame_index": np.zeros(shape, dtype=np.int64),
+        "attempts": np.zeros(shape, dtype=np.int16),
+    }

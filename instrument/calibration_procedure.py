@@ -6,9 +6,10 @@ page (redo = run the step again). ``nominal`` is the rig's design calibration (o
 the geometry that is entered, not measured (ports, the object region, the camera's sensor constants) and
 the starting guess of the laser frame. Each step returns a ``StepResult`` with its figures.
 
-Steps (the order matters: each uses what the earlier ones measured):
+Steps (the order matters: each uses what the earlier ones measured; ``STEPS`` holds it):
 1. ``dark``: laser off, frames at each exposure of the calibration's own shots: the black level.
-2. ``fisheye``: the evenly lit empty sphere (the laser on the wall; the bounce light is uniform), several
+2. ``response`` (8-bit cameras only; below).
+3. ``fisheye``: the evenly lit empty sphere (the laser on the wall; the bounce light is uniform), several
    frames averaged: the image circle (centre, radius) and the roll from the laser port.
 4. ``laser_frame``: on the empty sphere a grid of galvo commands at a short exposure; each laser spot is
    found to a fraction of a pixel, and the two-mirror model and the lens's radial correction (with the
@@ -16,6 +17,10 @@ Steps (the order matters: each uses what the earlier ones measured):
 5. ``sphere``: the evenly lit sphere at a long exposure (the vignetting) and in an HDR bracket whose short
    frames hold the direct spot unclipped: the albedo (the uniform floor against L_avg) and the radiometric
    scale (the spot's integral per watt), through the lens as step 4 fitted it.
+
+Each step's frames are a plan (``plans/calibration_frames.py``) run on the engine, which owns the
+retries, the cancel (``cancel``: the engine's abort) and the laser: it is off after every step. A device
+error that outlasts its retries fails the step (the operator fixes the rig and runs the step again).
 
 Running a step again (redo) forgets the steps after it: they used its result and must run again.
 
@@ -32,10 +37,9 @@ processing reproduces by linearising the same way. Until it has run, the nominal
 from __future__ import annotations
 
 import math
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,15 +49,20 @@ from dualstage.processing.fisheye_fit import CircleFit, fit_image_circle
 from dualstage.processing.fisheye_roll_fit import fit_roll
 from dualstage.processing.hdr import HdrMerge, merge_linear
 from dualstage.processing.laser_lens_fit import LaserLensFit, fit_laser_frame_and_lens
-from dualstage.processing.laser_spot import find_laser_spot
 from dualstage.processing.radiometric_fit import black_level, fit_flat_field, flat_field_map
 from dualstage.processing.response import linearize, merge_nonlinear_hdr
 from dualstage.processing.sphere_fit import fit_albedo, fit_direct_scale, spot_neighbourhood
 
-from .calibration import Calibration, calibration_from_dict
+from .calibration import Calibration
+from .calibration_merge import merged_calibration
 from .calibration_steps import STEPS, CalibrationCancelled, CalibrationSettings, CalibrationStep, StepResult
+from .engine.engine import RunAborted, RunEngine
+from .engine.plan import Messages, Plan
 from .instrument import Instrument
+from .plans import calibration_frames as frames_of
 from .response_sweep import CHECKED_CODES, exposure_sweep, fit_response, sweep_wall
+
+R = TypeVar("R")
 
 FloatArray = NDArray[np.float64]
 #: Below this share of the grid's spots seen, the laser frame step says the wall may be hidden (an empty
@@ -70,11 +79,14 @@ class CalibrationRun:
     nominal: Calibration
     settings: CalibrationSettings = field(default_factory=CalibrationSettings)
     on_frame: Callable[[NDArray[Any]], None] | None = None
-    _cancelled: threading.Event = field(default_factory=threading.Event, repr=False)
+    engine: RunEngine = field(init=False, repr=False)
     results: dict[str, StepResult] = field(default_factory=dict)
     circle: CircleFit | None = None
     roll_deg: float | None = None
     laser: LaserLensFit | None = None
+
+    def __post_init__(self) -> None:
+        self.engine = RunEngine(self.instrument, pause_on_fault=False)
 
     # --- the steps --------------------------------------------------------------------------------
     def steps(self) -> tuple[CalibrationStep, ...]:
@@ -114,24 +126,21 @@ class CalibrationRun:
             if later == "laser_frame":
                 self.laser = None
 
-    # --- helpers ----------------------------------------------------------------------------------
+    # --- helpers ---------------------------------------------------------------------------------
     def cancel(self) -> None:
-        """Stop the step that runs (from any thread): its next frame raises ``CalibrationCancelled``."""
-        self._cancelled.set()
+        """Stop the step that runs (from any thread): it raises ``CalibrationCancelled`` at its next frame."""
+        self.engine.abort()
 
-    def _raw(self) -> NDArray[Any]:
-        """One raw frame at the camera's present settings (every step's frames come through here)."""
-        if self._cancelled.is_set():
-            raise CalibrationCancelled("calibration: cancelled")
-        image = self.instrument.camera.grab().image
-        if self.on_frame is not None:
-            self.on_frame(image)
-        return image
+    def _acquire(self, name: str, messages: Messages[R]) -> R:
+        """Run one step's plan on the engine; its result."""
+        try:
+            return self.engine.run(Plan(f"calibration: {name}", messages))
+        except RunAborted:
+            raise CalibrationCancelled("calibration: cancelled") from None
 
-    def _frame(self) -> NDArray[Any]:
+    def _linear(self, image: NDArray[Any]) -> NDArray[Any]:
         """One frame in linear values: raw DN for a linear camera; an 8-bit camera's codes through its
         response (code-128 units, black 0)."""
-        image = self._raw()
         if not self.nonlinear:
             return image
         response = self.camera_response()
@@ -142,14 +151,8 @@ class CalibrationRun:
             )
         return linearize(image, response)
 
-    def _grab(self, exposure: float, frames: int) -> FloatArray:
-        self.instrument.camera.set_exposure(exposure)
-        stack = [self._frame().astype(np.float64) for _ in range(frames)]
-        return np.asarray(np.mean(stack, axis=0), dtype=np.float64)
-
-    def _raw_at(self, exposure: float) -> NDArray[Any]:
-        self.instrument.camera.set_exposure(exposure)
-        return self._raw()
+    def _taker(self) -> frames_of.FrameTaker:
+        return frames_of.FrameTaker(self._linear, self.on_frame)
 
     def _black(self) -> float:
         if self.nonlinear:
@@ -206,10 +209,7 @@ class CalibrationRun:
     # --- 1. dark frames ---------------------------------------------------------------------------
     def dark(self) -> StepResult:
         """Laser off: the black level and the read noise of laser-off frames (``black_level``)."""
-        self.instrument.laser.set_enabled(False)
-        camera = self.instrument.camera
-        camera.set_exposure(self.settings.lit_exposure_s)
-        frames = np.stack([self._raw() for _ in range(self.settings.dark_frames)])
+        frames = self._acquire("dark", frames_of.dark_frames(self.settings, self._taker()))
         if self.nonlinear:
             self.results["dark"] = _dark_codes(frames)
             return self.results["dark"]
@@ -232,15 +232,13 @@ class CalibrationRun:
         """8-bit cameras: the inverse response from an exposure sweep of the evenly lit empty sphere."""
         if not self.nonlinear:
             raise ValueError("response: the camera's frames are linear; only 8-bit cameras need a response")
-        laser, galvo, camera = self.instrument.laser, self.instrument.galvo, self.instrument.camera
-        laser.set_enabled(True)
-        galvo.move(*self.settings.lit_command)
-        galvo.wait_settled()
+        limits = self.instrument.camera.limits
         wall = sweep_wall(self.fisheye_calibration(), self.nominal.ports())
-        sweep = exposure_sweep(
-            self._raw_at, wall, start=self.settings.lit_exposure_s, exposure_min=camera.limits.exposure_min,
-            exposure_max=camera.limits.exposure_max, ratio=self.settings.response_ratio,
+        requests = exposure_sweep(
+            wall, start=self.settings.lit_exposure_s, exposure_min=limits.exposure_min,
+            exposure_max=limits.exposure_max, ratio=self.settings.response_ratio,
         )  # fmt: skip
+        sweep = self._acquire("response", frames_of.lit_sweep(self.settings, requests, self._taker()))
         fit = fit_response(sweep, wall, smoothness=self.settings.response_smoothness)
         checked = fit.checked[np.isfinite(fit.checked)]
         rms = float(np.sqrt(np.mean(checked**2))) if checked.size else math.nan
@@ -287,12 +285,8 @@ class CalibrationRun:
     # --- 2. the fisheye ---------------------------------------------------------------------------
     def fisheye(self) -> StepResult:
         """Image circle and roll from the evenly lit empty sphere."""
-        laser = self.instrument.laser
-        laser.set_enabled(True)
-        galvo = self.instrument.galvo
-        galvo.move(*self.settings.lit_command)
-        galvo.wait_settled()
-        image = self._grab(self.settings.lit_exposure_s, self.settings.lit_frames) - self._black()
+        lit = frames_of.lit_frame(self.settings, self._taker())
+        image = self._acquire("fisheye", lit) - self._black()
         circle = fit_image_circle(
             image, camera_port_half_angle=self._camera_port_half_angle(), radial=self.nominal.fisheye.radial
         )
@@ -327,38 +321,18 @@ class CalibrationRun:
         """The evenly lit empty sphere at two exposures: the vignetting from the long frames (the indirect
         light is uniform), then, from an HDR bracket whose short frames hold the direct spot unclipped,
         the albedo (floor against L_avg) and the radiometric scale (the spot's integral)."""
-        laser, camera, galvo = self.instrument.laser, self.instrument.camera, self.instrument.galvo
+        camera = self.instrument.camera
         calib, ports = self.fisheye_calibration(), self.nominal.ports()
-        black = self._black()
-        clip = self._clip()
         wall = fisheye.wall_mask(calib, ports)
-        laser.set_enabled(True)
-        galvo.move(*self.settings.lit_command)
-        galvo.wait_settled()
-        shortest = camera.limits.exposure_min
-        power = laser.power
-        for _ in range(
-            8
-        ):  # the spot must not clip at the shortest exposure: lower the power until it does not
-            probe = self._grab(shortest, 1) - black
-            if probe.max() < 0.6 * clip:
-                break
-            power = laser.set_power(power / 2)
-        else:
-            raise ValueError(
-                "sphere: the laser spot clips at the shortest exposure even at 1/256 of the power"
-            )
-        spot = find_laser_spot(probe, valid=wall)
-        if spot is None:
-            raise ValueError("sphere: no laser spot on the wall: check that the sphere is empty and closed")
-        t_short = max(shortest, shortest * 0.5 * clip / float(probe.max()))
-        floor = float(np.median((self._grab(1e-4, 1) - black)[wall], axis=0).max())
-        t_long = min(camera.limits.exposure_max, 1e-4 * 0.45 * clip / max(floor, 1e-9))
+        limits = (camera.limits.exposure_min, camera.limits.exposure_max)
+        plan = frames_of.sphere_frames(
+            self.settings, self._taker(), wall, self._black(), self._clip(), limits
+        )
+        taken = self._acquire("sphere", plan)
+        spot, long, power = taken.spot, taken.long, taken.power_w
         near = spot_neighbourhood(calib, spot.row, spot.col, radius_px=6.0)
-        long = np.stack([self._grab(t_long, 1) - black for _ in range(2)])
-        flat_fit = fit_flat_field(long, calib, mask=wall & ~near, saturation=clip)
-        times = [t_short] * 8 + [math.sqrt(t_short * t_long), t_long]
-        hdr = self._merge(np.stack([self._raw_at(t) for t in times]), times)
+        flat_fit = fit_flat_field(long, calib, mask=wall & ~near, saturation=self._clip())
+        hdr = self._merge(taken.bracket, taken.times)
         flat = flat_field_map(calib, flat_fit.radial)
         rings = _ring_residuals(
             long.mean(axis=0), flat[..., None] * flat_fit.level.mean(axis=0), calib, wall & ~near
@@ -407,29 +381,19 @@ class CalibrationRun:
     def laser_frame(self) -> StepResult:
         """Spots on the empty sphere's wall over a grid of commands, fitted by the two-mirror model and
         the lens's radial correction together."""
-        laser, galvo, camera = self.instrument.laser, self.instrument.galvo, self.instrument.camera
-        if self.settings.spot_power_w is not None:
-            laser.set_power(self.settings.spot_power_w)
-        laser.set_enabled(True)
-        camera.set_exposure(self.settings.spot_exposure_s)
         if self.circle is None or self.roll_deg is None:
             raise ValueError("laser frame: run the fisheye step first (the spots are fitted in its circle)")
         self.laser = None  # a redo starts from the nominal lens
         calib = self.fisheye_calibration()
         valid = fisheye.valid_mask(calib) & ~fisheye.port_mask(calib, self.nominal.ports())
-        black = self._black()
-        found_commands, rows, cols = [], [], []
-        brightest: FloatArray | None = None  # every spot in one picture
-        for x, y in self.spot_commands():
-            galvo.move(int(x), int(y))
-            galvo.wait_settled()
-            frame = self._frame().astype(np.float64) - black
-            brightest = frame if brightest is None else np.maximum(brightest, frame)
-            spot = find_laser_spot(frame, valid=valid)
-            if spot is not None:
-                found_commands.append((x, y))
-                rows.append(spot.row)
-                cols.append(spot.col)
+        s = self.settings
+        grid = self._acquire(
+            "laser frame",
+            frames_of.spot_grid(
+                self.spot_commands(), s.spot_exposure_s, s.spot_power_w, self._taker(), valid, self._black()
+            ),
+        )
+        found_commands, rows, cols, brightest = grid.commands, grid.rows, grid.cols, grid.brightest
         if len(found_commands) < 20:
             raise ValueError(
                 f"laser frame: only {len(found_commands)} laser spots found on the wall (at least 20 needed):"
@@ -484,23 +448,7 @@ class CalibrationRun:
     # --- the file ---------------------------------------------------------------------------------
     def calibration(self, *, source: str = "dualstage calibrate") -> Calibration:
         """The nominal calibration with every measured section replaced; validated."""
-        data = self.nominal.to_dict()
-        data["source"] = source
-        if "dark" in self.results:
-            data["camera"].update(self.results["dark"].values)  # an 8-bit camera's: black 0 only
-        if "response" in self.results:
-            data["camera"].update(self.results["response"].values)
-        if "fisheye" in self.results:
-            data["fisheye"].update(self.results["fisheye"].values)
-        if "sphere" in self.results:
-            values = self.results["sphere"].values
-            data["sphere"]["albedo"] = values["albedo"]
-            data["flat_field"] = {"radial": values["flat_field"]}
-            data["radiometry"]["direct_scale"] = values["direct_scale"]
-        if "laser_frame" in self.results:
-            data["laser_frame"] = self.results["laser_frame"].values["laser_frame"]
-            data["fisheye"].update(self.results["laser_frame"].values["fisheye"])
-        return calibration_from_dict(data, source=source)
+        return merged_calibration(self.nominal, self.results, source=source)
 
 
 def _join(values: Any, spec: str) -> str:

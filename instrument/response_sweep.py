@@ -17,8 +17,9 @@ codes 64-192, 100 bent the dark end; 15 exposures over the same span left up to 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Generator
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,6 +29,7 @@ from dualstage.processing import fisheye
 from dualstage.processing.response import LEVELS, calibrate_response, linearity_per_code
 
 FloatArray = NDArray[np.float64]
+R = TypeVar("R")
 
 #: The median wall code (brightest channel) at the sweep's shortest exposure, or less.
 DARK_CODE = 10
@@ -83,27 +85,42 @@ def _median_codes(image: NDArray[np.uint8], wall: NDArray[np.bool_]) -> FloatArr
     return np.asarray(np.median(image[wall], axis=0), dtype=np.float64)
 
 
+#: A sweep's requests: yields the exposure (s) of the next frame it needs and receives that frame (H, W, 3)
+#: uint8; returns its result. The calibration plan answers them with the camera (``answer_with`` in tests).
+Requests = Generator[float, NDArray[np.uint8], R]
+
+
+def answer_with(requests: Requests[R], take: Callable[[float], NDArray[np.uint8]]) -> R:
+    """Run ``requests`` with frames from ``take(exposure)``; its result."""
+    try:
+        exposure = next(requests)
+        while True:
+            exposure = requests.send(take(exposure))
+    except StopIteration as stop:
+        result: R = stop.value
+        return result
+
+
 def sweep_range(
-    take: Callable[[float], NDArray[np.uint8]],
     wall: NDArray[np.bool_],
     *,
     start: float,
     exposure_min: float,
     exposure_max: float,
-) -> tuple[float, float]:
-    """The shortest and longest exposure of the sweep (the module docstring), from frames ``take(t)``."""
+) -> Requests[tuple[float, float]]:
+    """The shortest and longest exposure of the sweep (the module docstring), from the frames it asks for."""
     short = min(max(start, exposure_min), exposure_max)
     for _ in range(MAX_PROBES):
-        if short <= exposure_min or _median_codes(take(short), wall).max() <= DARK_CODE:
+        if short <= exposure_min or _median_codes((yield short), wall).max() <= DARK_CODE:
             break
         short = max(short / 2.0, exposure_min)
     long = max(short, min(start, exposure_max))
-    codes = _median_codes(take(long), wall)
+    codes = _median_codes((yield long), wall)
     for _ in range(MAX_PROBES):
         if codes.min() >= LEVELS - 1 or long >= exposure_max:
             break
         long = min(long * 2.0, exposure_max)
-        codes = _median_codes(take(long), wall)
+        codes = _median_codes((yield long), wall)
     if codes.max() <= DARK_CODE:
         raise ValueError(
             f"response: the wall stays dark up to {long:.3g} s: check that the laser is on and lights the "
@@ -118,7 +135,6 @@ def sweep_range(
 
 
 def exposure_sweep(
-    take: Callable[[float], NDArray[np.uint8]],
     wall: NDArray[np.bool_],
     *,
     start: float,
@@ -126,12 +142,17 @@ def exposure_sweep(
     exposure_max: float,
     ratio: float = 1.25,
     max_exposures: int = 64,
-) -> ExposureSweep:
+) -> Requests[ExposureSweep]:
     """Frames from mostly dark to mostly clipped, ``ratio`` apart (at most ``max_exposures``)."""
-    short, long = sweep_range(take, wall, start=start, exposure_min=exposure_min, exposure_max=exposure_max)
+    short, long = yield from sweep_range(
+        wall, start=start, exposure_min=exposure_min, exposure_max=exposure_max
+    )
     count = min(max(math.ceil(math.log(long / short) / math.log(ratio)) + 1, 10), max_exposures)
     times = np.geomspace(short, long, count)
-    return ExposureSweep(times, np.stack([take(float(t)) for t in times]))
+    images = []
+    for t in times:
+        images.append((yield float(t)))
+    return ExposureSweep(times, np.stack(images))
 
 
 def fit_response(sweep: ExposureSweep, wall: NDArray[np.bool_], *, smoothness: float) -> ResponseFit:

@@ -45,7 +45,9 @@ class RunAborted(Exception):
 
 class RunEngine:
     """See the module docstring. ``dataset`` (open for writing) takes the plan's writes and journal; a
-    plan that writes nothing (a calibration step) runs without one."""
+    plan that writes nothing (a calibration step) runs without one. ``pause_on_fault``: a device error
+    that outlasts its retries pauses the run for the operator (a scan); False: it fails the run, raised
+    from ``run`` (a calibration step, which the operator runs again once the rig is fixed)."""
 
     def __init__(
         self,
@@ -53,11 +55,13 @@ class RunEngine:
         *,
         dataset: Dataset | None = None,
         retries: int = 2,
+        pause_on_fault: bool = True,
         listener: Callable[[RunEvent], None] | None = None,
     ) -> None:
         self.instrument = instrument
         self.dataset = dataset
         self.retries = retries
+        self.pause_on_fault = pause_on_fault
         self.listener = listener
         self._state = RunState.IDLE
         self._reason = Reason.DONE
@@ -380,7 +384,9 @@ class RunEngine:
                 raise RunAborted
         self._frame_times.clear()  # the rate (and the time left) is the scanning's, not the pause's
 
-    def _pause_for_error(self, what: str, exc: BaseException) -> None:
+    def _pause_for_error(self, what: str, exc: Exception) -> None:
+        if not self.pause_on_fault:
+            raise exc
         reason = Reason.WRITE_FAILURE if isinstance(exc, DatasetWriteError) else Reason.DEVICE_FAULT
         while True:
             self._laser_off()

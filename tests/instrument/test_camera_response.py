@@ -20,7 +20,7 @@ import pytest
 
 from dualstage.instrument.calibration import calibration_from_dict, load_calibration, save_calibration
 from dualstage.instrument.calibration_procedure import CalibrationRun
-from dualstage.instrument.response_sweep import DARK_CODE, sweep_range
+from dualstage.instrument.response_sweep import DARK_CODE, answer_with, sweep_range
 from dualstage.plugins.virtual_stage.config import stage_config
 from dualstage.plugins.virtual_stage.plugin import build_virtual_stage
 from dualstage.plugins.virtual_stage.true_calibration import calibration_for
@@ -192,7 +192,7 @@ def test_the_sweep_spans_dark_to_clipped_and_refuses_a_dark_wall():
     def lit(t):  # a wall that clips at 50 ms, gamma 1 / 0.45
         return np.full((4, 4, 3), round(255 * min(1.0, t / 0.05) ** 0.45), dtype=np.uint8)
 
-    short, long = sweep_range(lit, wall, start=0.02, exposure_min=1e-7, exposure_max=2.0)
+    short, long = answer_with(sweep_range(wall, start=0.02, exposure_min=1e-7, exposure_max=2.0), lit)
     assert lit(short)[0, 0, 0] <= DARK_CODE < lit(2 * short)[0, 0, 0]
     assert lit(long)[0, 0, 0] == 255 > lit(long / 2)[0, 0, 0]
 
@@ -200,4 +200,4 @@ def test_the_sweep_spans_dark_to_clipped_and_refuses_a_dark_wall():
         return np.zeros((4, 4, 3), dtype=np.uint8)
 
     with pytest.raises(ValueError, match="the wall stays dark up to 2 s: check that the laser is on"):
-        sweep_range(dark, wall, start=0.02, exposure_min=1e-7, exposure_max=2.0)
+        answer_with(sweep_range(wall, start=0.02, exposure_min=1e-7, exposure_max=2.0), dark)

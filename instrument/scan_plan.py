@@ -180,6 +180,7 @@ class Estimate:
     seconds: float
     raw_bytes: int
     darks: int = 0
+    problems: tuple[str, ...] = ()  # what a dry run found the devices' limits would refuse
 
     def describe(self) -> str:
         dark = f" ({self.darks} dark)" if self.darks else ""

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import shutil
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +20,9 @@ from dualstage.processing.fisheye import solid_angle_map
 
 from .calibration import Calibration, calibration_from_dict
 from .dataset import Dataset, Layout
+from .engine.dry_run import DeviceLimits, DryRun, dry_run
 from .instrument import Instrument
+from .plans.raster_scan import QuickLevel, raster_scan
 from .plugin import PluginKind
 from .registry import PluginRegistry
 from .scan_plan import Estimate, ScanPlan, plan_from_dict
@@ -132,13 +134,25 @@ def scan_layout(plan: ScanPlan, instrument: Instrument) -> Layout:
     )  # fmt: skip
 
 
+def scan_dry_run(plan: ScanPlan, instrument: Instrument) -> DryRun:
+    """The engine's dry run of the raster scan of ``plan`` against ``instrument``'s limits: every move,
+    exposure, gain and laser power checked, the frames counted and the exposures timed (with 1 x 1 frames,
+    so that a paper-size plan walks in seconds)."""
+    layout = replace(scan_layout(plan, instrument), height=1, width=1)
+    level = QuickLevel(np.ones(1, dtype=np.float32), 0.0)
+    limits = DeviceLimits(instrument.galvo.limits, instrument.camera.limits, instrument.laser.limits)
+    return dry_run(raster_scan(plan, layout, level), limits, frame_shape=(1, 1, layout.channels))
+
+
 def scan_estimate(plan: ScanPlan, instrument: Instrument) -> Estimate:
     """Duration (the exposures' own time: the Protocols carry no frame rate or slew speed, so this is a
-    lower bound) and raw size of ``plan`` on ``instrument``."""
+    lower bound) and raw size of ``plan`` on ``instrument``, from the engine's dry run of the scan."""
     height, width, channels = instrument.camera.shape
-    return plan.estimate(
-        frame_shape=(height, width, channels), bytes_per_sample=1 if instrument.camera.bit_depth <= 8 else 2,
-        frame_interval_s=0.0, move_s=0.0,
+    walked = scan_dry_run(plan, instrument)
+    frame_bytes = height * width * channels * (1 if instrument.camera.bit_depth <= 8 else 2)
+    return Estimate(
+        points=plan.rows * plan.cols, frames=walked.frames, seconds=walked.seconds,
+        raw_bytes=walked.frames * frame_bytes, darks=walked.dark_frames, problems=walked.problems,
     )  # fmt: skip
 
 

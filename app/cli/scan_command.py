@@ -92,7 +92,10 @@ def _new_setup(args: argparse.Namespace) -> ScanSetup | None:
     calibration = _calibration(registry, args.instrument, instrument, args.calibration)
     check_scan(plan, instrument, calibration, source=str(args.plan) if args.plan else "plan")
     free = free_bytes(args.out if args.out is not None else Path.cwd())
-    print(f"scan: {scan_estimate(plan, instrument).describe()}; {free / 1e9:.1f} GB free", file=sys.stderr)
+    estimate = scan_estimate(plan, instrument)  # the engine's dry run of the scan
+    if estimate.problems:
+        raise ValueError(f"{args.plan or 'plan'}: dry run: {estimate.problems[0]}")
+    print(f"scan: {estimate.describe()}; {free / 1e9:.1f} GB free", file=sys.stderr)
     if args.dry_run:
         if args.out is not None:
             check_space(plan, instrument, args.out)
@@ -136,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
                 bar.set_postfix(
                     L_avg=f"{sum(event.l_avg) / 3:.3g}", sat=f"{event.saturated or 0:.2%}", refresh=False
                 )
-        if event.state is RunState.PAUSED and event.message.startswith("paused:"):
+        if event.state is RunState.PAUSED and event.reason.fault:
             stopped_for.append(event.message)  # nobody at a command line to fix it: stop cleanly
             runner.abort()
 

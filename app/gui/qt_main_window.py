@@ -30,7 +30,7 @@ from PySide6.QtWidgets import (
 
 from dualstage.instrument.calibration import Calibration, load_calibration
 from dualstage.instrument.engine.events import RunEvent
-from dualstage.instrument.engine.states import RunState
+from dualstage.instrument.engine.states import Reason, RunState
 from dualstage.instrument.registry import PluginRegistry
 from dualstage.instrument.scan_plan import plan_from_dict
 from dualstage.instrument.scan_setup import free_bytes
@@ -453,13 +453,10 @@ class QtMainWindow(QMainWindow):
             self.scan_status.setText(f"scanning into {path}")
         elif event.state is RunState.STOPPING:
             self.scan_status.setText(f"stopping: {path}")
-        if (
-            event.state in (RunState.PAUSED, RunState.RUNNING, RunState.STOPPING)
-            and event.message != "starting"
-        ):
+        if event.state.active and event.reason is not Reason.STARTED:
             detail = event.message if event.message not in ("", event.state.value) else ""
             log.info("scan %s%s", event.state.value, f": {detail}" if detail else "")
-        if event.state is RunState.PAUSED and event.message.startswith("paused:"):
+        if event.state is RunState.PAUSED and event.reason.fault:
             self._error(
                 "The scan paused: a device or the disk failed",
                 event.message.removeprefix("paused: "),
@@ -497,10 +494,9 @@ class QtMainWindow(QMainWindow):
             self.close()
 
     def _update_scan_actions(self, state: RunState | None) -> None:
-        running = state in (RunState.RUNNING, RunState.PAUSING, RunState.PAUSED)
-        self.actions_by_key["pause"].setEnabled(state in (RunState.RUNNING, RunState.PAUSED))
-        self.actions_by_key["abort"].setEnabled(running)
-        self.actions_by_key["start"].setEnabled(not running and state is not RunState.STOPPING)
+        self.actions_by_key["pause"].setEnabled(state is not None and state.can_pause)
+        self.actions_by_key["abort"].setEnabled(state is not None and state.can_abort)
+        self.actions_by_key["start"].setEnabled(state is None or state.final)
         self._update_calibrate_action()
 
     # --- relighting -------------------------------------------------------------------------------

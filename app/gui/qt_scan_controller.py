@@ -15,7 +15,6 @@ from PySide6.QtCore import QObject, Signal, Slot
 
 from dualstage.instrument.calibration import Calibration
 from dualstage.instrument.engine.events import RunEvent
-from dualstage.instrument.engine.states import RunState
 from dualstage.instrument.scan_plan import ScanPlan
 from dualstage.instrument.scan_setup import ScanSetup, create_scan_dataset, reopen_scan
 
@@ -24,8 +23,6 @@ from .qt_tasks import QtTaskQueue
 from .scan_session import ScanSession
 
 log = logging.getLogger(__name__)
-
-FINAL_STATES = (RunState.DONE, RunState.IDLE, RunState.FAILED)
 
 
 class QtScanController(QObject):
@@ -131,6 +128,6 @@ class QtScanController(QObject):
     @Slot(object)
     def _on_scan_event(self, event: RunEvent) -> None:
         self.state_changed.emit(event)
-        if event.state in FINAL_STATES and self.session is not None and event.message != "starting":
+        if event.state.final and self.session is not None:
             log.info("scan %s: %s", event.state.value, event.message)
             self.finished.emit(event)

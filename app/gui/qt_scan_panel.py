@@ -166,13 +166,13 @@ class QtScanPanel(QWidget):
 
     def set_state(self, state: RunState | None, message: str = "") -> None:
         """Enable the buttons that make sense in ``state`` (None: no scan yet)."""
-        running = state in (RunState.RUNNING, RunState.PAUSING, RunState.PAUSED, RunState.STOPPING)
+        running = state is not None and state.active
         self._running = running
         self._update_start()
         self.resume_dataset_button.setEnabled(not running)
-        self.pause_button.setEnabled(state in (RunState.RUNNING, RunState.PAUSED))
+        self.pause_button.setEnabled(state is not None and state.can_pause)
         self.pause_button.setText("Resume" if state is RunState.PAUSED else "Pause")
-        self.abort_button.setEnabled(running and state is not RunState.STOPPING)
+        self.abort_button.setEnabled(state is not None and state.can_abort)
         self.editor.set_read_only(running)
         self.out_edit.setReadOnly(running)
         self.calibration_button.setEnabled(not running)

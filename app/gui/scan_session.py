@@ -20,9 +20,6 @@ from dualstage.instrument.scan_setup import ScanSetup
 from .latest_value import LatestValue
 from .scan_record import ScanRecord
 
-#: The states in which a scan is still the operator's business (buttons, the device panel locked).
-ACTIVE_STATES = (RunState.RUNNING, RunState.PAUSING, RunState.PAUSED, RunState.STOPPING)
-
 
 class ScanSession:
     """The scan of ``setup`` (its instrument already connected); see the module docstring."""
@@ -81,4 +78,4 @@ class ScanSession:
     @property
     def active(self) -> bool:
         """Whether the scan thread is still at work (or about to be)."""
-        return self.runner.alive or self.runner.state in ACTIVE_STATES
+        return self.runner.alive or self.runner.state.active

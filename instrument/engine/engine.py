@@ -166,8 +166,7 @@ class RunEngine:
             self._frame_times.clear()
             self.result, self.error = None, None
             self._beam = None
-            reason = Reason.RESUMED if plan.resuming else Reason.STARTED
-            self._set(RunState.RUNNING, reason, "")
+            self._set(RunState.RUNNING, Reason.STARTED, "")
 
     def _journal(self, event: str, **fields: Any) -> None:
         if self.dataset is not None:

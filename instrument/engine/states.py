@@ -34,6 +34,16 @@ class RunState(StrEnum):
         """The run has ended (done, aborted to idle, or failed); a new one may start."""
         return not self.active
 
+    @property
+    def can_pause(self) -> bool:
+        """The pause/resume toggle acts: pause a running run, resume a paused one."""
+        return self in (RunState.RUNNING, RunState.PAUSED)
+
+    @property
+    def can_abort(self) -> bool:
+        """An abort acts (not once it is stopping)."""
+        return self in (RunState.RUNNING, RunState.PAUSING, RunState.PAUSED)
+
 
 _ACTIVE = frozenset({RunState.RUNNING, RunState.PAUSING, RunState.PAUSED, RunState.STOPPING})
 
@@ -41,8 +51,8 @@ _ACTIVE = frozenset({RunState.RUNNING, RunState.PAUSING, RunState.PAUSED, RunSta
 class Reason(StrEnum):
     """Why a run's state changed, or what an event reports: what code decides on (text is for people)."""
 
-    STARTED = "started"  # a new run (nothing of it on disk before)
-    RESUMED = "resumed"  # a run that continues what is on disk, or runs again after a pause
+    STARTED = "started"  # a run begins (a new dataset, or one that continues what is on disk)
+    RESUMED = "resumed"  # it goes on after a pause
     PROGRESS = "progress"  # a frame was taken (the state did not change)
     PAUSE_REQUESTED = "pause requested"  # the operator asked; it pauses at the next checkpoint
     PAUSED_BY_USER = "paused by the operator"

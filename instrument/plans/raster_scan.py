@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -102,6 +103,14 @@ class _BlockBuffer:
         telemetry["attempts"][at] = attempts
 
 
+def acquire_block(
+    plan: ScanPlan, layout: Layout, level: QuickLevel, block: tuple[int, int], exposures: list[int]
+) -> Messages[None]:
+    """Take and write block ``(bi, bj)`` of ``plan`` at ``exposures`` (a sub-plan for plans that choose
+    their own blocks, a feedback scan's); the beam must be on (``Beam``)."""
+    yield from _Raster(plan, layout, level).block(*block, exposures)
+
+
 @dataclass(frozen=True)
 class _Raster:
     """What every part of the raster plan needs: the plan, the frames' layout, the quick level."""
@@ -109,6 +118,11 @@ class _Raster:
     plan: ScanPlan
     layout: Layout
     level: QuickLevel
+
+    @cached_property
+    def commands(self) -> NDArray[np.int32]:
+        """The galvo command (x, y) of every scan pixel, (rows, cols, 2)."""
+        return self.plan.commands()
 
     def scan(self, done: set[Block], darks: set[int]) -> Messages[None]:
         plan = self.plan
@@ -152,7 +166,7 @@ class _Raster:
         if plan.trigger == "hardware":
             yield from self.hardware_block(buffer, bi, bj, exposures[0])
         else:
-            commands = plan.commands()
+            commands = self.commands
             if len(exposures) == 1:
                 yield from self.set_exposure(exposures[0])
             for i, j in plan.pixel_order(bi, bj):
@@ -177,7 +191,7 @@ class _Raster:
     def hardware_block(self, buffer: _BlockBuffer, bi: int, bj: int, e: int) -> Messages[None]:
         """One waveform over the block's points with a trigger each; lost frames re-acquired by software."""
         plan = self.plan
-        commands = plan.commands()
+        commands = self.commands
         pixels = plan.pixel_order(bi, bj)
         points = np.array([commands[i, j] for i, j in pixels], dtype=np.int32)
         yield m.Checkpoint()

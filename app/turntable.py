@@ -19,9 +19,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dualstage.instrument.environment import EnvironmentMap
+from dualstage.instrument.image_files import write_image
 from dualstage.instrument.relight_dataset import relight_dataset_frames
 from dualstage.processing import tonemap
-from dualstage.processing.envmap import write_envmap
 from dualstage.processing.errors import InputError
 from dualstage.processing.rotation import euler_to_matrix
 
@@ -92,12 +92,7 @@ class _Writer:
             self.video.write(np.ascontiguousarray(rgb[..., ::-1]))
         else:
             frame = Path(str(self.path.parent / (self.path.name % self.count)))
-            if frame.suffix.lower() == ".exr":
-                write_envmap(frame, np.maximum(image * 2.0**self.exposure_ev, 0.0))
-            else:
-                rgb = tonemap.to_display_8bit(np.maximum(image, 0.0), exposure_ev=self.exposure_ev)
-                if not cv2.imwrite(str(frame), np.ascontiguousarray(rgb[..., ::-1])):
-                    raise InputError(f"{frame}: could not write the PNG")
+            write_image(frame, image, exposure_ev=self.exposure_ev)
         self.count += 1
 
     def close(self) -> None:

@@ -30,8 +30,7 @@ from zarr.errors import NodeNotFoundError
 from dualstage.processing.errors import InputError
 
 from .dataset_arrays import TELEMETRY, WRITE_ALL, check_frames, check_rays, check_telemetry, create_arrays
-from .dataset_info import dataset_info, done_from_events
-from .dataset_layout import DEFAULT_BLOCK, Layout
+from .dataset_layout import DEFAULT_BLOCK, Layout, done_from_events
 from .durable import DurableTree, fsync_tree
 from .journal import JOURNAL_NAME, Journal, utc_now
 
@@ -377,9 +376,6 @@ class Dataset:
         self._done_cache = (len(events), blocks, darks)
         return blocks, darks
 
-    def info(self) -> dict[str, Any]:
-        """Everything ``dualstage info --json`` prints: see ``dataset_info.dataset_info``."""
-        return dataset_info(self)
 
 
 async def _store_all(

@@ -7,47 +7,14 @@ import json
 import os
 from collections import Counter
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from dualstage.processing.errors import InputError
 
-from .dataset_layout import Layout
-
-if TYPE_CHECKING:
-    from .dataset import Dataset
+from .dataset import Dataset
 
 #: Missing blocks listed by name in the summary; the rest are counted.
 MISSING_LISTED = 8
-
-
-def done_from_events(
-    events: list[dict[str, Any]], layout: Layout, *, source: str
-) -> tuple[set[tuple[int, int, int]], set[int]]:
-    """Blocks ``(exposure, bi, bj)`` and dark exposures that ``block`` and ``dark`` events mark written.
-
-    An event that names a block or exposure outside the layout is not this dataset's: ``InputError``.
-    """
-    nbr, nbc = layout.blocks
-    blocks: set[tuple[int, int, int]] = set()
-    darks: set[int] = set()
-    for event in events:
-        kind = event["event"]
-        if kind not in ("block", "dark"):
-            continue
-        exposure = event.get("exposure")
-        block = event.get("block") if kind == "block" else [0, 0]
-        if not (
-            isinstance(exposure, int) and 0 <= exposure < layout.exposures
-            and isinstance(block, list) and len(block) == 2
-            and isinstance(bi := block[0], int) and isinstance(bj := block[1], int)
-            and 0 <= bi < nbr and 0 <= bj < nbc
-        ):  # fmt: skip
-            raise InputError(f"{source}: a {kind!r} event names no block of this dataset: {event}")
-        if kind == "block":
-            blocks.add((exposure, bi, bj))
-        else:
-            darks.add(exposure)
-    return blocks, darks
 
 
 def journal_summary(events: list[dict[str, Any]]) -> dict[str, Any]:

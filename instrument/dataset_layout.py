@@ -149,3 +149,33 @@ class Layout:
             raise InputError(f"{source}.{missing[0] if missing else '?'}: missing ({exc})") from None
         except InputError as exc:
             raise InputError(f"{source}{str(exc).removeprefix('layout')}") from None
+
+
+def done_from_events(
+    events: list[dict[str, Any]], layout: Layout, *, source: str
+) -> tuple[set[tuple[int, int, int]], set[int]]:
+    """Blocks ``(exposure, bi, bj)`` and dark exposures that ``block`` and ``dark`` events mark written.
+
+    An event that names a block or exposure outside the layout is not this dataset's: ``InputError``.
+    """
+    nbr, nbc = layout.blocks
+    blocks: set[tuple[int, int, int]] = set()
+    darks: set[int] = set()
+    for event in events:
+        kind = event["event"]
+        if kind not in ("block", "dark"):
+            continue
+        exposure = event.get("exposure")
+        block = event.get("block") if kind == "block" else [0, 0]
+        if not (
+            isinstance(exposure, int) and 0 <= exposure < layout.exposures
+            and isinstance(block, list) and len(block) == 2
+            and isinstance(bi := block[0], int) and isinstance(bj := block[1], int)
+            and 0 <= bi < nbr and 0 <= bj < nbc
+        ):  # fmt: skip
+            raise InputError(f"{source}: a {kind!r} event names no block of this dataset: {event}")
+        if kind == "block":
+            blocks.add((exposure, bi, bj))
+        else:
+            darks.add(exposure)
+    return blocks, darks

@@ -34,8 +34,8 @@ def quick_level(calibration: Calibration) -> QuickLevel:
     weights = fisheye.solid_angle_map(calib)
     if calibration.ports():
         weights = np.where(fisheye.port_mask(calib, calibration.ports()), 0.0, weights)
-    weights = (weights / (4 * np.pi)).astype(np.float32).reshape(-1)
-    return QuickLevel(weights, calibration.camera.black_level_dn)
+    per_texel = (weights / (4 * np.pi)).astype(np.float32).reshape(-1)
+    return QuickLevel(per_texel, calibration.camera.black_level_dn)
 
 
 class ScanRunner:

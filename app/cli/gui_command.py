@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
             "xvfb-run); every headless step is a command: dualstage --help"
         )
     try:
-        from dualstage.app.gui import application  # noqa: PLC0415 - Qt is loaded only for the GUI
+        from dualstage.app.qt import application  # noqa: PLC0415 - Qt is loaded only for the GUI
     except ImportError as exc:
         raise ValueError(f"the desktop application cannot start: {exc}") from None
     if args.check:

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from dualstage.instrument.dataset import Dataset
+from dualstage.instrument.dataset_info import dataset_info
 
 #: Missing blocks named in the summary before the rest are counted.
 MISSING_SHOWN = 4
@@ -95,7 +96,7 @@ def _calibration(summary: dict[str, Any]) -> str:
 
 
 def format_summary(info: dict[str, Any]) -> str:
-    """The human-readable summary of ``Dataset.info()``."""
+    """The human-readable summary of ``dataset_info``."""
     layout = info["layout"]
     path = info["path"]
     times = ", ".join(_seconds(t) for t in layout["exposure_times"])
@@ -139,7 +140,7 @@ def format_summary(info: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    info = Dataset.open(args.dataset).info()
+    info = dataset_info(Dataset.open(args.dataset))
     print(json.dumps(info, indent=2) if args.json else format_summary(info))
     return 0
 

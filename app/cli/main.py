@@ -22,7 +22,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
-from typing import Any, NoReturn
+from typing import Any, NoReturn, cast
 
 from dualstage.instrument.errors import DeviceError
 from dualstage.instrument.registry import PluginError
@@ -94,7 +94,12 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         epilog="Every command has --help. Conventions and file layouts: docs/ in the source tree.",
     )
     parser.add_argument("--version", action="version", version=f"dualstage {_version()}")
-    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    # Each sub-parser is a OneLineErrorParser; the commands take them as ArgumentParsers (typeshed makes
+    # _SubParsersAction invariant, though a command only calls add_parser on it).
+    subparsers = cast(
+        "argparse._SubParsersAction[argparse.ArgumentParser]",
+        parser.add_subparsers(dest="command", metavar="COMMAND"),
+    )
     chosen = [entry for entry in COMMANDS if command is not None and getattr(entry, "name", None) == command]
     for entry in chosen or COMMANDS:
         entry.register(subparsers)

@@ -13,12 +13,11 @@ import math
 from collections.abc import Callable
 from pathlib import Path
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from dualstage.instrument.image_files import write_image
 from dualstage.processing import tonemap
-from dualstage.processing.envmap import write_envmap
 from dualstage.processing.errors import InputError
 from dualstage.processing.rotation import euler_to_matrix
 
@@ -89,22 +88,6 @@ def check_output(path: Path) -> Path:
     if not path.parent.is_dir():
         raise InputError(f"--out {path}: the folder {path.parent} does not exist")
     return path
-
-
-def write_image(path: Path, image: NDArray[np.float64]) -> str:
-    """Write the relit ``image`` (R, C, 3); returns a note for the user (empty, or what was changed).
-
-    EXR holds radiance, which is never negative: a noisy field relit in the dark can dip below zero by its
-    noise, and those samples are written as 0 (the note says how many).
-    """
-    negative = int(np.count_nonzero(image < 0))
-    if path.suffix.lower() == ".exr":
-        write_envmap(path, np.maximum(image, 0.0))
-        return f"; {negative} negative samples (noise) written as 0" if negative else ""
-    png = tonemap.to_display_8bit(image)
-    if not cv2.imwrite(str(path), np.ascontiguousarray(png[..., ::-1])):
-        raise InputError(f"{path}: could not write the PNG")
-    return ""
 
 
 def render_image(args: argparse.Namespace, render: Renderer, *, unit: str, desc: str, what: str) -> int:

@@ -35,7 +35,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal, overload
 
 import moderngl
 import numpy as np
@@ -257,10 +259,10 @@ class GlPreviewRenderer:
         self._set(self._tonemap, relit=0)
 
     @staticmethod
-    def _set(program: moderngl.Program, **values: object) -> None:
+    def _set(program: moderngl.Program | moderngl.ComputeShader, **values: object) -> None:
         for name, value in values.items():
             if name in program:  # the GLSL compiler drops unused uniforms
-                program[name].value = value
+                program[name] = value  # moderngl: sets the uniform's value
 
     def set_environment(self, env: EnvironmentMap) -> None:
         """Upload ``env`` as a mipmapped lat-long texture (once per map, not per frame).
@@ -302,14 +304,14 @@ class GlPreviewRenderer:
         total = (np.eye(3) if rotation is None else check_rotation(rotation)) @ self._environment_rotation
         # GLSL fills a mat3 column by column, so total's rows become the columns: the matrix R^T = R^-1.
         to_map = tuple(float(x) for x in total.reshape(-1))
-        self._lighting["to_map"].value = to_map
+        self._lighting["to_map"] = to_map  # moderngl: program[name] = v sets the uniform's value
         self.ctx.disable(_STATE)
         # the texels round a compact source, marked for the fine integral
         self._source_fbo.use()
         self._source_fbo.viewport = (0, 0, self.size, self.size)
         self._source_fbo.clear()
         if self._mark_draw is not None:
-            self._marks["to_map"].value = to_map  # not read back from the driver each frame
+            self._marks["to_map"] = to_map  # not read back from the driver each frame
             self._inverse_lens.use(0)
             self.ctx.enable(moderngl.PROGRAM_POINT_SIZE)
             self._mark_draw.render(moderngl.POINTS)
@@ -338,7 +340,7 @@ class GlPreviewRenderer:
             fbo.use()
             fbo.viewport = (0, 0, half, half)
             source.use(0)
-            self._haar["half_size"].value = half
+            self._haar["half_size"] = half
             self._draws[self._haar].render(moderngl.TRIANGLES, vertices=3)
             source, half, level = texture, half // 2, level + 1
         # the gather reads with texelFetch (and read_coefficients by copying) what the level passes stored
@@ -375,7 +377,7 @@ class GlPreviewRenderer:
                 fbo.use()
                 fbo.viewport = (0, 0, 2 * half, 2 * half)
                 image.use(0)
-                self._inverse["half_size"].value = half
+                self._inverse["half_size"] = half
                 self._draws[self._inverse].render(moderngl.TRIANGLES, vertices=3)
                 image, half, level = texture, 2 * half, level + 1
         self._relit_fbo.use()
@@ -383,7 +385,7 @@ class GlPreviewRenderer:
         image.use(0)
         self._support_texture.use(7)
         self._lit.bind_to_storage_buffer(2)
-        self._arrange["scale"].value = float(2.0**exposure_ev)
+        self._arrange["scale"] = float(2.0**exposure_ev)
         self._draws[self._arrange].render(moderngl.TRIANGLES, vertices=3)
 
     def tonemap_to(
@@ -401,7 +403,11 @@ class GlPreviewRenderer:
             raise InputError(f"tonemap: expected one of {', '.join(TONEMAPS)}, got {tonemap!r}")
         fbo = self._display_fbo if framebuffer is None else framebuffer
         self.ctx.disable(_STATE)  # a widget may leave blending on
-        view = (0, 0, self.cols, self.rows) if viewport is None else tuple(int(v) for v in viewport)
+        if viewport is None:
+            view = (0, 0, self.cols, self.rows)
+        else:
+            x, y, width, height = viewport
+            view = (int(x), int(y), int(width), int(height))
         fbo.use()
         fbo.viewport = view
         self.relit_texture.use(0)
@@ -452,16 +458,28 @@ class GlPreviewRenderer:
         data = np.frombuffer(self._coefficients.read(), dtype=np.float32).reshape(-1, 4)
         return data[coefficient_slots(self.size), :3].reshape(self.size, self.size, 3)
 
+    @overload
     @staticmethod
-    def _read(fbo: moderngl.Framebuffer, shape: tuple[int, int], dtype: str) -> NDArray[np.generic]:
+    def _read(
+        fbo: moderngl.Framebuffer, shape: tuple[int, int], dtype: Literal["f4"]
+    ) -> NDArray[np.float32]: ...
+    @overload
+    @staticmethod
+    def _read(fbo: moderngl.Framebuffer, shape: tuple[int, int], dtype: Literal["f1"]) -> NDArray[np.uint8]: ...
+    @staticmethod
+    def _read(
+        fbo: moderngl.Framebuffer, shape: tuple[int, int], dtype: Literal["f4", "f1"]
+    ) -> NDArray[np.float32] | NDArray[np.uint8]:
         data = fbo.read(viewport=(0, 0, shape[1], shape[0]), components=3, dtype=dtype)
-        return np.frombuffer(data, dtype=np.float32 if dtype == "f4" else np.uint8).reshape(*shape, 3)
+        if dtype == "f4":
+            return np.frombuffer(data, dtype=np.float32).reshape(*shape, 3)
+        return np.frombuffer(data, dtype=np.uint8).reshape(*shape, 3)
 
     def time_frame(
         self, rotation: ArrayLike | None = None, *, repeats: int = 10, tonemap: str = "srgb"
     ) -> FrameTimings:
         """Honest timings: the GPU is drained (``ctx.finish()``) before every clock reading."""
-        passes = (
+        passes: tuple[Callable[[], None], ...] = (
             lambda: self.lighting_pass(rotation),
             self.haar_pass,
             self.gather_pass,
@@ -482,8 +500,11 @@ class GlPreviewRenderer:
                 run()
             self.ctx.finish()
             whole[i] = time.perf_counter() - start
-        ms = np.median(each, axis=0) * 1e3
-        return FrameTimings(*(float(v) for v in ms), frame_ms=float(np.median(whole) * 1e3))
+        lighting, haar, gather, image, tonemap_ms = (float(v) for v in np.median(each, axis=0) * 1e3)
+        return FrameTimings(
+            lighting_ms=lighting, haar_ms=haar, gather_ms=gather, image_ms=image, tonemap_ms=tonemap_ms,
+            frame_ms=float(np.median(whole) * 1e3),
+        )
 
     def release(self) -> None:
         """Free this renderer's GPU objects (not the context)."""

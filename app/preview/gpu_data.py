@@ -48,7 +48,7 @@ def coefficient_slots(size: int) -> NDArray[np.int64]:
     h[nonzero] = 1 << np.floor(np.log2(top[nonzero])).astype(np.int64)  # the level's block side
     kind = (rows >= h).astype(np.int64) * 2 + (cols >= h) - 1  # 0 horizontal, 1 vertical, 2 diagonal
     i, j = rows % h, cols % h
-    slots = h * h + 3 * ((_spread_bits(i) << 1) | _spread_bits(j)) + kind
+    slots: NDArray[np.int64] = h * h + 3 * ((_spread_bits(i) << 1) | _spread_bits(j)) + kind
     slots[0] = 0
     return slots
 

@@ -10,7 +10,7 @@ import pytest
 
 from dualstage.app.cli import main as cli
 from dualstage.instrument.dataset import TELEMETRY, Dataset, Layout
-from dualstage.instrument.dataset_info import field_state
+from dualstage.instrument.dataset_info import dataset_info, field_state
 from dualstage.instrument.process_dataset import process_dataset
 
 from ..virtual_datasets import record
@@ -80,7 +80,7 @@ def test_info_json_is_one_object_with_everything(tmp_path, capsys):
     path = _dataset(tmp_path / "scan", complete=False)
     assert cli.main(["info", str(path), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
-    assert info == json.loads(json.dumps(Dataset.open(path).info()))
+    assert info == json.loads(json.dumps(dataset_info(Dataset.open(path))))
     assert info["layout"]["rows"] == 4 and info["plan"] == {"gain": 1.0}
     assert info["blocks"] | {"missing": None} == {"done": 3, "total": 8, "missing": None, "missing_count": 5}
     assert info["journal"]["events"] == {"start": 1, "block": 3, "pause": 1}

@@ -17,6 +17,7 @@ import zarr
 from dualstage.instrument import dataset as dataset_module
 from dualstage.instrument import durable
 from dualstage.instrument.dataset import TELEMETRY, Dataset, DatasetWriteError, Layout
+from dualstage.instrument.dataset_info import dataset_info
 from dualstage.instrument.journal import Journal
 from dualstage.processing.errors import InputError
 
@@ -409,7 +410,7 @@ def test_info_of_a_partial_dataset(tmp_path):
     write(dataset, 0, 0, 0)
     dataset.journal.append("pause", reason="galvo: timeout")
     dataset.journal.append("error", message="camera: disconnected")
-    info = Dataset.open(tmp_path / "scan").info()
+    info = dataset_info(Dataset.open(tmp_path / "scan"))
     assert json.loads(json.dumps(info)) == info
     assert info["complete"] is False and info["completeness"] == pytest.approx(4 / 34)
     assert info["frames"] == {"done": 4, "total": 34}
@@ -436,12 +437,12 @@ def test_info_of_a_complete_dataset(tmp_path):
         write(dataset, *block)
     dataset.journal.append("done")
     field = zarr.open_group(tmp_path / "scan", mode="r+").create_group("field")
-    info = dataset.info()
+    info = dataset_info(dataset)
     assert info["complete"] is True and info["completeness"] == 1.0 and info["resume"] is None
     # `process` writes the field's attributes last: without them it was stopped half way
     assert info["blocks"]["missing"] == [] and info["field"] is False and info["field_state"] == "interrupted"
     field.attrs["units"] = "1/sr"
-    assert dataset.info()["field"] is True and dataset.info()["field_state"] == "processed"
+    assert dataset_info(dataset)["field"] is True and dataset_info(dataset)["field_state"] == "processed"
 
 
 def test_create_fsyncs_every_file_and_directory_it_made(tmp_path, monkeypatch):

@@ -9,8 +9,8 @@ from __future__ import annotations
 import pytest
 from PySide6.QtCore import QSettings
 
-from dualstage.app.gui.application import application
-from dualstage.app.gui.qt_main_window import QtMainWindow
+from dualstage.app.qt.application import application
+from dualstage.app.qt.main_window import QtMainWindow
 
 
 @pytest.fixture

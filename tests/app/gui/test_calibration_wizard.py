@@ -14,7 +14,7 @@ import pytest
 from PySide6.QtCore import Qt
 from PySide6.QtWidgets import QWizard
 
-from dualstage.app.gui.calibration_wizard_model import (
+from dualstage.app.models.calibration_wizard_model import (
     CalibrationWizardModel,
     DeviceSettings,
     StepStatus,

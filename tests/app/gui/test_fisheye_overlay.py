@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from dualstage.app.gui.fisheye_overlay import (
+from dualstage.app.models.fisheye_overlay import (
     OBJECT_TINT,
     PORT_TINT,
     direction_angles,

@@ -15,7 +15,7 @@ from PySide6.QtGui import QWheelEvent
 from PySide6.QtWidgets import QApplication
 
 from dualstage.app.cli import main as cli
-from dualstage.app.gui import application
+from dualstage.app.qt import application
 from dualstage.instrument.dataset import Dataset
 from dualstage.instrument.engine.states import RunState
 from dualstage.instrument.registry import PluginRegistry

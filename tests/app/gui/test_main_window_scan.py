@@ -14,7 +14,7 @@ import pytest
 from PySide6.QtCore import QElapsedTimer, Qt, QTimer
 from PySide6.QtWidgets import QMessageBox
 
-from dualstage.app.gui.scan_record import SATURATED_FRACTION
+from dualstage.app.models.scan_record import SATURATED_FRACTION
 from dualstage.instrument.dataset import Dataset
 from dualstage.instrument.engine.states import RunState
 

@@ -6,9 +6,9 @@ import threading
 
 import numpy as np
 
-from dualstage.app.gui.device_session import InstrumentChoice
-from dualstage.app.gui.latest_value import LatestValue
-from dualstage.app.gui.scan_record import ScanRecord
+from dualstage.app.models.device_session import InstrumentChoice
+from dualstage.app.models.latest_value import LatestValue
+from dualstage.app.models.scan_record import ScanRecord
 from dualstage.instrument.devices import Frame, FrameMetadata
 from dualstage.instrument.engine.events import RunEvent
 from dualstage.instrument.engine.states import Reason, RunState
@@ -30,7 +30,8 @@ def _event(row, col, exposure, value, *, saturated=0.0, retakes=0):
     image = np.full((4, 4, 3), 10 + value * exposure, dtype=np.float64).astype(np.uint16)
     meta = FrameMetadata(index=0, timestamp=0.0, exposure=exposure, gain=1.0, saturated_fraction=saturated)
     return RunEvent(
-        state=RunState.RUNNING, reason=Reason.PROGRESS, points_done=1, points_total=8, frames_per_second=5.0, eta_s=1.0,
+        state=RunState.RUNNING, reason=Reason.PROGRESS, points_done=1, points_total=8, frames_per_second=5.0,
+        eta_s=1.0,
         l_avg=(value, value, value), saturated=saturated, frame=Frame(image, meta), pixel=(0, row, col),
         retakes=retakes,
     )  # fmt: skip
@@ -46,7 +47,7 @@ def test_the_record_keeps_the_longest_unsaturated_exposure_and_counts_retakes():
     record.add(_event(0, 1, 1e-3, 4000.0, saturated=0.0))  # clean beats saturated
     record.add(_event(1, 0, 4e-3, 7000.0, saturated=0.3))
     record.add(_event(1, 0, 8e-3, 7100.0, saturated=0.1))  # both saturated: the less saturated wins
-    record.add(RunEvent(RunState.PAUSED, Reason.PAUSED_BY_USER, 7, 8, 0.0, None))  # no frame: not a point of the series
+    record.add(RunEvent(RunState.PAUSED, Reason.PAUSED_BY_USER, 7, 8, 0.0, None))  # no frame: no point
     energy = record.progress_image("energy")
     np.testing.assert_allclose(energy[0], [1250.0, 4000.0])
     assert energy[1, 0] == 7100.0 and np.isnan(energy[1, 1])

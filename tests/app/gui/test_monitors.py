@@ -10,10 +10,10 @@ from PySide6.QtCore import QEvent, QPointF, Qt
 from PySide6.QtGui import QMouseEvent
 from PySide6.QtWidgets import QApplication
 
-from dualstage.app.gui.fisheye_overlay import direction_grid, overlay_rgba, pixel_direction_readout
-from dualstage.app.gui.qt_bounce_monitor import QtBounceMonitor, percent_text, si_value, three_significant
-from dualstage.app.gui.qt_fisheye_monitor import LUMINANCE_WEIGHTS, QtFisheyeMonitor
-from dualstage.app.gui.qt_progress_image import UNSCANNED_RGB, QtProgressImage
+from dualstage.app.models.fisheye_overlay import direction_grid, overlay_rgba, pixel_direction_readout
+from dualstage.app.qt.bounce_monitor import QtBounceMonitor, percent_text, si_value, three_significant
+from dualstage.app.qt.fisheye_monitor import LUMINANCE_WEIGHTS, QtFisheyeMonitor
+from dualstage.app.qt.progress_image import UNSCANNED_RGB, QtProgressImage
 from dualstage.instrument.calibration import calibration_from_dict
 from dualstage.instrument.plugin import PluginKind
 from dualstage.instrument.registry import PluginRegistry

@@ -11,8 +11,8 @@ pytest.importorskip("PySide6")
 from PySide6.QtCore import Qt
 from PySide6.QtWidgets import QComboBox, QFileDialog, QLineEdit, QMessageBox
 
-from dualstage.app.gui.plan_text import FIELD_HELP
-from dualstage.app.gui.qt_plan_editor import QtPlanEditor
+from dualstage.app.models.plan_text import FIELD_HELP
+from dualstage.app.qt.plan_editor import QtPlanEditor
 from dualstage.instrument.limits import CameraLimits, LaserLimits
 from dualstage.instrument.scan_plan import ScanPlan, load_plan
 from dualstage.processing.errors import InputError

@@ -3,7 +3,7 @@ every wrong field found at once, and TOML that reads back to the same plan."""
 
 import pytest
 
-from dualstage.app.gui.plan_text import (
+from dualstage.app.models.plan_text import (
     check_plan,
     estimate_text,
     field_choices,

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from dualstage.app.gui.arcball import ViewFrame, drag_rotation, sphere_point
-from dualstage.app.gui.preview_view import PreviewView
+from dualstage.app.models.arcball import ViewFrame, drag_rotation, sphere_point
+from dualstage.app.models.preview_view import PreviewView
 
 # The relit view of the stage looks from the laser port (+x) toward the centre: right = +y, up = +z.
 FRAME = ViewFrame.looking_along((-1.0, 0.0, 0.0))

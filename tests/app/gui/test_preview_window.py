@@ -11,8 +11,8 @@ import pytest
 from PySide6.QtCore import QMimeData, QPoint, QPointF, Qt, QUrl
 from PySide6.QtGui import QDropEvent
 
-from dualstage.app.gui.arcball import axis_angle_matrix, drag_rotation
-from dualstage.app.gui.qt_preview_window import QtPreviewWindow
+from dualstage.app.models.arcball import axis_angle_matrix, drag_rotation
+from dualstage.app.qt.preview_window import QtPreviewWindow
 from dualstage.instrument.environment import EnvironmentMap
 from dualstage.instrument.process_dataset import process_dataset
 from dualstage.instrument.relight_dataset import relight_dataset

@@ -1,6 +1,6 @@
 """Screenshots of the desktop application's main views, taken while it scans the virtual stage.
 
-    python -m dualstage.app.gui.screenshots --out DIR [--grid 16]
+    python -m dualstage.app.qt.screenshots --out DIR [--grid 16]
 
 Needs a display (``xvfb-run -a -s "-screen 0 1600x1000x24"`` works). It connects the virtual stage (glossy
 sphere), picks a lighting direction on the fisheye monitor, scans a small grid into a temporary dataset,
@@ -26,7 +26,7 @@ from dualstage.instrument.engine.states import RunState
 from dualstage.instrument.scan_plan import plan_from_dict
 
 from .application import application
-from .qt_main_window import QtMainWindow
+from .main_window import QtMainWindow
 
 
 def _wait(condition: Callable[[], bool], timeout: float, what: str) -> None:
@@ -113,7 +113,7 @@ def take(
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m dualstage.app.gui.screenshots", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m dualstage.app.qt.screenshots", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     parser.add_argument("--out", type=Path, required=True, help="folder for the PNG files")
     parser.add_argument("--grid", type=int, default=16, help="scan pixels across and down (default 16)")

@@ -10,7 +10,7 @@ import pyqtgraph as pg
 from PySide6.QtCore import QSettings, QStandardPaths
 from PySide6.QtWidgets import QApplication
 
-from .qt_main_window import QtMainWindow
+from .main_window import QtMainWindow
 
 #: Environment variable naming the settings file (tests and several rigs on one account use their own).
 SETTINGS_ENV = "DUALSTAGE_SETTINGS"

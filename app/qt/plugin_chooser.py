@@ -24,7 +24,7 @@ from PySide6.QtWidgets import (
 from dualstage.instrument.plugin import PluginKind
 from dualstage.instrument.registry import PluginRegistry
 
-from .device_session import InstrumentChoice
+from ..models.device_session import InstrumentChoice
 
 DEVICE_KINDS = (PluginKind.GALVO, PluginKind.CAMERA, PluginKind.LASER)
 

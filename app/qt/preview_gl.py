@@ -27,10 +27,10 @@ from PySide6.QtWidgets import QWidget
 
 from dualstage.instrument.environment import EnvironmentMap
 
+from ..models.arcball import drag_rotation
+from ..models.preview_view import PreviewView
 from ..preview.gl_context import wrap_current_context
 from ..preview.gl_preview import GlPreviewRenderer
-from .arcball import drag_rotation
-from .preview_view import PreviewView
 
 FloatArray = NDArray[np.float64]
 KEYS = {

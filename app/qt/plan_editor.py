@@ -34,7 +34,7 @@ from dualstage.instrument.limits import CameraLimits, GalvoLimits, LaserLimits
 from dualstage.instrument.scan_plan import ScanPlan
 from dualstage.processing.errors import InputError
 
-from .plan_text import (
+from ..models.plan_text import (
     FIELD_HELP,
     FIELDS,
     PlanCheck,
@@ -117,8 +117,8 @@ class QtPlanEditor(QWidget):
         self.estimate_label, self.problem_label = QLabel(), QLabel()
         self.problem_label.setObjectName("problem_label")
         self.load_button, self.save_button = QPushButton("Load\u2026"), QPushButton("Save\u2026")
-        self.load_button.clicked.connect(self._load_clicked)
-        self.save_button.clicked.connect(self._save_clicked)
+        self.load_button.clicked.connect(self.ask_load)
+        self.save_button.clicked.connect(self.ask_save)
         buttons = QHBoxLayout()
         for widget, lines in ((self.estimate_label, 3), (self.problem_label, 2)):
             widget.setWordWrap(True)
@@ -297,13 +297,15 @@ class QtPlanEditor(QWidget):
             raise InputError(f"{path}: not saved: fix the marked fields first ({self.problems()[0]})")
         write_plan_file(path, plan)
 
-    def _load_clicked(self) -> None:
+    def ask_load(self) -> None:
+        """Ask for a plan file and load it (File > Load plan)."""
         name, _ = QFileDialog.getOpenFileName(self, "Load scan plan", str(self._directory), _TOML_FILTER)
         if name:
             self._directory = Path(name).parent
             self._report(self.load, Path(name), "Cannot load the scan plan")
 
-    def _save_clicked(self) -> None:
+    def ask_save(self) -> None:
+        """Ask for a file and save the plan to it (File > Save plan)."""
         name, _ = QFileDialog.getSaveFileName(self, "Save scan plan", str(self._directory), _TOML_FILTER)
         if name:
             path = Path(name) if Path(name).suffix else Path(name).with_suffix(".toml")

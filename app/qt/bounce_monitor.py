@@ -12,7 +12,7 @@ from PySide6.QtCore import Qt
 from PySide6.QtGui import QFont
 from PySide6.QtWidgets import QGridLayout, QLabel, QVBoxLayout, QWidget
 
-from .qt_steady_label import make_steady, steady_label
+from .steady_label import make_steady, steady_label
 
 pg.setConfigOptions(imageAxisOrder="row-major")
 
@@ -128,16 +128,17 @@ class QtBounceMonitor(QWidget):
             label.setAlignment(Qt.AlignmentFlag.AlignCenter)
             make_steady(label)  # a new value must not re-lay out the plots below
             label.setMinimumWidth(label.fontMetrics().horizontalAdvance("888 k"))
-            title = steady_label(name)
-            title.setMinimumHeight(2 * title.fontMetrics().lineSpacing() + 2)  # two lines: name, unit
-            title.setAlignment(Qt.AlignmentFlag.AlignCenter)
-            title.setToolTip(name.replace("\n", ", "))
-            values.addWidget(title, 0, col)
+            heading = steady_label(name)
+            heading.setMinimumHeight(2 * heading.fontMetrics().lineSpacing() + 2)  # two lines: name, unit
+            heading.setAlignment(Qt.AlignmentFlag.AlignCenter)
+            heading.setToolTip(name.replace("\n", ", "))
+            values.addWidget(heading, 0, col)
             values.addWidget(label, 1, col)
         # Which exposure the numbers are of: where the laser lights the wall directly its spot clips in all
         # but the shortest exposure, so the quick L_avg of that pass is higher there than of the others.
         self.exposure_label = steady_label("")
         self._pass_lines: list[pg.InfiniteLine] = []
+        self._frame_end = 0.0  # the frame axis's end (_frame_range); clear() resets it
         layout = QVBoxLayout(self)
         layout.addLayout(values)
         layout.addWidget(self.exposure_label)

@@ -45,16 +45,16 @@ from dualstage.instrument.calibration_procedure import CalibrationRun
 from dualstage.instrument.calibration_steps import CalibrationStep, StepResult
 from dualstage.instrument.instrument import Instrument
 
-from .calibration_wizard_model import (
+from ..models.calibration_wizard_model import (
     CalibrationWizardModel,
     DeviceSettings,
     default_calibration_file,
 )
-from .latest_value import LatestValue
-from .qt_calibration_step_page import QtCalibrationStepPage
-from .qt_messages import confirm, show_error
-from .qt_steady_label import steady_label
-from .qt_tasks import QtTaskQueue
+from ..models.latest_value import LatestValue
+from .calibration_step_page import QtCalibrationStepPage
+from .messages import confirm, show_error
+from .steady_label import steady_label
+from .tasks import QtTaskQueue
 
 log = logging.getLogger(__name__)
 

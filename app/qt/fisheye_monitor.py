@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from typing import Any, cast
 
 import numpy as np
 import pyqtgraph as pg
@@ -13,8 +15,8 @@ from PySide6.QtWidgets import QCheckBox, QComboBox, QHBoxLayout, QLabel, QPushBu
 from dualstage.instrument.calibration import Calibration
 from dualstage.processing.fisheye import FisheyeCalibration
 
-from .fisheye_overlay import direction_grid, overlay_rgba, pixel_direction_readout, port_markers
-from .qt_steady_label import steady_label
+from ..models.fisheye_overlay import direction_grid, overlay_rgba, pixel_direction_readout, port_markers
+from .steady_label import steady_label
 
 pg.setConfigOptions(imageAxisOrder="row-major")
 
@@ -27,6 +29,8 @@ _SATURATED_LUT = np.array([[0, 0, 0, 0], [255, 0, 0, 255]], dtype=np.uint8)  # m
 NO_FRAME = "no frame yet: connect the instrument (Ctrl+K) and tick live view, or start a scan"
 READOUT_HINT = "point: direction and value; click: pick that direction for the progress image"
 _INV_LN10 = np.float32(1.0 / math.log(10.0))
+#: A camera frame in DN: uint8, uint16 or float.
+Frame = NDArray[np.number[Any]]
 
 
 class QtFisheyeMonitor(QWidget):
@@ -91,7 +95,7 @@ class QtFisheyeMonitor(QWidget):
 
         self._calibration: Calibration | None = None
         self._fisheye: FisheyeCalibration | None = None
-        self._raw: NDArray[np.generic] | None = None
+        self._raw: Frame | None = None
         self._black = 0.0
         self._saturation = math.inf
         self._lut_key: tuple[object, ...] | None = None
@@ -155,8 +159,25 @@ class QtFisheyeMonitor(QWidget):
             self.view.setRange(xRange=(0, fisheye.width), yRange=(0, fisheye.height), padding=0.02)
         self._update_visibility()
 
+    def display_options(self) -> dict[str, bool | str]:
+        """The display choices, by their ``MonitorSettings`` names (persisted by the window)."""
+        return {
+            "false_colour": self.false_colour_box.isChecked(), "saturated": self.saturation_box.isChecked(),
+            "masks": self.masks_box.isChecked(), "grid": self.grid_box.isChecked(),
+            "fisheye_scale": self.scale_combo.currentText(),
+        }  # fmt: skip
+
+    def set_display_options(self, options: Mapping[str, bool | str | None]) -> None:
+        """Apply the choices ``display_options`` names; None, or an unknown scale, keeps the present one."""
+        boxes = {"false_colour": self.false_colour_box, "saturated": self.saturation_box,
+                 "masks": self.masks_box, "grid": self.grid_box}  # fmt: skip
+        for key, box in boxes.items():
+            if isinstance(options.get(key), bool):
+                box.setChecked(bool(options[key]))
+        _choose(self.scale_combo, options.get("fisheye_scale"))
+
     def show_frame(
-        self, image: NDArray[np.generic], *, exposure_s: float, black_dn: float, saturation_dn: float
+        self, image: Frame, *, exposure_s: float, black_dn: float, saturation_dn: float
     ) -> None:
         """Display one camera frame, shape ``(H, W, C)`` or ``(H, W)``, uint8/uint16/float in DN.
 
@@ -187,7 +208,7 @@ class QtFisheyeMonitor(QWidget):
         return self._picked
 
     # --- drawing --------------------------------------------------------------------------------------
-    def _linear_lut(self, dtype: np.dtype[np.generic]) -> NDArray[np.float32]:
+    def _linear_lut(self, dtype: np.dtype[np.uint8 | np.uint16]) -> NDArray[np.float32]:
         """``max(dn - black, 0)`` for every integer DN: one gather replaces three passes over the frame."""
         key = (dtype, self._black)
         if key != self._lut_key or self._lut is None:
@@ -196,13 +217,14 @@ class QtFisheyeMonitor(QWidget):
             self._lut_key = key
         return self._lut
 
-    def display_values(self, image: NDArray[np.generic]) -> NDArray[np.float32]:
+    def display_values(self, image: Frame) -> NDArray[np.float32]:
         """What the image item shows for ``image`` with the current scale and colour settings, float32.
 
         ``(H, W, 3)`` in RGB mode, ``(H, W)`` for a mono frame or in false colour (luminance).
         """
         if image.dtype in (np.uint8, np.uint16):
-            value = np.take(self._linear_lut(image.dtype), image)
+            codes = cast("NDArray[np.uint8 | np.uint16]", image)  # the dtype test does not narrow the type
+            value = np.take(self._linear_lut(codes.dtype), codes)
         else:
             value = np.maximum(image.astype(np.float32) - np.float32(self._black), np.float32(0))
         if value.ndim == 3 and value.shape[2] == 1:
@@ -318,3 +340,10 @@ class QtFisheyeMonitor(QWidget):
         self._picked = (int(row), int(col))
         self.pick_marker.setData([int(col) + 0.5], [int(row) + 0.5])
         self.direction_picked.emit(float(int(row)), float(int(col)))
+
+
+def _choose(combo: QComboBox, text: object) -> None:
+    """Select ``text`` in ``combo`` if it is one of its items."""
+    index = combo.findText(text) if isinstance(text, str) else -1
+    if index >= 0:
+        combo.setCurrentIndex(index)

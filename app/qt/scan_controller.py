@@ -18,9 +18,9 @@ from dualstage.instrument.engine.events import RunEvent
 from dualstage.instrument.scan_plan import ScanPlan
 from dualstage.instrument.scan_setup import ScanSetup, create_scan_dataset, reopen_scan
 
-from .device_session import ConnectedInstrument, DeviceSession, InstrumentChoice
-from .qt_tasks import QtTaskQueue
-from .scan_session import ScanSession
+from ..models.device_session import ConnectedInstrument, DeviceSession, InstrumentChoice
+from ..models.scan_session import ScanSession
+from .tasks import QtTaskQueue
 
 log = logging.getLogger(__name__)
 

@@ -23,8 +23,8 @@ from PySide6.QtWidgets import (
 from dualstage.instrument.engine.events import RunEvent
 from dualstage.instrument.engine.states import RunState
 
-from .qt_plan_editor import QtPlanEditor
-from .qt_steady_label import steady_label
+from .plan_editor import QtPlanEditor
+from .steady_label import steady_label
 
 
 def default_dataset_path(parent: Path) -> Path:
@@ -64,7 +64,7 @@ class QtScanPanel(QWidget):
         self.calibration_label = QLabel("calibration: none (connect an instrument or load a file)")
         self.calibration_label.setWordWrap(True)
         self.calibration_button = QPushButton("Load calibration\u2026")
-        self.calibration_button.clicked.connect(self._browse_calibration)
+        self.calibration_button.clicked.connect(self.ask_calibration_file)
         self.builtin_button = QPushButton("Use built-in")
         self.builtin_button.setToolTip("The instrument plugin's own calibration (the virtual stage's truth)")
         self.builtin_button.clicked.connect(lambda: self.calibration_file_requested.emit(None))
@@ -77,7 +77,7 @@ class QtScanPanel(QWidget):
         self.start_button.clicked.connect(self.start_requested)
         self.pause_button.clicked.connect(self._pause_clicked)
         self.abort_button.clicked.connect(self.abort_requested)
-        self.resume_dataset_button.clicked.connect(self._browse_resume)
+        self.resume_dataset_button.clicked.connect(self.ask_resume_dataset)
         self.progress = QProgressBar()
         self.progress.setFormat("%v / %m scan frames")  # dark frames are not counted here
         self.progress.setRange(0, 1)
@@ -142,14 +142,20 @@ class QtScanPanel(QWidget):
         if folder:
             self.out_edit.setText(str(default_dataset_path(Path(folder))))
 
-    def _browse_calibration(self) -> None:
+    def set_output_path(self, path: Path) -> None:
+        """Propose ``path`` as the new dataset's directory."""
+        self.out_edit.setText(str(path))
+
+    def ask_calibration_file(self) -> None:
+        """Ask for a calibration file to make active (File > Load calibration)."""
         name, _ = QFileDialog.getOpenFileName(
             self, "Calibration file", self._start_folder(), "Calibration (*.json *.toml)"
         )
         if name:
             self.calibration_file_requested.emit(Path(name))
 
-    def _browse_resume(self) -> None:
+    def ask_resume_dataset(self) -> None:
+        """Ask for an interrupted dataset to finish (File > Resume interrupted scan)."""
         folder = QFileDialog.getExistingDirectory(self, "Interrupted dataset to finish", self._start_folder())
         if folder:
             self.resume_dataset_requested.emit(Path(folder))

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 import pyqtgraph as pg
 from numpy.typing import NDArray
 from PySide6.QtCore import QPointF, Signal
 from PySide6.QtWidgets import QComboBox, QHBoxLayout, QLabel, QVBoxLayout, QWidget
 
-from .qt_steady_label import steady_label
+from .steady_label import steady_label
 
 pg.setConfigOptions(imageAxisOrder="row-major")
 
@@ -38,7 +40,7 @@ def grey_levels(values: NDArray[np.float64], *, log: bool) -> NDArray[np.uint8] 
     low, high = np.percentile(finite, LEVEL_PERCENTILES)
     if not high > low:
         high = low + 1.0
-    scaled = np.clip((finite - low) / (high - low), 0.0, 1.0)
+    scaled: NDArray[np.float64] = np.clip((finite - low) / (high - low), 0.0, 1.0)
     return np.round(scaled * 255.0).astype(np.uint8)
 
 
@@ -79,6 +81,19 @@ class QtProgressImage(QWidget):
     def mode(self) -> str:
         """What is shown: ``"energy"`` or ``"direction"``."""
         return str(self.mode_combo.currentData())
+
+    def display_options(self) -> dict[str, bool | str]:
+        """The display choices, by their ``MonitorSettings`` names (persisted by the window)."""
+        scale, mode = self.scale_combo.currentText(), self.mode_combo.currentText()
+        return {"progress_scale": scale, "progress_mode": mode}
+
+    def set_display_options(self, options: Mapping[str, bool | str | None]) -> None:
+        """Apply the choices ``display_options`` names; None, or an unknown item, keeps the present one."""
+        for key, combo in (("progress_scale", self.scale_combo), ("progress_mode", self.mode_combo)):
+            text = options.get(key)
+            index = combo.findText(text) if isinstance(text, str) else -1
+            if index >= 0:
+                combo.setCurrentIndex(index)
 
     def update_image(self, values: NDArray[np.floating], *, title: str) -> None:
         """Show ``values`` (shape ``(rows, cols)``, any units, NaN = not yet scanned) under ``title``.

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from html import escape
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 import pyqtgraph as pg
@@ -29,12 +29,15 @@ from PySide6.QtWidgets import (
 
 from dualstage.instrument.calibration_steps import CalibrationStep, StepResult
 
-from .calibration_wizard_model import StepState, StepStatus, fitted_circle, residual_summary
-from .qt_fisheye_monitor import NO_FRAME, READOUT_HINT, QtFisheyeMonitor
-from .qt_steady_label import steady_label
-
-if TYPE_CHECKING:
-    from .qt_calibration_wizard import QtCalibrationWizard
+from ..models.calibration_wizard_model import (
+    CalibrationWizardModel,
+    StepState,
+    StepStatus,
+    fitted_circle,
+    residual_summary,
+)
+from .fisheye_monitor import NO_FRAME, READOUT_HINT, QtFisheyeMonitor
+from .steady_label import steady_label
 
 MAX_LABELS = 40  # feature labels drawn on a result picture; more would hide the picture
 FEATURE_PEN = (0, 230, 255)
@@ -47,10 +50,22 @@ HINTS = {
 }
 
 
+class StepHost(Protocol):
+    """What a step page needs of its wizard (``QtCalibrationWizard``): the model, Run, the black level
+    and the saturation of its frames."""
+
+    model: CalibrationWizardModel | None
+    saturation_dn: float
+
+    def run_step(self, name: str) -> None: ...
+
+    def black_dn(self) -> float: ...
+
+
 class QtCalibrationStepPage(QWizardPage):
     """One step: its instructions, Run/Redo, the live view then the result, and the residual plot."""
 
-    def __init__(self, wizard: QtCalibrationWizard, step: CalibrationStep, number: int, total: int) -> None:
+    def __init__(self, wizard: StepHost, step: CalibrationStep, number: int, total: int) -> None:
         super().__init__()
         self.wizard_, self.step = wizard, step
         self.setObjectName(f"calibration-step-{step.name}")

@@ -9,7 +9,6 @@ image a few times a second, only when the record changed. Nothing here waits on 
 from __future__ import annotations
 
 import gc
-import json
 import logging
 from pathlib import Path
 
@@ -17,8 +16,6 @@ import numpy as np
 from PySide6.QtCore import QSettings, Qt, QTimer
 from PySide6.QtGui import QAction, QCloseEvent, QKeySequence
 from PySide6.QtWidgets import (
-    QCheckBox,
-    QComboBox,
     QDockWidget,
     QFileDialog,
     QLabel,
@@ -35,23 +32,25 @@ from dualstage.instrument.registry import PluginRegistry
 from dualstage.instrument.scan_plan import plan_from_dict
 from dualstage.instrument.scan_setup import free_bytes
 
-from .device_session import ConnectedInstrument, DeviceSession, InstrumentChoice
-from .fisheye_overlay import overlay_rgba
-from .qt_bounce_monitor import QtBounceMonitor
-from .qt_calibration_wizard import QtCalibrationWizard
-from .qt_fisheye_monitor import QtFisheyeMonitor
-from .qt_instrument_panel import QtInstrumentPanel
-from .qt_log_panel import QtLogPanel
-from .qt_messages import confirm, show_error
-from .qt_preview_window import QtPreviewWindow
-from .qt_progress_image import QtProgressImage
-from .qt_scan_controller import QtScanController
-from .qt_scan_panel import QtScanPanel, default_dataset_path
-from .qt_steady_label import steady_label
-from .qt_tasks import QtTaskQueue
-from .qt_wheel_guard import guard_wheel
-from .scan_session import ScanSession
-from .shortcuts import SHORTCUTS
+from ..models.device_session import ConnectedInstrument, DeviceSession, InstrumentChoice
+from ..models.fisheye_overlay import overlay_rgba
+from ..models.scan_session import ScanSession
+from ..models.scan_status import FAULT_TITLE, FAULT_TODO, fault_detail, finished_status, running_status
+from ..models.shortcuts import SHORTCUTS
+from ..models.window_settings import MonitorSettings, WindowSettings
+from .bounce_monitor import QtBounceMonitor
+from .calibration_wizard import QtCalibrationWizard
+from .fisheye_monitor import QtFisheyeMonitor
+from .instrument_panel import QtInstrumentPanel
+from .log_panel import QtLogPanel
+from .messages import confirm, show_error
+from .preview_window import QtPreviewWindow
+from .progress_image import QtProgressImage
+from .scan_controller import QtScanController
+from .scan_panel import QtScanPanel, default_dataset_path
+from .steady_label import steady_label
+from .tasks import QtTaskQueue
+from .wheel_guard import guard_wheel
 
 log = logging.getLogger(__name__)
 
@@ -171,14 +170,14 @@ class QtMainWindow(QMainWindow):
             name: self.menuBar().addMenu(name) for name in ("&File", "&Instrument", "&Scan", "&View", "&Help")
         }
         self.actions_by_key = {
-            "load_plan": action("&File", "load_plan", self.editor.load_button.click),
-            "save_plan": action("&File", "save_plan", self.editor.save_button.click),
-            "load_calibration": action("&File", "load_calibration", self.scan_panel.calibration_button.click),
-            "resume_dataset": action("&File", "resume_dataset", self.scan_panel.resume_dataset_button.click),
+            "load_plan": action("&File", "load_plan", self.editor.ask_load),
+            "save_plan": action("&File", "save_plan", self.editor.ask_save),
+            "load_calibration": action("&File", "load_calibration", self.scan_panel.ask_calibration_file),
+            "resume_dataset": action("&File", "resume_dataset", self.scan_panel.ask_resume_dataset),
             "relight": action("&File", "relight", self.choose_dataset_to_relight),
             "quit": action("&File", "quit", self.close),
             "calibrate": action("&Instrument", "calibrate", self.open_calibration_wizard),
-            "connect": action("&Scan", "connect", self.instrument_panel.connect_button.click),
+            "connect": action("&Scan", "connect", self.instrument_panel.toggle_connection),
             "start": action("&Scan", "start", self.start_scan),
             "pause": action("&Scan", "pause", self.toggle_pause),
             "abort": action("&Scan", "abort", self.request_abort),
@@ -206,9 +205,13 @@ class QtMainWindow(QMainWindow):
         self.progress_image.mode_changed.connect(self._progress_mode)
 
     def _timers(self) -> None:
-        self.display_timer = QTimer(self, interval=DISPLAY_INTERVAL_MS, timeout=self._display_tick)
-        self.disk_timer = QTimer(self, interval=DISK_INTERVAL_MS, timeout=self._check_disk)
-        for timer in (self.display_timer, self.disk_timer):
+        self.display_timer, self.disk_timer = QTimer(self), QTimer(self)
+        for timer, interval, tick in (
+            (self.display_timer, DISPLAY_INTERVAL_MS, self._display_tick),
+            (self.disk_timer, DISK_INTERVAL_MS, self._check_disk),
+        ):
+            timer.setInterval(interval)
+            timer.timeout.connect(tick)
             timer.start()
 
     # --- settings ---------------------------------------------------------------------------------
@@ -222,54 +225,41 @@ class QtMainWindow(QMainWindow):
             self.resize(min(1500, screen.width()), min(920, screen.height()))
         if state is not None:
             self.restoreState(state)
-        self.instrument_panel.chooser.set_choice(
-            InstrumentChoice.from_settings(_json(s.value("instrument/choice")))
-        )
-        plan = _json(s.value("scan/plan"))
-        if isinstance(plan, dict):
+        saved = WindowSettings.read(s.value)
+        self.instrument_panel.set_choice(InstrumentChoice.from_settings(saved.instrument_choice))
+        if saved.plan is not None:
             try:
-                self.editor.set_plan(plan_from_dict(plan, source="saved settings"))
+                self.editor.set_plan(plan_from_dict(saved.plan, source="saved settings"))
             except ValueError as exc:
                 log.warning("the saved plan is not valid any more (%s): using the default plan", exc)
-        for key, box in self._monitor_boxes().items():
-            box.setChecked(str(s.value(f"monitors/{key}", box.isChecked())).lower() == "true")
-        for key, combo in self._monitor_combos().items():
-            index = combo.findText(str(s.value(f"monitors/{key}", combo.currentText())))
-            if index >= 0:
-                combo.setCurrentIndex(index)
-        folder = Path(str(s.value("scan/folder", str(Path.home() / "dualstage-scans"))))
-        self.scan_panel.out_edit.setText(str(default_dataset_path(folder)))
-        calibration = s.value("scan/calibration_file")
-        if calibration:
-            self.use_calibration(Path(str(calibration)), quiet=True)
+        options = vars(saved.monitors)
+        self.fisheye.set_display_options(options)
+        self.progress_image.set_display_options(options)
+        self.scan_panel.set_output_path(default_dataset_path(saved.scan_folder))
+        if saved.calibration_file is not None:
+            self.use_calibration(saved.calibration_file, quiet=True)
         self._check_disk()
+
+    def window_settings(self) -> WindowSettings:
+        """The operator's present choices, as they are saved."""
+        plan, out = self.editor.plan(), self.scan_panel.output_path()
+        saved = WindowSettings.read(self.settings.value)
+        options = {**self.fisheye.display_options(), **self.progress_image.display_options()}
+        return WindowSettings(
+            instrument_choice=self.instrument_panel.choice().to_settings(),
+            plan=plan.to_dict() if plan is not None else None,  # an invalid plan leaves the saved one
+            scan_folder=out.parent if out is not None else saved.scan_folder,
+            calibration_file=self.calibration_file,
+            monitors=MonitorSettings.from_options(options),
+        )
 
     def save_settings(self) -> None:
         s = self.settings
         s.setValue("window/geometry", self.saveGeometry())
         s.setValue("window/state", self.saveState())
-        s.setValue("instrument/choice", json.dumps(self.instrument_panel.choice().to_settings()))
-        plan = self.editor.plan()
-        if plan is not None:
-            s.setValue("scan/plan", json.dumps(plan.to_dict()))
-        out = self.scan_panel.output_path()
-        if out is not None:
-            s.setValue("scan/folder", str(out.parent))
-        s.setValue("scan/calibration_file", str(self.calibration_file) if self.calibration_file else "")
-        for key, box in self._monitor_boxes().items():
-            s.setValue(f"monitors/{key}", box.isChecked())
-        for key, combo in self._monitor_combos().items():
-            s.setValue(f"monitors/{key}", combo.currentText())
+        for key, value in self.window_settings().values().items():
+            s.setValue(key, value)
         s.sync()
-
-    def _monitor_boxes(self) -> dict[str, QCheckBox]:
-        f = self.fisheye
-        return {"false_colour": f.false_colour_box, "saturated": f.saturation_box, "masks": f.masks_box,
-                "grid": f.grid_box}  # fmt: skip
-
-    def _monitor_combos(self) -> dict[str, QComboBox]:
-        return {"fisheye_scale": self.fisheye.scale_combo, "progress_scale": self.progress_image.scale_combo,
-                "progress_mode": self.progress_image.mode_combo}  # fmt: skip
 
     def reset_layout(self) -> None:
         for area, names in (
@@ -447,21 +437,14 @@ class QtMainWindow(QMainWindow):
         self.scan_panel.show_progress(event)
         self._update_scan_actions(event.state)
         path = self.session.setup.dataset.path if self.session else ""
-        if event.state is RunState.PAUSED:
-            self.scan_status.setText(f"paused: {path} (F6 resumes)")
-        elif event.state is RunState.RUNNING:
-            self.scan_status.setText(f"scanning into {path}")
-        elif event.state is RunState.STOPPING:
-            self.scan_status.setText(f"stopping: {path}")
+        status = running_status(event.state, path)
+        if status is not None:
+            self.scan_status.setText(status)
         if event.state.active and event.reason is not Reason.STARTED:
             detail = event.message if event.message not in ("", event.state.value) else ""
             log.info("scan %s%s", event.state.value, f": {detail}" if detail else "")
         if event.state is RunState.PAUSED and event.reason.fault:
-            self._error(
-                "The scan paused: a device or the disk failed",
-                event.message.removeprefix("paused: "),
-                "Fix the cause, then press Resume (F6); or Abort (Shift+F5). Finished blocks are kept.",
-            )
+            self._error(FAULT_TITLE, fault_detail(event.message), FAULT_TODO)
 
     def _scan_finished(self, event: RunEvent) -> None:
         self.finished_event = event
@@ -477,18 +460,14 @@ class QtMainWindow(QMainWindow):
         path = self.session.setup.dataset.path if self.session else None
         out = self.scan_panel.output_path()
         if out is not None and path is not None and out == path:  # that name is taken now: propose the next
-            self.scan_panel.out_edit.setText(str(default_dataset_path(out.parent)))
-        if event.state is RunState.DONE:
-            self.scan_status.setText(f"complete: {path} (next: dualstage process {path})")
-        elif event.state is RunState.FAILED:
-            self.scan_status.setText(f"failed: {path}")
+            self.scan_panel.set_output_path(default_dataset_path(out.parent))
+        self.scan_status.setText(finished_status(event.state, path))
+        if event.state is RunState.FAILED:
             self._error(
                 "The scan failed",
                 event.message,
                 f"Finished blocks are kept: File > Resume interrupted scan ({path}).",
             )
-        else:
-            self.scan_status.setText(f"aborted: {path} (File > Resume interrupted scan finishes it)")
         if self._close_after_scan or quit_pending:  # the operator asked to quit: nothing runs now
             self._close_after_scan = False
             self.close()
@@ -553,7 +532,7 @@ class QtMainWindow(QMainWindow):
                 "sensor's constants and the laser frame's first guess.",
             )
             return
-        self.instrument_panel.live_box.setChecked(False)
+        self.instrument_panel.stop_live_view()
         out = self.scan_panel.output_path()
         wizard = QtCalibrationWizard(
             connected.instrument, nominal, device_tasks=self.device_tasks, disk_tasks=self.disk_tasks,
@@ -594,7 +573,7 @@ class QtMainWindow(QMainWindow):
             frame = event.frame
             self.scan_panel.show_progress(event)
         elif not self.controller.active:
-            frame = self.instrument_panel.live_frames.take()
+            frame = self.instrument_panel.take_live_frame()
         if frame is None:
             return
         connected = self.instrument_panel.connected
@@ -716,12 +695,3 @@ class QtMainWindow(QMainWindow):
         self.disk_tasks.shutdown(wait=True)
         self.log_panel.detach()
         super().closeEvent(event)
-
-
-def _json(value: object) -> object:
-    if not isinstance(value, str) or not value:
-        return None
-    try:
-        return json.loads(value)
-    except json.JSONDecodeError:
-        return None

@@ -30,12 +30,12 @@ from dualstage.instrument.devices import Frame
 from dualstage.instrument.instrument import Instrument
 from dualstage.instrument.limits import COMMAND_MAX, COMMAND_MIN
 
-from .device_session import ConnectedInstrument, DeviceSession, DeviceState, InstrumentChoice
-from .latest_value import LatestValue
-from .qt_messages import show_error
-from .qt_plugin_chooser import QtPluginChooser
-from .qt_steady_label import steady_label
-from .qt_tasks import QtTaskQueue
+from ..models.device_session import ConnectedInstrument, DeviceSession, DeviceState, InstrumentChoice
+from ..models.latest_value import LatestValue
+from .messages import show_error
+from .plugin_chooser import QtPluginChooser
+from .steady_label import steady_label
+from .tasks import QtTaskQueue
 
 log = logging.getLogger(__name__)
 
@@ -79,7 +79,7 @@ class QtInstrumentPanel(QWidget):
         self.chooser = QtPluginChooser(session.registry)
         self.connect_button = QPushButton("Connect")
         self.connect_button.setToolTip("Build the instrument from the chosen plugins and connect it")
-        self.connect_button.clicked.connect(self._toggle_connection)
+        self.connect_button.clicked.connect(self.toggle_connection)
         self.indicators = {name: QtDeviceIndicator(name) for name in ("galvo", "camera", "laser")}
 
         self.exposure_ms = QDoubleSpinBox(decimals=4, minimum=0.0001, maximum=60000.0, suffix=" ms")
@@ -165,7 +165,20 @@ class QtInstrumentPanel(QWidget):
     def choice(self) -> InstrumentChoice:
         return self.chooser.choice()
 
-    def _toggle_connection(self) -> None:
+    def set_choice(self, choice: InstrumentChoice) -> None:
+        """Show ``choice`` in the plugin chooser (a remembered one)."""
+        self.chooser.set_choice(choice)
+
+    def stop_live_view(self) -> None:
+        """Turn the live view off (the calibration wizard owns the camera)."""
+        self.live_box.setChecked(False)
+
+    def take_live_frame(self) -> Frame | None:
+        """The newest live frame not yet shown, or None."""
+        return self.live_frames.take()
+
+    def toggle_connection(self) -> None:
+        """Connect the chosen plugins, or disconnect (Scan > Connect)."""
         if self.connected is not None:
             self.disconnect_instrument()
         else:

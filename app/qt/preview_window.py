@@ -38,20 +38,20 @@ from PySide6.QtWidgets import (
 )
 
 from dualstage.instrument.environment import EnvironmentMap
+from dualstage.instrument.image_files import write_image
 from dualstage.instrument.relight_dataset import relight_dataset
 from dualstage.processing.envmap.io import READ_SUFFIXES
 from dualstage.processing.tonemap import auto_exposure_ev
 
-from ..cli.relight_options import write_image
+from ..models.arcball import ViewFrame
+from ..models.preview_data import PreviewData, load_preview_data
+from ..models.preview_view import TONEMAPS, PreviewView
 from ..preview.gl_preview import GlPreviewRenderer
 from ..turntable import write_turntable
-from .arcball import ViewFrame
-from .preview_data import PreviewData, load_preview_data
-from .preview_view import TONEMAPS, PreviewView
-from .qt_messages import show_error
-from .qt_preview_gl import QtPreviewGl, frames_per_second
-from .qt_steady_label import steady_label
-from .qt_tasks import QtTaskQueue
+from .messages import show_error
+from .preview_gl import QtPreviewGl, frames_per_second
+from .steady_label import steady_label
+from .tasks import QtTaskQueue
 
 log = logging.getLogger(__name__)
 

@@ -1,1 +1,0 @@
-"""The desktop application (PySide6 + pyqtgraph): instrument control, scans, live monitors."""

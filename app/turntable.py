@@ -85,7 +85,7 @@ class _Writer:
             rgb = video_frame(tonemap.to_display_8bit(np.maximum(image, 0.0), exposure_ev=self.exposure_ev))
             if self.video is None:
                 height, width = rgb.shape[:2]
-                fourcc = cv2.VideoWriter_fourcc(*"mp4v")
+                fourcc = cv2.VideoWriter.fourcc(*"mp4v")  # = cv2.VideoWriter_fourcc, which the stubs lack
                 self.video = cv2.VideoWriter(str(self.path), fourcc, self.fps, (width, height))
                 if not self.video.isOpened():
                     raise InputError(f"{self.path}: OpenCV could not open an MPEG-4 writer here")

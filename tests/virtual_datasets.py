@@ -95,7 +95,7 @@ def record(
         for bi in range(nbr):
             for bj in range(nbc):
                 _block(instrument, dataset, layout, commands, (bi, bj), skip=skip)
-    return dataset, StageTruth(instrument.camera.bench.config, optics=instrument.camera.bench.optics)
+    return dataset, StageTruth(instrument.camera.rig.config, optics=instrument.camera.rig.optics)
 
 
 def _block(instrument, dataset, layout, commands, where, *, skip) -> None:

@@ -87,7 +87,7 @@ def _write(path: Path, grid: int, source: dict[str, Any]) -> Dataset:
     from dualstage.instrument.dataset import TELEMETRY, Dataset, Layout  # noqa: PLC0415 (1 s to load)
 
     plan: ScanPlan = source["plan"].model_copy(update={"rows": grid, "cols": grid})
-    commands = plan.commands()
+    commands = plan.commands().astype(np.float64)
     rays = calibration_from_dict(source["calibration"]).rays(commands[..., 0], commands[..., 1])
     brackets = source["brackets"]
     height, width, _ = brackets[0][0].shape[1:]
@@ -180,7 +180,7 @@ def run(args: argparse.Namespace) -> int:
         untrimmed = {f"distributed.nanny.pre-spawn-environ.{TRIM_VARIABLE}": None}
         with (
             dask.config.set(untrimmed),
-            LocalCluster(
+            LocalCluster(  # type: ignore[no-untyped-call]  # distributed leaves its __init__ unannotated
                 n_workers=args.workers, threads_per_worker=1, dashboard_address=None, processes=True
             ) as cluster,
         ):

@@ -131,7 +131,7 @@ def _scene(scene: str, args: argparse.Namespace, ctx: Any) -> dict[str, Any]:
         previews = np.stack([renderer.render(r) for r in sweep])
         per_env[spec] = {
             "rotations_deg": [list(a) for a in ROTATIONS_DEG],
-            **{key: [None if f[key] is None else round(f[key], 5) for f in figures] for key in KEYS},
+            **{key: [None if (v := f[key]) is None else round(v, 5) for f in figures] for key in KEYS},
             "flicker": round(flicker(previews, exact[e, len(rotations) :]), 5),
             "exact_frame_change": round(
                 flicker(exact[e, len(rotations) + 1 :], exact[e, len(rotations) : -1]), 5

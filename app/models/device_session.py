@@ -72,7 +72,9 @@ class InstrumentChoice:
         """The choice remembered in the settings; the default (the virtual stage) if it is not usable."""
         if not isinstance(data, dict):
             return cls()
-        options = data.get("options") if isinstance(data.get("options"), dict) else {}
+        options = data.get("options")
+        if not isinstance(options, dict):
+            options = {}
         names = {key: data.get(key) if isinstance(data.get(key), str) else None
                  for key in ("instrument", "galvo", "camera", "laser")}  # fmt: skip
         if names["instrument"] is None and not all(names[k] for k in ("galvo", "camera", "laser")):

@@ -465,7 +465,9 @@ class GlPreviewRenderer:
     ) -> NDArray[np.float32]: ...
     @overload
     @staticmethod
-    def _read(fbo: moderngl.Framebuffer, shape: tuple[int, int], dtype: Literal["f1"]) -> NDArray[np.uint8]: ...
+    def _read(
+        fbo: moderngl.Framebuffer, shape: tuple[int, int], dtype: Literal["f1"]
+    ) -> NDArray[np.uint8]: ...
     @staticmethod
     def _read(
         fbo: moderngl.Framebuffer, shape: tuple[int, int], dtype: Literal["f4", "f1"]
@@ -502,7 +504,11 @@ class GlPreviewRenderer:
             whole[i] = time.perf_counter() - start
         lighting, haar, gather, image, tonemap_ms = (float(v) for v in np.median(each, axis=0) * 1e3)
         return FrameTimings(
-            lighting_ms=lighting, haar_ms=haar, gather_ms=gather, image_ms=image, tonemap_ms=tonemap_ms,
+            lighting_ms=lighting,
+            haar_ms=haar,
+            gather_ms=gather,
+            image_ms=image,
+            tonemap_ms=tonemap_ms,
             frame_ms=float(np.median(whole) * 1e3),
         )
 

@@ -206,7 +206,8 @@ class QtCalibrationWizard(QWizard):
         self.setPage(INTRO_ID, self.intro)
         self.summary = _SummaryPage(self, default_calibration_file(folder))
         self.setPage(SUMMARY_ID, self.summary)
-        self.timer = QTimer(self, interval=DISPLAY_INTERVAL_MS, timeout=self._tick)
+        self.timer = QTimer(self, interval=DISPLAY_INTERVAL_MS)
+        self.timer.timeout.connect(self._tick)
         self.device_tasks.submit(self._prepare, self._prepared, self._prepare_failed)
 
     # --- preparing: the steps and the devices' state are read in the device thread ---------------

@@ -176,9 +176,7 @@ class QtFisheyeMonitor(QWidget):
                 box.setChecked(bool(options[key]))
         _choose(self.scale_combo, options.get("fisheye_scale"))
 
-    def show_frame(
-        self, image: Frame, *, exposure_s: float, black_dn: float, saturation_dn: float
-    ) -> None:
+    def show_frame(self, image: Frame, *, exposure_s: float, black_dn: float, saturation_dn: float) -> None:
         """Display one camera frame, shape ``(H, W, C)`` or ``(H, W)``, uint8/uint16/float in DN.
 
         ``black_dn`` is subtracted for display; pixels with any channel ``>= saturation_dn`` (raw DN) are

@@ -171,7 +171,7 @@ class QtPluginChooser(QWidget):
     def _option_edited(self, item: QTableWidgetItem) -> None:
         if item.column() != 1:
             return
-        name, option = self.options_table.item(item.row(), 0).data(Qt.ItemDataRole.UserRole)
+        name, option = self._option_item(item.row(), 0).data(Qt.ItemDataRole.UserRole)
         text = item.text().strip()
         values = self._values.setdefault(name, {})
         if text:
@@ -183,7 +183,13 @@ class QtPluginChooser(QWidget):
     def set_option(self, plugin: str, option: str, value: Any) -> None:
         """Set one option as if typed (tests, and the settings)."""
         for row in range(self.options_table.rowCount()):
-            if self.options_table.item(row, 0).data(Qt.ItemDataRole.UserRole) == (plugin, option):
-                self.options_table.item(row, 1).setText(format_option(value))
+            if self._option_item(row, 0).data(Qt.ItemDataRole.UserRole) == (plugin, option):
+                self._option_item(row, 1).setText(format_option(value))
                 return
         raise KeyError(f"{plugin} has no option {option!r} shown")
+
+    def _option_item(self, row: int, column: int) -> QTableWidgetItem:
+        """A cell of the options table: ``_rebuild_options`` fills both columns of every row."""
+        item = self.options_table.item(row, column)
+        assert item is not None, f"options table: no item at row {row}, column {column}"
+        return item

@@ -94,7 +94,8 @@ class QtPreviewGl(QOpenGLWidget):
         self._drag_from: QPoint | None = None
         self.frames = 0
         self.last_frame_ms = 0.0
-        self._timer = QTimer(self, interval=50, timeout=self._check_rest)
+        self._timer = QTimer(self, interval=50)
+        self._timer.timeout.connect(self._check_rest)
         self._timer.start()
 
     # --- GL -----------------------------------------------------------------------------------------
@@ -147,8 +148,8 @@ class QtPreviewGl(QOpenGLWidget):
             self.ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
             fbo.viewport = rect
             self._keep.use(0)
-            self._mask_program["keep"].value = 0
-            self._mask_program["viewport"].value = rect
+            self._mask_program["keep"] = 0  # moderngl: program[name] = v sets the uniform's value
+            self._mask_program["viewport"] = rect
             self._mask_draw.render(moderngl.TRIANGLES, vertices=3)
             self.ctx.disable(moderngl.BLEND)
         if exact is None:

@@ -87,7 +87,8 @@ class QtPreviewWindow(QMainWindow):
         self.status.setObjectName("preview-status")
         self.setCentralWidget(self.status)
         self.disk.submit(lambda: self._load(dataset), self._loaded, self._load_failed)
-        self._fps_timer = QTimer(self, interval=500, timeout=self._show_rate)
+        self._fps_timer = QTimer(self, interval=500)
+        self._fps_timer.timeout.connect(self._show_rate)
         self.resize(1200, 820)
 
     # --- loading ------------------------------------------------------------------------------------
@@ -288,9 +289,7 @@ class QtPreviewWindow(QMainWindow):
     def _show_rate(self) -> None:
         if self.gl is not None and self.gl.frames:
             ms = self.gl.last_frame_ms
-            self.rate_label.setText(
-                f"GPU preview: {frames_per_second(ms):.0f} frames/s ({ms:.1f} ms)"
-            )
+            self.rate_label.setText(f"GPU preview: {frames_per_second(ms):.0f} frames/s ({ms:.1f} ms)")
         self._show_mode()
 
     def _show_mode(self) -> None:

@@ -1,9 +1,9 @@
-"""The virtual galvo, camera and laser: the ``instrument.devices`` Protocols over one simulated ``Bench``.
+"""The virtual galvo, camera and laser: the ``instrument.devices`` Protocols over one ``SimulatedRig``.
 
 They behave as the hardware does where it matters to the software above them: calls before ``connect``
 fail, limits are checked, moves take slew and settle time, the camera respects its frame-rate limit and
 exposure range, hardware-triggered frames follow the galvo's waveform, frames can be dropped, and the laser
-will not emit with the interlock open. Time is the bench's simulated clock.
+will not emit with the interlock open. Time is the rig's simulated clock.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from dualstage.instrument.devices import DEFAULT_TIMEOUT, Frame, FrameMetadata, 
 from dualstage.instrument.errors import CommandRefused, DeviceDisconnected, DeviceTimeout, OutOfLimits
 from dualstage.instrument.limits import CameraLimits, GalvoLimits, LaserLimits
 
-from .bench import Bench, TriggerEvent
+from .simulated_rig import SimulatedRig, TriggerEvent
 
 OFFSET = 32768  # command units are signed; random-stream keys are not
 
@@ -25,8 +25,8 @@ OFFSET = 32768  # command units are signed; random-stream keys are not
 class _VirtualDevice:
     _name = "virtual device"
 
-    def __init__(self, bench: Bench) -> None:
-        self.bench = bench
+    def __init__(self, rig: SimulatedRig) -> None:
+        self.rig = rig
         self._connected = False
 
     @property
@@ -54,9 +54,9 @@ class VirtualGalvo(_VirtualDevice):
 
     _name = "virtual galvo"
 
-    def __init__(self, bench: Bench) -> None:
-        super().__init__(bench)
-        g = bench.config.galvo
+    def __init__(self, rig: SimulatedRig) -> None:
+        super().__init__(rig)
+        g = rig.config.galvo
         self._limits = GalvoLimits(g.limit_x[0], g.limit_x[1], g.limit_y[0], g.limit_y[1])
         self._waveform: tuple[NDArray[np.int32], float, bool] | None = None
         self._waveform_end = 0.0
@@ -75,46 +75,46 @@ class VirtualGalvo(_VirtualDevice):
         The error is Gaussian of ``jitter_units`` rms and drawn per target, so it is the same on every
         visit of that target (a repeatable error field, not visit-to-visit jitter): that keeps the passes
         of a scan, and a scan resumed in another process, at exactly the same rays."""
-        sigma = self.bench.config.galvo.jitter_units
+        sigma = self.rig.config.galvo.jitter_units
         if sigma == 0:
             return float(x), float(y)
-        dx, dy = self.bench.rng("galvo-jitter", x + OFFSET, y + OFFSET).normal(0.0, sigma, 2)
+        dx, dy = self.rig.rng("galvo-jitter", x + OFFSET, y + OFFSET).normal(0.0, sigma, 2)
         return x + float(dx), y + float(dy)
 
     def _travel_time(self, start: tuple[float, float], end: tuple[float, float]) -> float:
-        g = self.bench.config.galvo
+        g = self.rig.config.galvo
         return max(abs(end[0] - start[0]), abs(end[1] - start[1])) / g.slew_rate + g.settle_s
 
     def move(self, x: int, y: int, *, timeout: float = DEFAULT_TIMEOUT) -> None:
         del timeout
         self._require(f"move to ({x}, {y})")
         xi, yi = self._limits.check(self._name, x, y)
-        bench = self.bench
-        with bench.lock:
-            start = bench.position_at(bench.clock)
+        rig = self.rig
+        with rig.lock:
+            start = rig.position_at(rig.clock)
             reached = self._reach(xi, yi)
-            bench.waveform_times = np.zeros(0)  # a move ends any waveform
-            bench.galvo_start = start
-            bench.galvo_target = (xi, yi)
-            bench.galvo_position = reached
-            bench.move_started = bench.clock
-            bench.settled_at = bench.clock + self._travel_time(start, reached)
-            bench.move_count += 1
+            rig.waveform_times = np.zeros(0)  # a move ends any waveform
+            rig.galvo_start = start
+            rig.galvo_target = (xi, yi)
+            rig.galvo_position = reached
+            rig.move_started = rig.clock
+            rig.settled_at = rig.clock + self._travel_time(start, reached)
+            rig.move_count += 1
 
     def wait_settled(self, *, timeout: float = DEFAULT_TIMEOUT) -> None:
         self._require("wait until settled")
-        with self.bench.lock:
-            now, settled = self.bench.clock, self.bench.settled_at
+        with self.rig.lock:
+            now, settled = self.rig.clock, self.rig.settled_at
         if settled - now > timeout:
-            self.bench.advance_to(now + timeout)
+            self.rig.advance_to(now + timeout)
             raise DeviceTimeout(self._name, "wait until settled", f"still moving after {timeout:g} s")
-        self.bench.advance_to(settled)
+        self.rig.advance_to(settled)
 
     def position(self, *, timeout: float = DEFAULT_TIMEOUT) -> tuple[int, int]:
         del timeout
         self._require("read position")
-        with self.bench.lock:
-            x, y = self.bench.position_at(self.bench.clock)
+        with self.rig.lock:
+            x, y = self.rig.position_at(self.rig.clock)
         return round(x), round(y)
 
     def arm_waveform(
@@ -155,10 +155,10 @@ class VirtualGalvo(_VirtualDevice):
         if self._waveform is None:
             raise CommandRefused(self._name, "start waveform", "no waveform armed")
         points, dwell, trigger = self._waveform
-        bench = self.bench
-        with bench.lock:
-            t = bench.clock
-            here = bench.position_at(t)
+        rig = self.rig
+        with rig.lock:
+            t = rig.clock
+            here = rig.position_at(t)
             times, positions = [t], [here]
             for px, py in points.tolist():
                 reached = self._reach(px, py)
@@ -166,29 +166,29 @@ class VirtualGalvo(_VirtualDevice):
                 times.append(t)
                 positions.append(reached)
                 if trigger:
-                    bench.triggers.append(TriggerEvent(bench.trigger_count, t, (px, py), reached))
-                    bench.trigger_count += 1
+                    rig.triggers.append(TriggerEvent(rig.trigger_count, t, (px, py), reached))
+                    rig.trigger_count += 1
                 t += dwell
                 here = reached
-            bench.waveform_times = np.asarray(times)
-            bench.waveform_positions = np.asarray(positions)
-            bench.galvo_start = bench.galvo_position = here
-            bench.galvo_target = (int(points[-1, 0]), int(points[-1, 1]))
-            bench.move_started = bench.settled_at = t
-            bench.move_count += 1
+            rig.waveform_times = np.asarray(times)
+            rig.waveform_positions = np.asarray(positions)
+            rig.galvo_start = rig.galvo_position = here
+            rig.galvo_target = (int(points[-1, 0]), int(points[-1, 1]))
+            rig.move_started = rig.settled_at = t
+            rig.move_count += 1
             self._waveform_end = t
 
     def wait_waveform(self, *, timeout: float) -> None:
         self._require("wait for waveform")
-        with self.bench.lock:
-            now = self.bench.clock
+        with self.rig.lock:
+            now = self.rig.clock
         if self._waveform_end - now > timeout:
-            self.bench.advance_to(now + timeout)
+            self.rig.advance_to(now + timeout)
             raise DeviceTimeout(self._name, "wait for waveform", f"still playing after {timeout:g} s")
-        self.bench.advance_to(self._waveform_end)
+        self.rig.advance_to(self._waveform_end)
 
     def describe(self) -> dict[str, Any]:
-        g = self.bench.optics.galvo
+        g = self.rig.optics.galvo
         return {
             "model": "virtual two-mirror galvo",
             "limits": vars(self._limits),
@@ -209,9 +209,9 @@ class VirtualLaser(_VirtualDevice):
 
     _name = "virtual laser"
 
-    def __init__(self, bench: Bench) -> None:
-        super().__init__(bench)
-        self._limits = LaserLimits(bench.config.laser.max_power_w)
+    def __init__(self, rig: SimulatedRig) -> None:
+        super().__init__(rig)
+        self._limits = LaserLimits(rig.config.laser.max_power_w)
 
     @property
     def limits(self) -> LaserLimits:
@@ -219,68 +219,68 @@ class VirtualLaser(_VirtualDevice):
 
     @property
     def enabled(self) -> bool:
-        return self.bench.laser_enabled
+        return self.rig.laser_enabled
 
     @property
     def power(self) -> float:
-        return self.bench.laser_power
+        return self.rig.laser_power
 
     def set_power(self, watts: float, *, timeout: float = DEFAULT_TIMEOUT) -> float:
         del timeout
         self._require(f"set power {watts!r} W")
         value = self._limits.check(self._name, watts)
-        with self.bench.lock:
-            self.bench.laser_power = value
+        with self.rig.lock:
+            self.rig.laser_power = value
         return value
 
     def set_enabled(self, on: bool, *, timeout: float = DEFAULT_TIMEOUT) -> None:
         del timeout
         self._require("switch on" if on else "switch off")
-        with self.bench.lock:
-            if on and not self.bench.interlock_closed:
+        with self.rig.lock:
+            if on and not self.rig.interlock_closed:
                 raise CommandRefused(self._name, "switch on", "the interlock is open: close the sphere")
-            self.bench.laser_enabled = bool(on)
+            self.rig.laser_enabled = bool(on)
 
     def interlock_closed(self, *, timeout: float = DEFAULT_TIMEOUT) -> bool:
         del timeout
         self._require("read interlock")
-        return self.bench.interlock_closed
+        return self.rig.interlock_closed
 
     def close(self) -> None:
-        with self.bench.lock:
-            self.bench.laser_enabled = False  # never leave the beam on
+        with self.rig.lock:
+            self.rig.laser_enabled = False  # never leave the beam on
         super().close()
 
     def describe(self) -> dict[str, Any]:
-        c = self.bench.config.laser
+        c = self.rig.config.laser
         return {"model": "virtual laser", "max_power_w": c.max_power_w, "rgb_weights": list(c.rgb_weights)}
 
 
 class VirtualCamera(_VirtualDevice):
-    """The fisheye camera at the top pole; frames are rendered from the bench's state when exposed."""
+    """The fisheye camera at the top pole; frames are rendered from the rig's state when exposed."""
 
     _name = "virtual camera"
 
-    def __init__(self, bench: Bench) -> None:
-        super().__init__(bench)
-        c = bench.config.camera
+    def __init__(self, rig: SimulatedRig) -> None:
+        super().__init__(rig)
+        c = rig.config.camera
         self._limits = CameraLimits(c.exposure_min_s, c.exposure_max_s, 1.0, c.gain_max)
         self._exposure = min(max(0.01, c.exposure_min_s), c.exposure_max_s)
         self._gain = 1.0
         self._trigger = TriggerMode.SOFTWARE
         self._index = 0
         self._last_start = -np.inf
-        self._move_seen = -1  # bench.move_count at the last software grab
+        self._move_seen = -1  # rig.move_count at the last software grab
         self._since_move = 0  # software grabs since the mirrors last moved
 
     @property
     def shape(self) -> tuple[int, int, int]:
-        c = self.bench.config.camera
+        c = self.rig.config.camera
         return (c.height, c.width, 3)
 
     @property
     def bit_depth(self) -> int:
-        return self.bench.config.camera.bit_depth
+        return self.rig.config.camera.bit_depth
 
     @property
     def limits(self) -> CameraLimits:
@@ -301,14 +301,14 @@ class VirtualCamera(_VirtualDevice):
     @property
     def saturation(self) -> float:
         """The value a clipped sample reads at the current gain (DN or code)."""
-        return self.bench.optics.sensor.saturation_dn(self._gain)
+        return self.rig.optics.sensor.saturation_dn(self._gain)
 
     def connect(self, *, timeout: float = DEFAULT_TIMEOUT) -> None:
         super().connect(timeout=timeout)
         self._index = 0
-        with self.bench.lock:  # frame and trigger counts start at connect
-            self.bench.trigger_count = 0
-            self.bench.triggers.clear()
+        with self.rig.lock:  # frame and trigger counts start at connect
+            self.rig.trigger_count = 0
+            self.rig.triggers.clear()
 
     def set_exposure(self, seconds: float, *, timeout: float = DEFAULT_TIMEOUT) -> float:
         del timeout
@@ -332,9 +332,9 @@ class VirtualCamera(_VirtualDevice):
             reason = f"unknown mode {mode!r} (modes: {choices})"
             raise CommandRefused(self._name, "set trigger", reason) from None
         if self._trigger is TriggerMode.HARDWARE:
-            with self.bench.lock:  # only pulses after arming count, and they count from 0
-                self.bench.triggers.clear()
-                self.bench.trigger_count = 0
+            with self.rig.lock:  # only pulses after arming count, and they count from 0
+                self.rig.triggers.clear()
+                self.rig.trigger_count = 0
 
     def grab(self, *, timeout: float = DEFAULT_TIMEOUT) -> Frame:
         self._require("grab")
@@ -342,11 +342,11 @@ class VirtualCamera(_VirtualDevice):
             index, start, command, capture = self._next_trigger(timeout)
         else:
             index, start, command, capture = self._software_trigger(timeout)
-        bench = self.bench
-        bench.advance_to(start + self._exposure)
+        rig = self.rig
+        rig.advance_to(start + self._exposure)
         self._last_start = start
         # The frame sees the mirrors where they are when the exposure starts (moving or not).
-        position = bench.position_at(start)
+        position = rig.position_at(start)
         image, saturated = self._render(command, position, capture)
         meta = FrameMetadata(
             index=index,
@@ -355,64 +355,64 @@ class VirtualCamera(_VirtualDevice):
             gain=self._gain,
             saturated_fraction=saturated,
             trigger=self._trigger,
-            extra={"galvo_command": list(command), "laser_power_w": bench.emitted_power()},
+            extra={"galvo_command": list(command), "laser_power_w": rig.emitted_power()},
         )
         return Frame(image=image, meta=meta)
 
     def _ready_at(self) -> float:
         """When the sensor can start the next exposure: the frame-rate limit and the last exposure."""
-        return self._last_start + max(self._exposure, 1.0 / self.bench.config.camera.max_fps)
+        return self._last_start + max(self._exposure, 1.0 / self.rig.config.camera.max_fps)
 
     def _software_trigger(self, timeout: float) -> tuple[int, float, tuple[int, int], tuple[int, int]]:
-        bench = self.bench
-        with bench.lock:
-            now = bench.clock
+        rig = self.rig
+        with rig.lock:
+            now = rig.clock
             index = self._index
             self._index += 1
             start = max(now, self._ready_at())
-            command = bench.galvo_target
-            if bench.move_count != self._move_seen:
-                self._move_seen, self._since_move = bench.move_count, 0
+            command = rig.galvo_target
+            if rig.move_count != self._move_seen:
+                self._move_seen, self._since_move = rig.move_count, 0
             capture = (0, self._since_move)
             self._since_move += 1
         if start + self._exposure - now > timeout:
-            bench.advance_to(now + timeout)
+            rig.advance_to(now + timeout)
             raise DeviceTimeout(self._name, "grab", f"the exposure would end after the {timeout:g} s timeout")
         if self._dropped(command, capture):
-            bench.advance_to(now + timeout)
+            rig.advance_to(now + timeout)
             raise DeviceTimeout(self._name, "grab", f"no frame within {timeout:g} s (frame lost)")
         return index, start, command, capture
 
     def _next_trigger(self, timeout: float) -> tuple[int, float, tuple[int, int], tuple[int, int]]:
         """The next trigger pulse the sensor catches; pulses while it is busy, or lost, leave index gaps."""
-        bench = self.bench
+        rig = self.rig
         capture = (1, 0)  # hardware: one frame per waveform point
-        with bench.lock:
-            now = bench.clock
-            while bench.triggers:
-                event = bench.triggers[0]
+        with rig.lock:
+            now = rig.clock
+            while rig.triggers:
+                event = rig.triggers[0]
                 if event.time + self._exposure - now > timeout:
                     break  # it stays queued for a later grab
-                bench.triggers.popleft()
+                rig.triggers.popleft()
                 if event.time < self._ready_at() - 1e-12 or self._dropped(event.command, capture):
                     continue
                 return event.index, event.time, event.command, capture
-        bench.advance_to(now + timeout)
+        rig.advance_to(now + timeout)
         raise DeviceTimeout(self._name, "grab", f"no trigger within {timeout:g} s")
 
     def _dropped(self, command: tuple[int, int], capture: tuple[int, int]) -> bool:
         """Whether this frame is lost; ``capture`` = (hardware trigger?, frames since the last move)."""
-        rate = self.bench.config.camera.dropped_frame_rate
+        rate = self.rig.config.camera.dropped_frame_rate
         if rate == 0:
             return False
-        rng = self.bench.rng("dropped-frame", command[0] + OFFSET, command[1] + OFFSET, *capture)
+        rng = self.rig.rng("dropped-frame", command[0] + OFFSET, command[1] + OFFSET, *capture)
         return bool(rng.random() < rate)
 
     def _render(
         self, command: tuple[int, int], position: tuple[float, float], capture: tuple[int, int]
     ) -> tuple[Any, float]:
-        optics = self.bench.optics
-        watts = self.bench.emitted_power()
+        optics = self.rig.optics
+        watts = self.rig.emitted_power()
         radiance = optics.frame_radiance(position, watts)
         key = (
             command[0] + OFFSET,
@@ -422,11 +422,11 @@ class VirtualCamera(_VirtualDevice):
             round(watts * 1e9),
             *capture,
         )
-        rng = self.bench.rng("camera-noise", *key)
+        rng = self.rig.rng("camera-noise", *key)
         return optics.sensor.expose(radiance, self._exposure, self._gain, rng)
 
     def describe(self) -> dict[str, Any]:
-        c = self.bench.config.camera
+        c = self.rig.config.camera
         return {
             "model": "virtual fisheye camera",
             "shape": list(self.shape),

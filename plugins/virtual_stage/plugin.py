@@ -1,4 +1,4 @@
-"""The ``virtual-stage`` instrument plugin: galvo, camera and laser on one simulated bench.
+"""The ``virtual-stage`` instrument plugin: galvo, camera and laser on one simulated rig.
 
 Options (all optional): ``config`` (a TOML file with the keys to change, see
 resources/config/virtual_stage.toml), ``scene``, ``seed``, ``realtime``, and ``overrides`` (nested mapping of
@@ -13,9 +13,9 @@ from typing import Any
 from dualstage.instrument.instrument import Instrument
 from dualstage.instrument.plugin import PluginKind, PluginSpec, check_options, package_version
 
-from .bench import Bench
 from .config import StageConfig, load_stage_config
 from .devices import VirtualCamera, VirtualGalvo, VirtualLaser
+from .simulated_rig import SimulatedRig
 from .true_calibration import calibration_for
 from .truth_service import truth
 
@@ -44,17 +44,17 @@ def stage_from_options(options: Mapping[str, Any]) -> StageConfig:
 
 
 def build_virtual_stage(config: StageConfig) -> Instrument:
-    """An ``Instrument`` of the three virtual devices on a new bench for ``config``."""
-    bench = Bench(config)
+    """An ``Instrument`` of the three virtual devices on a new rig for ``config``."""
+    rig = SimulatedRig(config)
     return Instrument(
-        galvo=VirtualGalvo(bench),
-        camera=VirtualCamera(bench),
-        laser=VirtualLaser(bench),
+        galvo=VirtualGalvo(rig),
+        camera=VirtualCamera(rig),
+        laser=VirtualLaser(rig),
         description={
             "kind": "virtual stage",
             "virtual_stage": config.to_dict(),
-            "scene": bench.optics.scene.describe(),
-            "true_calibration": bench.optics.calib.to_dict(),
+            "scene": rig.optics.scene.describe(),
+            "true_calibration": rig.optics.calib.to_dict(),
         },
     )
 

@@ -20,7 +20,7 @@ import numpy as np
 from dualstage.instrument.calibration import CALIBRATION_VERSION, RESPONSE_CODES
 from dualstage.instrument.instrument import Instrument
 
-from .bench import Bench, Optics
+from .simulated_rig import Optics, SimulatedRig
 
 #: Margin on the scene's bounding radius for the region the object hides (its rim pixels are mixed).
 HIDDEN_MARGIN = 1.03
@@ -77,7 +77,7 @@ def true_response(gamma: float) -> list[list[float]]:
 
 def calibration_for(instrument: Instrument) -> dict[str, Any]:
     """The plugin's ``calibration`` extra: the true calibration of a virtual-stage instrument."""
-    bench = getattr(instrument.camera, "bench", None)
-    if not isinstance(bench, Bench):
+    rig = getattr(instrument.camera, "rig", None)
+    if not isinstance(rig, SimulatedRig):
         raise ValueError("this instrument is not a virtual stage: it has no true calibration")
-    return true_calibration_dict(bench.optics)
+    return true_calibration_dict(rig.optics)

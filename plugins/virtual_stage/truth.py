@@ -24,11 +24,11 @@ from dualstage.processing import fisheye
 from dualstage.processing.fisheye import FisheyeCalibration
 
 from .beam import beam_rays
-from .bench import Optics
 from .config import StageConfig
 from .materials import Glass, Mirror
 from .reflectance import PixelGeometry, ReflectanceRenderer, merge_events
 from .scenes import Scene
+from .simulated_rig import Optics
 from .tracer import ScatterEvents, trace
 
 FloatArray = NDArray[np.float64]

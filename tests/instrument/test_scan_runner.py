@@ -178,14 +178,14 @@ def test_a_disconnect_pauses_with_the_error_and_resume_finishes(tmp_path: Path, 
 def test_a_laser_that_goes_off_mid_block_pauses_and_the_block_is_taken_again(tmp_path: Path) -> None:
     reference = _reference(tmp_path)
     instrument, plan, dataset, calibration = _setup(tmp_path)
-    bench = instrument.laser.bench
+    rig = instrument.laser.rig
     frames = {"n": 0}
 
     def open_sphere(event: RunEvent) -> None:
         if event.frame is not None:
             frames["n"] += 1
             if frames["n"] == 6:  # inside the second block: the sphere is opened, the interlock cuts the beam
-                bench.set_interlock(False)
+                rig.set_interlock(False)
 
     paused, messages, listen = _pause_listener(open_sphere)
     runner = ScanRunner(instrument, plan, dataset, calibration, listener=listen)
@@ -193,7 +193,7 @@ def test_a_laser_that_goes_off_mid_block_pauses_and_the_block_is_taken_again(tmp
     assert paused.wait(30)
     assert "laser went off during the block" in messages[0]
     assert len(dataset.done_blocks()) == 1  # the first block only: nothing dark was written
-    bench.set_interlock(True)
+    rig.set_interlock(True)
     runner.resume()
     assert runner.wait(60) is RunState.DONE
     # every frame is lit: the raw data equal those of a scan that was never interrupted

@@ -1,7 +1,7 @@
 """Setting up, recording and reopening scans, for an instrument plugin and for separate device plugins.
 
 A rig of separate plugins is built here as a third party would ship it: three entry points (galvo, camera,
-laser) in an installed distribution, whose devices are the virtual stage's (one bench shared between them).
+laser) in an installed distribution, whose devices are the virtual stage's (one rig shared between them).
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ _RIGS = {}
 def _part(kind):
     def create(options):
         seed = int(options.get("seed", 0))
-        if seed not in _RIGS:  # the three devices of one seed share one simulated bench
+        if seed not in _RIGS:  # the three devices of one seed share one simulated rig
             _RIGS[seed] = build_virtual_stage(stage_config({"seed": seed, "scene": "diffuse-sphere"}))
         return getattr(_RIGS[seed], kind)
     return create

@@ -52,13 +52,13 @@ def test_limits_are_checked_before_anything_moves(make_stage) -> None:
 
 def test_moves_take_slew_and_settle_time_and_reach_within_the_jitter(make_stage) -> None:
     instrument, config = make_stage({"camera": SMALL_CAMERA})
-    bench = instrument.camera.bench
-    start = bench.clock
+    rig = instrument.camera.rig
+    start = rig.clock
     instrument.galvo.move(20000, -10000)
     instrument.galvo.wait_settled()
     expected = 20000 / config.galvo.slew_rate + config.galvo.settle_s
     # The travel ends at the reached position: the target plus jitter (5 sigma of it allowed).
-    assert bench.clock - start == pytest.approx(
+    assert rig.clock - start == pytest.approx(
         expected, abs=5 * config.galvo.jitter_units / config.galvo.slew_rate
     )
     x, y = instrument.galvo.position()
@@ -70,17 +70,17 @@ def test_moves_take_slew_and_settle_time_and_reach_within_the_jitter(make_stage)
 
 def test_interlock_blocks_the_laser_and_opening_it_switches_the_beam_off(make_stage) -> None:
     instrument, _ = make_stage({"camera": SMALL_CAMERA, "scene": "empty"})
-    bench = instrument.camera.bench
+    rig = instrument.camera.rig
     instrument.laser.set_enabled(True)
     lit = instrument.camera.grab().image
-    bench.set_interlock(False)
+    rig.set_interlock(False)
     assert not instrument.laser.enabled
     assert not instrument.laser.interlock_closed()
     with pytest.raises(CommandRefused, match="interlock is open"):
         instrument.laser.set_enabled(True)
     dark = instrument.camera.grab().image
     assert lit.astype(float).sum() > 2 * dark.astype(float).sum()
-    bench.set_interlock(True)
+    rig.set_interlock(True)
     instrument.laser.set_enabled(True)
     instrument.close()
     assert not instrument.laser.enabled  # closing never leaves the beam on
@@ -121,7 +121,7 @@ def _play(instrument, points, dwell, exposure=1e-5):
     camera.set_exposure(exposure)  # the direct spot unclipped
     camera.set_trigger(TriggerMode.HARDWARE)
     galvo.arm_waveform(points, dwell=dwell)
-    start = instrument.camera.bench.clock
+    start = instrument.camera.rig.clock
     galvo.start_waveform()
     got = []
     while True:
@@ -173,12 +173,12 @@ def test_triggers_while_the_sensor_is_busy_are_missed(make_stage) -> None:
 
 def test_grab_honours_its_timeout(make_stage) -> None:
     instrument, _ = make_stage({"camera": SMALL_CAMERA})
-    camera, bench = instrument.camera, instrument.camera.bench
+    camera, rig = instrument.camera, instrument.camera.rig
     camera.set_exposure(1.5)
-    before = bench.clock
+    before = rig.clock
     with pytest.raises(DeviceTimeout, match=r"would end after the 0\.01 s timeout"):
         camera.grab(timeout=0.01)
-    assert bench.clock == pytest.approx(before + 0.01)
+    assert rig.clock == pytest.approx(before + 0.01)
     camera.set_exposure(1e-3)
     camera.set_trigger(TriggerMode.HARDWARE)
     instrument.galvo.arm_waveform(np.array([[0, 0], [100, 0]], dtype=np.int32), dwell=5.0)
@@ -191,11 +191,11 @@ def test_grab_honours_its_timeout(make_stage) -> None:
 
 def test_position_reads_back_the_mirrors_during_moves_and_waveforms(make_stage) -> None:
     instrument, config = make_stage({"camera": SMALL_CAMERA, "galvo": {"jitter_units": 0.0}})
-    galvo, bench = instrument.galvo, instrument.camera.bench
+    galvo, rig = instrument.galvo, instrument.camera.rig
     galvo.move(20000, 0)
     assert galvo.position() == (0, 0)  # the move has just started
     elapsed = 10000 / config.galvo.slew_rate
-    bench.advance(elapsed)
+    rig.advance(elapsed)
     travel = 20000 / config.galvo.slew_rate + config.galvo.settle_s  # the model slews over the whole travel
     assert abs(galvo.position()[0] - 20000 * elapsed / travel) <= 1
     galvo.wait_settled()
@@ -204,7 +204,7 @@ def test_position_reads_back_the_mirrors_during_moves_and_waveforms(make_stage) 
     galvo.start_waveform()
     seen = []
     for _ in range(20):  # 80 ms: 20.3 ms to the first point, then 10 ms dwells and 10.3 ms moves
-        bench.advance(0.004)
+        rig.advance(0.004)
         seen.append(galvo.position()[0])
     assert seen[0] == 20000 and -20000 in seen and 0 in seen and seen[-1] == 20000
 

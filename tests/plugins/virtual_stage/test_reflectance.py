@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from dualstage.plugins.virtual_stage.bench import Optics
 from dualstage.plugins.virtual_stage.config import stage_config
 from dualstage.plugins.virtual_stage.reflectance import PixelGeometry, ReflectanceRenderer
 from dualstage.plugins.virtual_stage.scenes import build_scene
+from dualstage.plugins.virtual_stage.simulated_rig import Optics
 from dualstage.processing import fisheye
 from dualstage.processing.fisheye import FisheyeCalibration
 

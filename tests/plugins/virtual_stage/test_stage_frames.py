@@ -33,12 +33,12 @@ def _bracket(instrument: Instrument, command: tuple[int, int], times: list[float
 
 
 def _truth(instrument: Instrument) -> StageTruth:
-    bench = instrument.camera.bench  # type: ignore[attr-defined]
-    return StageTruth(bench.config, optics=bench.optics)
+    rig = instrument.camera.rig  # type: ignore[attr-defined]
+    return StageTruth(rig.config, optics=rig.optics)
 
 
 def _reached(instrument: Instrument) -> tuple[float, float]:
-    return instrument.camera.bench.galvo_position  # type: ignore[attr-defined,no-any-return]
+    return instrument.camera.rig.galvo_position  # type: ignore[attr-defined,no-any-return]
 
 
 @pytest.mark.parametrize("noise", [False, True])
@@ -111,8 +111,8 @@ def test_glossy_wall_changes_only_what_the_camera_sees_of_direct_light(make_stag
             "sphere": {"wall_gloss": 0.3, "wall_gloss_exponent": 10},
         }
     )
-    optics_l = lambertian.camera.bench.optics
-    optics_g = glossy.camera.bench.optics
+    optics_l = lambertian.camera.rig.optics
+    optics_g = glossy.camera.rig.optics
     position = (4000.0, -3000.0)
     power = optics_l.channel_power(1e-3)
     reflectance = optics_l.reflectance(*position)

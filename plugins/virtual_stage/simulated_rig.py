@@ -1,6 +1,6 @@
-"""The simulated optical bench the virtual galvo, camera and laser share.
+"""The simulated optical rig the virtual galvo, camera and laser share.
 
-It owns the simulated clock (seconds since the bench was built; devices advance it by move, settle and
+It owns the simulated clock (seconds since the rig was built; devices advance it by move, settle and
 exposure times, and with ``realtime = true`` wait for the wall clock to catch up), the galvo's reached
 position, the laser's state, the hardware trigger line, and the renderer. Random numbers come from
 ``rng(stream, *key)``: a generator seeded by the configuration's seed, the stream and the key alone, never
@@ -127,7 +127,7 @@ class Optics:
         return watts * np.asarray(self.config.laser.rgb_weights, dtype=np.float64)
 
 
-class Bench:
+class SimulatedRig:
     """Mutable state of the simulated rig, guarded by one lock (devices may be used from several threads)."""
 
     def __init__(self, config: StageConfig) -> None:
@@ -151,7 +151,7 @@ class Bench:
         self.laser_enabled = False
         self.laser_power = config.laser.power_w
         self.interlock_closed = config.laser.interlock_closed
-        self.move_count = 0  # moves since the bench was built: frames count their captures per move
+        self.move_count = 0  # moves since the rig was built: frames count their captures per move
 
     def rng(self, stream: str, *key: int) -> np.random.Generator:
         """A generator for one draw of ``stream`` with integer ``key``; see the module docstring."""

@@ -3,8 +3,8 @@ laser, interlock, errors and reset (no pty: ``handle_line`` directly)."""
 
 import pytest
 
-from dualstage.plugins.serial_galvo.emulated_controller import ControllerSpec, EmulatedController
-from dualstage.plugins.serial_galvo.protocol import Command, ErrorReply, Reply, frame, parse_reply
+from dualstage.plugins.serial_controller.controller_model import ControllerSpec, EmulatedController
+from dualstage.plugins.serial_controller.protocol import Command, ErrorReply, Reply, frame, parse_reply
 
 
 class Clock:

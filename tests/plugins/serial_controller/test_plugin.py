@@ -7,9 +7,9 @@ import pytest
 from dualstage.instrument.devices import Galvo, Laser
 from dualstage.instrument.plugin import PluginKind, PluginSpec
 from dualstage.instrument.registry import PluginRegistry
-from dualstage.plugins.serial_galvo.galvo import SerialGalvo
-from dualstage.plugins.serial_galvo.laser import SerialLaser
-from dualstage.plugins.serial_galvo.plugin import GALVO_PLUGIN, LASER_PLUGIN
+from dualstage.plugins.serial_controller.galvo import SerialGalvo
+from dualstage.plugins.serial_controller.laser import SerialLaser
+from dualstage.plugins.serial_controller.plugin import GALVO_PLUGIN, LASER_PLUGIN
 
 
 def test_declarations():

@@ -5,8 +5,8 @@ import time
 import pytest
 
 from dualstage.instrument.errors import DeviceTimeout
-from dualstage.plugins.serial_galvo.galvo import SerialGalvo
-from dualstage.plugins.serial_galvo.protocol import ErrorCode
+from dualstage.plugins.serial_controller.galvo import SerialGalvo
+from dualstage.plugins.serial_controller.protocol import ErrorCode
 
 
 def test_malformed_reply_is_discarded_and_the_command_resent(galvo, emulator):

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from dualstage.instrument.errors import DeviceDisconnected, DeviceTimeout
-from dualstage.plugins.serial_galvo import CommandInterrupted
-from dualstage.plugins.serial_galvo.protocol import ControllerState
+from dualstage.plugins.serial_controller import CommandInterrupted
+from dualstage.plugins.serial_controller.protocol import ControllerState
 
 
 def _verbs(emulator, since):

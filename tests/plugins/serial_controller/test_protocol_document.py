@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from dualstage.plugins.serial_galvo.emulated_controller import ControllerSpec, EmulatedController
-from dualstage.plugins.serial_galvo.protocol import ErrorCode, Verb, unframe
+from dualstage.plugins.serial_controller.controller_model import ControllerSpec, EmulatedController
+from dualstage.plugins.serial_controller.protocol import ErrorCode, Verb, unframe
 
 DOC = Path(__file__).resolve().parents[3] / "docs" / "serial-protocol.md"
 LINE = re.compile(r"^\s*(?:(?P<ms>\d+\.\d+)\s+)?(?P<dir>[<>]) (?P<line>.+)$")

@@ -2,7 +2,7 @@
 
 ``SerialGalvo`` (``galvo.py``) and ``SerialLaser`` (``laser.py``), both ``SerialDevice``s (``device.py``),
 share one connection per port (``connection.py``) over a framed serial line (``line.py``); the protocol is in
-``protocol.py`` and docs/serial-protocol.md; ``emulator.py`` emulates the controller on a pseudo-terminal.
+``protocol.py`` and docs/serial-protocol.md; ``pty_emulator.py`` emulates the controller on a pseudo-terminal.
 The plugins (``plugin.py``) are found through the entry points ``serial-galvo`` and ``serial-laser``.
 """
 

@@ -4,7 +4,7 @@ from functools import reduce
 
 import pytest
 
-from dualstage.plugins.serial_galvo.protocol import (
+from dualstage.plugins.serial_controller.protocol import (
     Boot,
     ChecksumError,
     Command,

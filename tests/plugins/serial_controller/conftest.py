@@ -2,11 +2,11 @@
 
 import pytest
 
-from dualstage.plugins.serial_galvo import connection
-from dualstage.plugins.serial_galvo.emulated_controller import ControllerSpec, EmulatedController
-from dualstage.plugins.serial_galvo.emulator import ControllerEmulator
-from dualstage.plugins.serial_galvo.galvo import SerialGalvo
-from dualstage.plugins.serial_galvo.laser import SerialLaser
+from dualstage.plugins.serial_controller import connection
+from dualstage.plugins.serial_controller.controller_model import ControllerSpec, EmulatedController
+from dualstage.plugins.serial_controller.galvo import SerialGalvo
+from dualstage.plugins.serial_controller.laser import SerialLaser
+from dualstage.plugins.serial_controller.pty_emulator import ControllerEmulator
 
 #: Reply timeout in tests, seconds: a pty round trip takes well under a millisecond.
 TIMEOUT = 0.3

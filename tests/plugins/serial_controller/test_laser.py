@@ -6,9 +6,9 @@ import pytest
 
 from dualstage.instrument.devices import Laser
 from dualstage.instrument.errors import CommandRefused, OutOfLimits
-from dualstage.plugins.serial_galvo import ControllerRefused
-from dualstage.plugins.serial_galvo.laser import SerialLaser
-from dualstage.plugins.serial_galvo.protocol import ErrorCode
+from dualstage.plugins.serial_controller import ControllerRefused
+from dualstage.plugins.serial_controller.laser import SerialLaser
+from dualstage.plugins.serial_controller.protocol import ErrorCode
 
 
 def test_describe_and_limits_from_the_controller(laser, emulator):

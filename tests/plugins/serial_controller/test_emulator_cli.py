@@ -1,4 +1,4 @@
-"""``python -m dualstage.plugins.serial_galvo.emulator``: a user's way to try the driver without hardware."""
+"""``dualstage-serial-emulator`` (or ``python -m ...pty_emulator``): trying the driver without hardware."""
 
 import signal
 import subprocess
@@ -7,9 +7,11 @@ from pathlib import Path
 
 import pytest
 
-from dualstage.plugins.serial_galvo.galvo import SerialGalvo
+from dualstage.plugins.serial_controller.galvo import SerialGalvo
 
-EMULATOR = ["-m", "dualstage.plugins.serial_galvo.emulator", "--serial", "CLI42"]
+EMULATOR = ["-m", "dualstage.plugins.serial_controller.pty_emulator", "--serial", "CLI42"]
+#: The installed command (a console script beside the interpreter).
+COMMAND = Path(sys.executable).with_name("dualstage-serial-emulator")
 # Starts the emulator ignoring SIGINT, as a child of a shell's `&` (no job control) or of a parent that
 # ignores Ctrl-C does; Python then leaves SIGINT ignored unless the program installs its own handler.
 IGNORING_SIGINT = [
@@ -21,13 +23,15 @@ IGNORING_SIGINT = [
 
 @pytest.mark.parametrize(
     ("stop", "inherited"),
-    [(signal.SIGINT, []), (signal.SIGINT, IGNORING_SIGINT), (signal.SIGTERM, [])],
-    ids=["ctrl-c", "ctrl-c-when-started-ignoring-it", "kill"],
+    [(signal.SIGINT, []), (signal.SIGINT, IGNORING_SIGINT), (signal.SIGTERM, []), (signal.SIGTERM, None)],
+    ids=["ctrl-c", "ctrl-c-when-started-ignoring-it", "kill", "the-installed-command"],
 )
 def test_emulator_serves_until_stopped_and_removes_its_link(tmp_path: Path, stop, inherited) -> None:
     link = tmp_path / "ttyGALVO"
+    installed = [str(COMMAND), "--serial", "CLI42"]
+    command = installed if inherited is None else [sys.executable, *inherited, *EMULATOR]
     process = subprocess.Popen(
-        [sys.executable, *inherited, *EMULATOR, "--link", str(link)],
+        [*command, "--link", str(link)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

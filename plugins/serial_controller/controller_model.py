@@ -1,5 +1,6 @@
 """What the emulated controller does with each command: mirrors that slew and settle, a waveform played in
-real time, the camera trigger output, the laser and its interlock. No I/O: ``emulator.py`` puts it on a pty.
+real time, the camera trigger output, the laser and its interlock. No I/O: ``pty_emulator.py`` puts it on
+a pseudo-terminal.
 
 Time comes from ``clock`` (seconds, monotonic), so the model can be tested by setting the clock by hand.
 """

@@ -10,12 +10,12 @@ import serial
 from dualstage.instrument.devices import Galvo
 from dualstage.instrument.errors import CommandRefused, DeviceDisconnected, DeviceTimeout, OutOfLimits
 from dualstage.instrument.limits import GalvoLimits
-from dualstage.plugins.serial_galvo import ControllerRefused
-from dualstage.plugins.serial_galvo.emulated_controller import ControllerSpec, EmulatedController
-from dualstage.plugins.serial_galvo.emulator import ControllerEmulator
-from dualstage.plugins.serial_galvo.galvo import SerialGalvo
-from dualstage.plugins.serial_galvo.laser import SerialLaser
-from dualstage.plugins.serial_galvo.protocol import ControllerState, ErrorCode
+from dualstage.plugins.serial_controller import ControllerRefused
+from dualstage.plugins.serial_controller.controller_model import ControllerSpec, EmulatedController
+from dualstage.plugins.serial_controller.galvo import SerialGalvo
+from dualstage.plugins.serial_controller.laser import SerialLaser
+from dualstage.plugins.serial_controller.protocol import ControllerState, ErrorCode
+from dualstage.plugins.serial_controller.pty_emulator import ControllerEmulator
 
 TIMEOUT = 0.3  # seconds; a pty round trip takes well under a millisecond
 

@@ -1,13 +1,13 @@
 """The serial galvo controller emulated on a pseudo-terminal: try the driver without hardware, and test it.
 
-``python -m dualstage.plugins.serial_galvo.emulator`` opens a pty, prints the port to give the driver
+``python -m dualstage.plugins.serial_controller.pty_emulator`` opens a pty, prints the port to give the driver
 (``port=/dev/pts/N``) and serves until Ctrl-C. In tests, ``ControllerEmulator`` runs the same controller in
 a thread on the master side of a pty while the driver opens the slave side through pyserial, exactly as it
 opens a USB serial adapter. Its fault hooks make the next reply go wrong the ways a serial line does, reset
 the controller, or pull the cable out (and plug it back in, behind a stable ``link`` path like udev's
 ``/dev/serial/by-id``).
 
-Not runtime code: nothing in dualstage imports this module.
+Not runtime code: nothing in dualstage imports this module (the `dualstage-serial-emulator` command runs it).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 
-from .emulated_controller import ControllerSpec, EmulatedController
+from .controller_model import ControllerSpec, EmulatedController
 from .protocol import MAX_LINE, Command, ErrorCode, ProtocolError, format_error, parse_command
 
 
@@ -375,7 +375,7 @@ def _stop_on_signals() -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Serve an emulated controller on a new pty until Ctrl-C."""
     parser = argparse.ArgumentParser(
-        prog="python -m dualstage.plugins.serial_galvo.emulator",
+        prog="python -m dualstage.plugins.serial_controller.pty_emulator",
         description="Emulate a serial galvo controller (galvo, trigger output, laser) on a pseudo-terminal.",
     )
     parser.add_argument("--link", help="also make this symbolic link to the pty (a stable port name)")

@@ -47,6 +47,7 @@ run: install
 
 lint: install
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 
 typecheck: install
 	@mkdir -p build/typecheck/dualstage

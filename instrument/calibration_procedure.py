@@ -227,7 +227,7 @@ class CalibrationRun:
         self.results["dark"] = result
         return result
 
-    # --- 8-bit cameras: the response --------------------------------------------------------------
+    # --- 2. 8-bit cameras: the response -----------------------------------------------------------
     def response(self) -> StepResult:
         """8-bit cameras: the inverse response from an exposure sweep of the evenly lit empty sphere."""
         if not self.nonlinear:
@@ -282,7 +282,7 @@ class CalibrationRun:
         self.results["response"] = result
         return result
 
-    # --- 2. the fisheye ---------------------------------------------------------------------------
+    # --- 3. the fisheye ---------------------------------------------------------------------------
     def fisheye(self) -> StepResult:
         """Image circle and roll from the evenly lit empty sphere."""
         lit = frames_of.lit_frame(self.settings, self._taker())
@@ -316,7 +316,7 @@ class CalibrationRun:
         self.results["fisheye"] = result
         return result
 
-    # --- 3. the sphere: flat field, albedo, radiometric scale --------------------------------------
+    # --- 5. the sphere: flat field, albedo, radiometric scale --------------------------------------
     def sphere(self) -> StepResult:
         """The evenly lit empty sphere at two exposures: the vignetting from the long frames (the indirect
         light is uniform), then, from an HDR bracket whose short frames hold the direct spot unclipped,

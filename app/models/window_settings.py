@@ -34,9 +34,23 @@ class MonitorSettings:
     @classmethod
     def from_options(cls, options: Mapping[str, bool | str]) -> MonitorSettings:
         """From the monitors' ``display_options`` (a value of the wrong type is left at None)."""
+
+        def flag(key: str) -> bool | None:
+            value = options.get(key)
+            return value if isinstance(value, bool) else None
+
+        def text(key: str) -> str | None:
+            value = options.get(key)
+            return value if isinstance(value, str) else None
+
         return cls(
-            **{key: v if isinstance(v := options.get(key), bool) else None for key in _FLAGS},
-            **{key: v if isinstance(v := options.get(key), str) else None for key in _CHOICES},
+            false_colour=flag("false_colour"),
+            saturated=flag("saturated"),
+            masks=flag("masks"),
+            grid=flag("grid"),
+            fisheye_scale=text("fisheye_scale"),
+            progress_scale=text("progress_scale"),
+            progress_mode=text("progress_mode"),
         )
 
 
@@ -63,9 +77,13 @@ class WindowSettings:
         """From a store's ``value(key)`` (None for a missing key)."""
         folder = value("scan/folder")
         calibration = value("scan/calibration_file")
-        monitors = MonitorSettings(
-            **{key: _flag(value(f"monitors/{key}")) for key in _FLAGS},
-            **{key: _text(value(f"monitors/{key}")) for key in _CHOICES},
+        stored = {key: value(f"monitors/{key}") for key in (*_FLAGS, *_CHOICES)}
+        monitors = MonitorSettings.from_options(
+            {
+                key: v
+                for key, raw in stored.items()
+                if (v := _flag(raw) if key in _FLAGS else _text(raw)) is not None
+            }
         )
         return cls(
             instrument_choice=_json_object(value("instrument/choice")),

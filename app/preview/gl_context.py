@@ -33,7 +33,8 @@ def standalone_context() -> moderngl.Context:
     The caller owns it: :func:`release_standalone` when done (not ``ctx.release()`` alone).
     """
     try:
-        ctx = moderngl.create_standalone_context(backend="egl", require=REQUIRED_VERSION)
+        # moderngl's stub types **settings as Dict[str, Any] (each keyword a dict); it takes a str
+        ctx = moderngl.create_standalone_context(backend="egl", require=REQUIRED_VERSION)  # type: ignore[arg-type]
     except Exception as exc:  # moderngl raises plain Exception (glcontext: ImportError, OSError)
         reason = " ".join(str(exc).split()) or type(exc).__name__
         raise GlUnavailableError(
@@ -72,7 +73,8 @@ def wrap_current_context() -> moderngl.Context:
         try:
             if backend is None:
                 return moderngl.create_context(require=REQUIRED_VERSION)
-            return moderngl.create_context(require=REQUIRED_VERSION, backend=backend)
+            # the stub types **settings as Dict[str, Any]; the backend is a name (str)
+            return moderngl.create_context(require=REQUIRED_VERSION, backend=backend)  # type: ignore[arg-type]
         except Exception as exc:
             reasons.append(" ".join(str(exc).split()) or type(exc).__name__)
     raise GlUnavailableError(

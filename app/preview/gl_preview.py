@@ -395,7 +395,7 @@ class GlPreviewRenderer:
         *,
         tonemap: str = "srgb",
     ) -> None:
-        """Pass 4: the relit image tone mapped into ``framebuffer``'s ``viewport`` (x, y, width, height in
+        """Pass 5: the relit image tone mapped into ``framebuffer``'s ``viewport`` (x, y, width, height in
         pixels, nearest scan pixel, upright); by default into ``display_texture`` (RGBA8, one texel per scan
         pixel). A ``QOpenGLWidget`` passes ``ctx.detect_framebuffer()`` in ``paintGL`` and its viewport.
         """

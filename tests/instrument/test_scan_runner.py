@@ -12,7 +12,7 @@ import pytest
 from dualstage.instrument.calibration import calibration_from_dict
 from dualstage.instrument.dataset import Dataset, DatasetWriteError, Layout
 from dualstage.instrument.engine.events import RunEvent
-from dualstage.instrument.engine.states import RunState
+from dualstage.instrument.engine.states import Reason, RunState
 from dualstage.instrument.errors import DeviceDisconnected
 from dualstage.instrument.scan_plan import ScanPlan
 from dualstage.instrument.scan_runner import ScanRunner
@@ -44,17 +44,21 @@ def _setup(tmp_path: Path, name: str = "scan", camera: dict[str, Any] | None = N
 
 
 def _pause_listener(also=None):
-    """(paused event, pause messages, listener): the listener records each pause, after ``also(event)``."""
+    """(paused event, pause messages, listener): the listener records each pause (its message, and its
+    typed reason in ``listen.reasons``), after ``also(event)``."""
     paused = threading.Event()
     messages: list[str] = []
+    reasons: list[Reason] = []
 
     def listen(event: RunEvent) -> None:
         if also is not None:
             also(event)
         if event.state is RunState.PAUSED:
             messages.append(event.message)
+            reasons.append(event.reason)
             paused.set()
 
+    listen.reasons = reasons  # type: ignore[attr-defined]
     return paused, messages, listen
 
 
@@ -111,7 +115,7 @@ def test_pause_waits_between_points_and_resume_finishes(tmp_path: Path) -> None:
     runner = ScanRunner(instrument, plan, dataset, calibration, listener=listen)
     runner.start()
     assert paused.wait(30)
-    assert runner.state is RunState.PAUSED
+    assert runner.state is RunState.PAUSED and runner.reason is Reason.PAUSED_BY_USER
     done_at_pause = max(e.points_done for e in seen)
     assert done_at_pause == 10  # the bracket of the 5th point (2 exposures) was finished first
     assert not instrument.laser.enabled  # no beam while paused
@@ -131,7 +135,7 @@ def test_abort_keeps_what_was_written_and_resume_gives_identical_raw_data(tmp_pa
 
     runner = ScanRunner(instrument, plan, dataset, calibration, listener=listen)
     runner.start()
-    assert runner.wait(60) is RunState.IDLE and "aborted" in runner.message
+    assert runner.wait(60) is RunState.IDLE and runner.reason is Reason.ABORTED
     done = dataset.done_blocks()
     assert 0 < len(done) < 12
     instrument.close()
@@ -170,6 +174,7 @@ def test_a_disconnect_pauses_with_the_error_and_resume_finishes(tmp_path: Path, 
     runner.start()
     assert paused.wait(30)
     assert "virtual camera: grab: cable pulled" in messages[0]
+    assert listen.reasons == [Reason.DEVICE_FAULT]
     runner.resume()  # the runner reconnects devices that report not connected
     assert runner.wait(60) is RunState.DONE
     assert dataset.is_complete()
@@ -192,6 +197,7 @@ def test_a_laser_that_goes_off_mid_block_pauses_and_the_block_is_taken_again(tmp
     runner.start()
     assert paused.wait(30)
     assert "laser went off during the block" in messages[0]
+    assert listen.reasons == [Reason.DEVICE_FAULT]
     assert len(dataset.done_blocks()) == 1  # the first block only: nothing dark was written
     rig.set_interlock(True)
     runner.resume()
@@ -217,7 +223,7 @@ def test_a_failed_write_pauses_and_loses_nothing(tmp_path: Path, monkeypatch) ->
 
     def listen(event: RunEvent) -> None:
         if event.state is RunState.PAUSED:
-            assert "no space left on device" in event.message
+            assert event.reason is Reason.WRITE_FAILURE and "no space left on device" in event.message
             paused.set()
 
     runner = ScanRunner(instrument, plan, dataset, calibration, listener=listen)

@@ -75,13 +75,20 @@ def main() -> int:
         calib = field_fisheye(Dataset.open(path))
         started = time.perf_counter()
         rows = compare_previews(
-            field, texels, haar_size(calib.height, calib.width), lightings(path, args.frames),
-            budget=args.budget, ranks=[] if args.only_lighting else ranks,
+            field,
+            texels,
+            haar_size(calib.height, calib.width),
+            lightings(path, args.frames),
+            budget=args.budget,
+            ranks=[] if args.only_lighting else ranks,
             haar=[] if args.only_lighting else HAAR_SCHEMES,
             lighting_terms=[int(k) for k in args.lighting_terms.split(",") if k],
-        )  # fmt: skip
-        print(f"{path}: {field.shape[0]}x{field.shape[1]} px, {field.shape[2]} texels, "
-              f"{time.perf_counter() - started:.0f} s", file=sys.stderr)  # fmt: skip
+        )
+        print(
+            f"{path}: {field.shape[0]}x{field.shape[1]} px, {field.shape[2]} texels, "
+            f"{time.perf_counter() - started:.0f} s",
+            file=sys.stderr,
+        )
         for row in rows:
             row["dataset"] = str(path)
             flick = (

@@ -76,12 +76,18 @@ def main() -> int:
         spec: EnvironmentMap.load(spec, size=bench_relight.ENVIRONMENT_SIZE)
         for spec in bench_relight.ENVIRONMENTS
     }
-    lightings = {spec: [bench_relight._lighting(env, r, info) for r in bench_relight._rotations()]
-                 for spec, env in envs.items()}  # fmt: skip
+    lightings = {
+        spec: [bench_relight._lighting(env, r, info) for r in bench_relight._rotations()]
+        for spec, env in envs.items()
+    }
     rows = []
     for across in (False, True):
         transport = compress_transport(
-            field.reshape(n, n, -1, 3), info.texels, 256, budget=args.budget, across_pixels=across,
+            field.reshape(n, n, -1, 3),
+            info.texels,
+            256,
+            budget=args.budget,
+            across_pixels=across,
             level_weight=args.level_weight,
         )
         row = {"scheme": "across pixels" if across else "per pixel", "terms": transport.terms}
@@ -102,8 +108,13 @@ def main() -> int:
         rows.append(row)
         print(json.dumps(row), flush=True)
     if args.json:
-        summary = {"scene": args.scene, "pixels": n, "pitch": args.pitch, "window": args.window,
-                   "level_weight": args.level_weight}
+        summary = {
+            "scene": args.scene,
+            "pixels": n,
+            "pitch": args.pitch,
+            "window": args.window,
+            "level_weight": args.level_weight,
+        }
         json.dump({**summary, "rows": rows}, args.json, indent=1)
     return 0
 

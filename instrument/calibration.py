@@ -160,9 +160,14 @@ class Calibration(_Section):
     def fisheye_calibration(self) -> FisheyeCalibration:
         f = self.fisheye
         return FisheyeCalibration(
-            width=f.width, height=f.height, cx=f.cx, cy=f.cy, radius=f.radius,
-            roll=math.radians(f.roll_deg), radial=tuple(f.radial),
-        )  # fmt: skip
+            width=f.width,
+            height=f.height,
+            cx=f.cx,
+            cy=f.cy,
+            radius=f.radius,
+            roll=math.radians(f.roll_deg),
+            radial=tuple(f.radial),
+        )
 
     def ports(self) -> tuple[Port, ...]:
         return tuple(

@@ -235,9 +235,12 @@ class CalibrationRun:
         limits = self.instrument.camera.limits
         wall = sweep_wall(self.fisheye_calibration(), self.nominal.ports())
         requests = exposure_sweep(
-            wall, start=self.settings.lit_exposure_s, exposure_min=limits.exposure_min,
-            exposure_max=limits.exposure_max, ratio=self.settings.response_ratio,
-        )  # fmt: skip
+            wall,
+            start=self.settings.lit_exposure_s,
+            exposure_min=limits.exposure_min,
+            exposure_max=limits.exposure_max,
+            ratio=self.settings.response_ratio,
+        )
         sweep = self._acquire("response", frames_of.lit_sweep(self.settings, requests, self._taker()))
         fit = fit_response(sweep, wall, smoothness=self.settings.response_smoothness)
         checked = fit.checked[np.isfinite(fit.checked)]
@@ -261,7 +264,9 @@ class CalibrationRun:
         result = StepResult(
             "response",
             {
-                "bit_depth": 8, "black_level_dn": 0.0, "saturation_dn": 255.0,
+                "bit_depth": 8,
+                "black_level_dn": 0.0,
+                "saturation_dn": 255.0,
                 "response": [[float(v) for v in row] for row in fit.response],
             },
             {
@@ -278,7 +283,7 @@ class CalibrationRun:
             residuals=100.0 * fit.linearity,
             residual_unit="linearised sweep per code: mean of f^-1(z) / (exposure x merged radiance) - 1, %",
             residual_axis="8-bit code z",
-        )  # fmt: skip
+        )
         self.results["response"] = result
         return result
 
@@ -400,11 +405,16 @@ class CalibrationRun:
                 " check that the sphere is empty and closed, and the exposure and laser power"
             )
         joint = fit_laser_frame_and_lens(
-            np.asarray(found_commands, dtype=np.float64), rows, cols, self.circle,
-            roll=math.radians(self.roll_deg), initial=self.nominal.scanner(),
-            radial=self.nominal.fisheye.radial, terms=self.settings.radial_terms,
+            np.asarray(found_commands, dtype=np.float64),
+            rows,
+            cols,
+            self.circle,
+            roll=math.radians(self.roll_deg),
+            initial=self.nominal.scanner(),
+            radial=self.nominal.fisheye.radial,
+            terms=self.settings.radial_terms,
             camera_port_half_angle=self._camera_port_half_angle(),
-        )  # fmt: skip
+        )
         self.laser = joint
         fit, lens = joint.laser, joint.fisheye
         total = len(self.spot_commands())

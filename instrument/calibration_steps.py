@@ -67,32 +67,37 @@ class CalibrationStep:
 #: Every step in the order they run; ``CalibrationRun.steps()`` leaves out those a camera does not need.
 STEPS = (
     CalibrationStep(
-        "dark", "Dark frames",
+        "dark",
+        "Dark frames",
         "Remove the object and close the sphere. The laser is switched off while the camera takes frames "
         "at the scan exposure: they give the black level and the read noise.",
     ),
     CalibrationStep(
-        "response", "Camera response (8-bit cameras)",
+        "response",
+        "Camera response (8-bit cameras)",
         "Keep the sphere empty and closed. The laser rests on the wall and lights the sphere evenly while "
         "the camera sweeps its exposure from mostly dark to mostly clipped frames; the codes of the sweep "
         "give the camera's response, which turns every later frame into linear values. Keep the lights "
         "of the room and the laser power as they are until the sweep ends.",
     ),
     CalibrationStep(
-        "fisheye", "Fisheye image circle",
+        "fisheye",
+        "Fisheye image circle",
         "Keep the sphere empty and closed. The laser rests on the wall and lights the sphere evenly; the "
         "image circle (centre and radius) is fitted to the lit edge and the roll to the laser port.",
     ),
     CalibrationStep(
-        "laser_frame", "Laser frame",
+        "laser_frame",
+        "Laser frame",
         "Keep the sphere empty and closed. The galvo visits a grid of commands wider than any scan; each "
         "laser spot on the wall is found to a fraction of a pixel, and the two-mirror model, its pose and "
         "the lens's radial correction are fitted to them.",
     ),
     CalibrationStep(
-        "sphere", "Sphere: flat field, albedo, radiometric scale",
+        "sphere",
+        "Sphere: flat field, albedo, radiometric scale",
         "Keep the sphere empty and closed. Frames of the evenly lit sphere give the vignetting; a bracket "
         "that holds the laser spot unclipped gives the wall's albedo and the scale of the direct spot. "
         "The laser power may be lowered.",
     ),
-)  # fmt: skip
+)

@@ -377,7 +377,6 @@ class Dataset:
         return blocks, darks
 
 
-
 async def _store_all(
     writes: list[tuple[zarr.Array[Any], tuple[Any, ...], NDArray[Any]]],
 ) -> list[BaseException | None]:

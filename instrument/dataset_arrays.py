@@ -51,19 +51,34 @@ def create_arrays(
     e, r, c = layout.exposures, layout.rows, layout.cols
     frame, (br, bc) = layout.frame_shape, layout.block
     group.create_array(
-        "raw/frames", shape=(e, r, c, *frame), chunks=(1, br, bc, *frame), dtype=layout.dtype,
-        fill_value=0, compressors=frame_codecs(layout.dtype), config=WRITE_ALL,
-    )  # fmt: skip
+        "raw/frames",
+        shape=(e, r, c, *frame),
+        chunks=(1, br, bc, *frame),
+        dtype=layout.dtype,
+        fill_value=0,
+        compressors=frame_codecs(layout.dtype),
+        config=WRITE_ALL,
+    )
     if layout.dark_frames:
         group.create_array(
-            "raw/dark", shape=(e, layout.dark_frames, *frame), chunks=(1, 1, *frame),
-            dtype=layout.dtype, fill_value=0, compressors=frame_codecs(layout.dtype), config=WRITE_ALL,
-        )  # fmt: skip
+            "raw/dark",
+            shape=(e, layout.dark_frames, *frame),
+            chunks=(1, 1, *frame),
+            dtype=layout.dtype,
+            fill_value=0,
+            compressors=frame_codecs(layout.dtype),
+            config=WRITE_ALL,
+        )
     for name, (dtype, tail, fill) in TELEMETRY.items():
         group.create_array(
-            f"telemetry/{name}", shape=(e, r, c, *tail), chunks=(1, br, bc, *tail), dtype=dtype,
-            fill_value=fill, compressors=RAW_CODEC, config=WRITE_ALL,
-        )  # fmt: skip
+            f"telemetry/{name}",
+            shape=(e, r, c, *tail),
+            chunks=(1, br, bc, *tail),
+            dtype=dtype,
+            fill_value=fill,
+            compressors=RAW_CODEC,
+            config=WRITE_ALL,
+        )
     for name, values in (("origin", origin), ("direction", direction)):
         rays = group.create_array(
             f"rays/{name}", shape=values.shape, chunks=values.shape, dtype="float64", config=WRITE_ALL

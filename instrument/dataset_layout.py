@@ -126,11 +126,18 @@ class Layout:
     def to_dict(self) -> dict[str, Any]:
         """JSON-compatible form, the ``layout`` attribute of docs/dataset.md."""
         return {
-            "exposures": self.exposures, "rows": self.rows, "cols": self.cols,
-            "height": self.height, "width": self.width, "channels": self.channels,
-            "block": list(self.block), "dark_frames": self.dark_frames,
-            "exposure_times": list(self.exposure_times), "dtype": self.dtype, "bracket": self.bracket,
-        }  # fmt: skip
+            "exposures": self.exposures,
+            "rows": self.rows,
+            "cols": self.cols,
+            "height": self.height,
+            "width": self.width,
+            "channels": self.channels,
+            "block": list(self.block),
+            "dark_frames": self.dark_frames,
+            "exposure_times": list(self.exposure_times),
+            "dtype": self.dtype,
+            "bracket": self.bracket,
+        }
 
     @classmethod
     def from_dict(cls, data: object, *, source: str = "layout") -> Layout:
@@ -144,8 +151,9 @@ class Layout:
         try:
             return cls(**data)
         except TypeError as exc:  # a required field is missing
-            missing = [n for n in ("exposures", "rows", "cols", "height", "width", "exposure_times")
-                       if n not in data]  # fmt: skip
+            missing = [
+                n for n in ("exposures", "rows", "cols", "height", "width", "exposure_times") if n not in data
+            ]
             raise InputError(f"{source}.{missing[0] if missing else '?'}: missing ({exc})") from None
         except InputError as exc:
             raise InputError(f"{source}{str(exc).removeprefix('layout')}") from None
@@ -168,11 +176,15 @@ def done_from_events(
         exposure = event.get("exposure")
         block = event.get("block") if kind == "block" else [0, 0]
         if not (
-            isinstance(exposure, int) and 0 <= exposure < layout.exposures
-            and isinstance(block, list) and len(block) == 2
-            and isinstance(bi := block[0], int) and isinstance(bj := block[1], int)
-            and 0 <= bi < nbr and 0 <= bj < nbc
-        ):  # fmt: skip
+            isinstance(exposure, int)
+            and 0 <= exposure < layout.exposures
+            and isinstance(block, list)
+            and len(block) == 2
+            and isinstance(bi := block[0], int)
+            and isinstance(bj := block[1], int)
+            and 0 <= bi < nbr
+            and 0 <= bj < nbc
+        ):
             raise InputError(f"{source}: a {kind!r} event names no block of this dataset: {event}")
         if kind == "block":
             blocks.add((exposure, bi, bj))

@@ -58,12 +58,24 @@ def block_graph(dataset: Dataset, recipe: FieldRecipe, target: FieldTarget) -> A
     else:
         dark_args = (None, None)
     return da.blockwise(
-        process_block, "ijs",
-        frames, "eijhwc", exposure, "eij", *dark_args, index, "ij",
-        new_axes={"s": len(SUMMARY)}, concatenate=True, dtype=np.float64,
-        meta=np.empty((0, 0, 0)), recipe=recipe, target=target, cols=int(layout.cols),
+        process_block,
+        "ijs",
+        frames,
+        "eijhwc",
+        exposure,
+        "eij",
+        *dark_args,
+        index,
+        "ij",
+        new_axes={"s": len(SUMMARY)},
+        concatenate=True,
+        dtype=np.float64,
+        meta=np.empty((0, 0, 0)),
+        recipe=recipe,
+        target=target,
+        cols=int(layout.cols),
         name="process-block-" + tokenize(target, recipe, str(dataset.path)),
-    )  # fmt: skip
+    )
 
 
 class _BlockCounter(Callback):

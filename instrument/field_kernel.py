@@ -107,9 +107,13 @@ class FieldKernel:
         if dark is not None:
             raw = hdr.subtract_dark(frames, dark, black_level=self.black_level, saturation=self.saturation)
         return hdr.merge_linear(
-            raw, exposure_times, black_level=self.black_level, saturation=self.saturation,
-            gain=self.electrons_per_dn, read_noise=self.read_noise,
-        )  # fmt: skip
+            raw,
+            exposure_times,
+            black_level=self.black_level,
+            saturation=self.saturation,
+            gain=self.electrons_per_dn,
+            read_noise=self.read_noise,
+        )
 
     def pixel(
         self, frames: NDArray[Any], exposure_times: NDArray[np.float64], dark: NDArray[np.float32] | None

@@ -118,9 +118,16 @@ def write_preview(
     size = haar_size(calib.height, calib.width)
     chosen = default_budget(rows * cols) if budget is None else float(budget)
     compressor = TransportCompressor(
-        rows, cols, texels, size, budget=chosen, selection=selection, dtype=dtype,
-        across_pixels=across_pixels, level_weight=level_weight,
-    )  # fmt: skip
+        rows,
+        cols,
+        texels,
+        size,
+        budget=chosen,
+        selection=selection,
+        dtype=dtype,
+        across_pixels=across_pixels,
+        level_weight=level_weight,
+    )
     env = EnvironmentMap.load(CHECK_ENVIRONMENT, size=CHECK_SIZE)
     checks = {
         "white": np.repeat(omega[:, None], 3, axis=1),
@@ -263,9 +270,15 @@ def load_preview(path: str | os.PathLike[str]) -> PreviewCache:
         return np.asarray(array[...])
 
     transport = PreviewTransport(
-        int(attrs["rows"]), int(attrs["cols"]), int(attrs["size"]),
-        read("offsets"), read("index"), read("values"), pixel_size=int(attrs.get("pixel_size", 0)),
-        support=read("support").astype(np.uint32, copy=False), nonnegative=bool(attrs["nonnegative"]),
-    )  # fmt: skip
+        int(attrs["rows"]),
+        int(attrs["cols"]),
+        int(attrs["size"]),
+        read("offsets"),
+        read("index"),
+        read("values"),
+        pixel_size=int(attrs.get("pixel_size", 0)),
+        support=read("support").astype(np.uint32, copy=False),
+        nonnegative=bool(attrs["nonnegative"]),
+    )
     fisheye = FisheyeCalibration.from_dict(attrs["fisheye"], source=f"{path}: preview fisheye")
     return PreviewCache(transport, read("texels"), read("solid_angle"), fisheye)

@@ -161,13 +161,21 @@ def _prepare_field(dataset: Dataset, kernel: FieldKernel, dtype: str) -> None:
     br, bc = (int(b) for b in layout.block)
     compressors = zarr.codecs.BloscCodec(cname="lz4", clevel=1, shuffle="shuffle")
     group.create_array(
-        "reflectance", shape=(layout.rows, layout.cols, n, 3), chunks=(br, bc, n, 3), dtype=dtype,
-        compressors=compressors, fill_value=0,
-    )  # fmt: skip
+        "reflectance",
+        shape=(layout.rows, layout.cols, n, 3),
+        chunks=(br, bc, n, 3),
+        dtype=dtype,
+        compressors=compressors,
+        fill_value=0,
+    )
     group.create_array(
-        "clipped", shape=(layout.rows, layout.cols, n), chunks=(br, bc, n), dtype=bool,
-        compressors=compressors, fill_value=False,
-    )  # fmt: skip
+        "clipped",
+        shape=(layout.rows, layout.cols, n),
+        chunks=(br, bc, n),
+        dtype=bool,
+        compressors=compressors,
+        fill_value=False,
+    )
     rows, cols = np.nonzero(kernel.valid)
     texels = np.stack([rows, cols], axis=-1).astype(np.int32)
     group.create_array("texels", data=texels, chunks=texels.shape)

@@ -59,9 +59,16 @@ def _load(entry: metadata.EntryPoint) -> PluginInfo:
 
     def failed(error: str, details: str | None = None) -> PluginInfo:
         return PluginInfo(
-            name=entry.name, target=entry.value, distribution=dist_name, loaded=False, kind=None,
-            version=dist_version, summary="", error=error, details=details,
-        )  # fmt: skip
+            name=entry.name,
+            target=entry.value,
+            distribution=dist_name,
+            loaded=False,
+            kind=None,
+            version=dist_version,
+            summary="",
+            error=error,
+            details=details,
+        )
 
     try:
         obj = entry.load()

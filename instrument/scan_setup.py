@@ -128,10 +128,18 @@ def scan_layout(plan: ScanPlan, instrument: Instrument) -> Layout:
     """The dataset layout of ``plan`` on ``instrument``'s camera."""
     height, width, channels = instrument.camera.shape
     return Layout(
-        exposures=len(plan.exposures), rows=plan.rows, cols=plan.cols, height=height, width=width,
-        channels=channels, block=plan.block, dark_frames=plan.dark_frames, exposure_times=plan.exposures,
-        dtype="uint8" if instrument.camera.bit_depth <= 8 else "uint16", bracket=plan.bracket,
-    )  # fmt: skip
+        exposures=len(plan.exposures),
+        rows=plan.rows,
+        cols=plan.cols,
+        height=height,
+        width=width,
+        channels=channels,
+        block=plan.block,
+        dark_frames=plan.dark_frames,
+        exposure_times=plan.exposures,
+        dtype="uint8" if instrument.camera.bit_depth <= 8 else "uint16",
+        bracket=plan.bracket,
+    )
 
 
 def scan_dry_run(plan: ScanPlan, instrument: Instrument) -> DryRun:
@@ -151,9 +159,13 @@ def scan_estimate(plan: ScanPlan, instrument: Instrument) -> Estimate:
     walked = scan_dry_run(plan, instrument)
     frame_bytes = height * width * channels * (1 if instrument.camera.bit_depth <= 8 else 2)
     return Estimate(
-        points=plan.rows * plan.cols, frames=walked.frames, seconds=walked.seconds,
-        raw_bytes=walked.frames * frame_bytes, darks=walked.dark_frames, problems=walked.problems,
-    )  # fmt: skip
+        points=plan.rows * plan.cols,
+        frames=walked.frames,
+        seconds=walked.seconds,
+        raw_bytes=walked.frames * frame_bytes,
+        darks=walked.dark_frames,
+        problems=walked.problems,
+    )
 
 
 def free_bytes(out: Path) -> int:
@@ -201,9 +213,13 @@ def create_scan_dataset(
     commands = plan.commands().astype(np.float64)
     origin, direction = calibration.rays(commands[..., 0], commands[..., 1])
     dataset = Dataset.create(
-        out, scan_layout(plan, instrument), plan=plan.to_dict(), instrument=description,
-        calibration=calibration.to_dict(), rays=(origin, direction),
-    )  # fmt: skip
+        out,
+        scan_layout(plan, instrument),
+        plan=plan.to_dict(),
+        instrument=description,
+        calibration=calibration.to_dict(),
+        rays=(origin, direction),
+    )
     return ScanSetup(dataset, instrument, plan, calibration, plugins)
 
 

@@ -62,9 +62,14 @@ class CircleFit:
     def calibration(self, *, roll: float = 0.0, radial: Sequence[float] = ()) -> FisheyeCalibration:
         """This circle as a ``FisheyeCalibration`` with ``roll`` (radians) and ``radial`` coefficients."""
         return FisheyeCalibration(
-            width=self.width, height=self.height, cx=self.cx, cy=self.cy, radius=self.radius,
-            roll=roll, radial=tuple(radial),
-        )  # fmt: skip
+            width=self.width,
+            height=self.height,
+            cx=self.cx,
+            cy=self.cy,
+            radius=self.radius,
+            roll=roll,
+            radial=tuple(radial),
+        )
 
 
 def summed_channels(image: ArrayLike) -> FloatArray:
@@ -207,6 +212,13 @@ def fit_image_circle(
         points, rejected = points[keep], rays - int(keep.sum())
         half_width = 5.0
     return CircleFit(
-        cx=cx, cy=cy, radius=r / scale, edge_radius=r, residual_rms_px=float(np.sqrt(np.mean(residuals**2))),
-        points=points, rejected=rejected, width=gray.shape[1], height=gray.shape[0],
-    )  # fmt: skip
+        cx=cx,
+        cy=cy,
+        radius=r / scale,
+        edge_radius=r,
+        residual_rms_px=float(np.sqrt(np.mean(residuals**2))),
+        points=points,
+        rejected=rejected,
+        width=gray.shape[1],
+        height=gray.shape[0],
+    )

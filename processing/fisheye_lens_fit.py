@@ -97,9 +97,14 @@ def fit_radial(
         if abs(radius - previous) < 1e-10 * radius:
             break
     calib = FisheyeCalibration(
-        width=circle.width, height=circle.height, cx=circle.cx, cy=circle.cy, radius=radius,
-        roll=roll, radial=coeffs,
-    )  # fmt: skip
+        width=circle.width,
+        height=circle.height,
+        cx=circle.cx,
+        cy=circle.cy,
+        radius=radius,
+        roll=roll,
+        radial=coeffs,
+    )
     prow, pcol = fisheye.direction_to_pixel(calib, dirs)
     px = np.hypot(prow - row_a, pcol - col_a)
     seen = fisheye.pixel_to_direction(calib, row_a, col_a)
@@ -107,9 +112,13 @@ def fit_radial(
     cross = np.linalg.norm(np.cross(seen, unit), axis=1)
     deg = np.degrees(np.arctan2(cross, np.einsum("ij,ij->i", seen, unit)))
     return RadialFit(
-        coeffs, radius, float(np.sqrt(np.mean(px**2))), float(px.max()),
-        float(np.sqrt(np.mean(deg**2))), float(deg.max()),
-    )  # fmt: skip
+        coeffs,
+        radius,
+        float(np.sqrt(np.mean(px**2))),
+        float(px.max()),
+        float(np.sqrt(np.mean(deg**2))),
+        float(deg.max()),
+    )
 
 
 @dataclass(frozen=True)

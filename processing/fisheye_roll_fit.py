@@ -118,9 +118,14 @@ def _sight(gray: FloatArray, circle: CircleFit, port: Port, radial: tuple[float,
     roll = math.atan2(d[1], d[0]) - math.atan2(circle.cy - row, col - circle.cx)
     offset = math.hypot(col - circle.cx, row - circle.cy) - expected_radius
     return PortSighting(
-        port.name, row, col, math.degrees(math.remainder(roll, 2 * math.pi)), offset,
-        int(blob.sum()), expected_area,
-    )  # fmt: skip
+        port.name,
+        row,
+        col,
+        math.degrees(math.remainder(roll, 2 * math.pi)),
+        offset,
+        int(blob.sum()),
+        expected_area,
+    )
 
 
 def fit_roll(
@@ -148,10 +153,11 @@ def fit_roll(
     gray = summed_channels(image)
     coeffs = tuple(float(c) for c in radial)
     usable = [
-        p for p in ports
+        p
+        for p in ports
         if math.radians(5.0) < math.acos(p.direction[2]) - p.half_angle
         and math.acos(p.direction[2]) + p.half_angle < math.radians(175.0)
-    ]  # fmt: skip
+    ]
     if not usable:
         raise InputError("ports: none lies off the optical axis, so none shows the roll")
     sightings = tuple(_sight(gray, circle, p, coeffs) for p in usable)

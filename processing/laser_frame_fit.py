@@ -42,9 +42,19 @@ from .laser_frame import TwoMirrorScanner
 FloatArray = NDArray[np.float64]
 
 PARAMETER_NAMES = (
-    "position_x", "position_y", "position_z", "rotation_y'", "rotation_z'", "separation",
-    "gain_x", "gain_y", "offset_x", "offset_y", "nonlinearity_x", "nonlinearity_y",
-)  # fmt: skip
+    "position_x",
+    "position_y",
+    "position_z",
+    "rotation_y'",
+    "rotation_z'",
+    "separation",
+    "gain_x",
+    "gain_y",
+    "offset_x",
+    "offset_y",
+    "nonlinearity_x",
+    "nonlinearity_y",
+)
 #: Fewest spots a fit accepts: two angles each, 30 numbers for at most 12 unknowns.
 MIN_POINTS = 15
 

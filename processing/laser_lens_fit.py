@@ -73,9 +73,14 @@ class LaserLensFit:
 def _lens(circle: CircleFit, roll: float, radial: Sequence[float], port: float | None) -> FisheyeCalibration:
     radius = circle.radius if port is None else circle.edge_radius / port_edge_scale(port, radial)
     return FisheyeCalibration(
-        width=circle.width, height=circle.height, cx=circle.cx, cy=circle.cy, radius=radius,
-        roll=roll, radial=tuple(float(c) for c in radial),
-    )  # fmt: skip
+        width=circle.width,
+        height=circle.height,
+        cx=circle.cx,
+        cy=circle.cy,
+        radius=radius,
+        roll=roll,
+        radial=tuple(float(c) for c in radial),
+    )
 
 
 def fit_laser_frame_and_lens(

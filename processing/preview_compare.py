@@ -93,9 +93,15 @@ def compare_previews(
             continue
         pixels = bool(across and across[0])
         transport = compress_transport(
-            data, texels, size, budget=budget, selection=selection, coarse=coarse, dtype=dtype,
+            data,
+            texels,
+            size,
+            budget=budget,
+            selection=selection,
+            coarse=coarse,
+            dtype=dtype,
             across_pixels=pixels,
-        )  # fmt: skip
+        )
         counts = np.diff(transport.offsets)
         name = ("haar4d " if pixels else "haar ") + selection
         name += f" + coarse {coarse}x{coarse}" if coarse else ""

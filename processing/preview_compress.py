@@ -138,7 +138,7 @@ class TransportCompressor:
         self._seen = np.zeros((self.rows, self.cols), dtype=bool)
         # One selection a scheme tried: per pixel, across pixels, or both (the better one is kept).
         self._selections: dict[int, _Selection] = {}
-        for pixel_size in ((0, q) if across_pixels is None else (q,) if across_pixels else (0,)):
+        for pixel_size in (0, q) if across_pixels is None else (q,) if across_pixels else (0,):
             cap = max_terms
             if pixel_size and cap is None and selection != "count" and budget is not None:
                 cap = self.size * self.size  # a coarse row shares what many pixels have: no cap
@@ -164,8 +164,9 @@ class TransportCompressor:
             raise InputError(f"field block: expected shape (h, w, {n}, 3), got {data.shape}")
         h, w = data.shape[:2]
         if not (row >= 0 and col >= 0 and row + h <= self.rows and col + w <= self.cols):
-            raise InputError(f"field block at ({row}, {col}) of {h} x {w} is outside the {self.rows} x "
-                             f"{self.cols} scan")  # fmt: skip
+            raise InputError(
+                f"field block at ({row}, {col}) of {h} x {w} is outside the {self.rows} x {self.cols} scan"
+            )
         if self._seen[row : row + h, col : col + w].any():
             raise InputError(f"field block at ({row}, {col}): some of its pixels were added before")
         if not np.isfinite(data).all():
@@ -225,9 +226,7 @@ class TransportCompressor:
         if b > 1:
             self._candidates(q, local[1:], tile_positions(b, grid, *key)[1:])
 
-    def _candidates(
-        self, scheme: int, coefficients: NDArray[np.float32], pixel: NDArray[np.int64]
-    ) -> None:
+    def _candidates(self, scheme: int, coefficients: NDArray[np.float32], pixel: NDArray[np.int64]) -> None:
         """Offer scheme ``scheme``'s selection (0: per pixel, else Q) the rows ``pixel`` (pixels, or flat
         pixel-domain indices), whose coefficients are ``(b, S * S, 3)``."""
         key = np.einsum("bkc,bkc->bk", coefficients, coefficients) * self._weight
@@ -282,9 +281,16 @@ class TransportCompressor:
         peak = float(np.abs(values).max(initial=0.0))
         dtype = np.float16 if self.dtype == "float16" and peak <= FLOAT16_MAX else np.float32
         return PreviewTransport(
-            self.rows, self.cols, self.size, offsets, index[order], values[order].astype(dtype),
-            pixel_size=self.pixel_size, support=self._support, nonnegative=self._nonnegative,
-        )  # fmt: skip
+            self.rows,
+            self.cols,
+            self.size,
+            offsets,
+            index[order],
+            values[order].astype(dtype),
+            pixel_size=self.pixel_size,
+            support=self._support,
+            nonnegative=self._nonnegative,
+        )
 
 
 class _Selection:
@@ -369,9 +375,18 @@ def compress_transport(
         raise InputError(f"field: expected shape (R, C, N, 3), got {shape}")
     rows, cols = shape[:2]
     compressor = TransportCompressor(
-        rows, cols, texels, size, budget=budget, selection=selection, max_terms=max_terms, coarse=coarse,
-        dtype=dtype, across_pixels=across_pixels, level_weight=level_weight,
-    )  # fmt: skip
+        rows,
+        cols,
+        texels,
+        size,
+        budget=budget,
+        selection=selection,
+        max_terms=max_terms,
+        coarse=coarse,
+        dtype=dtype,
+        across_pixels=across_pixels,
+        level_weight=level_weight,
+    )
     source = field if hasattr(field, "shape") else np.asarray(field)
     for r, c, h, w in field_blocks(shape, getattr(field, "chunks", None), tile=compressor.tile):
         compressor.add(np.asarray(source[r : r + h, c : c + w]), r, c)  # type: ignore[index]
@@ -395,10 +410,15 @@ def field_blocks(
         br, bc = tile, tile
     else:  # about 64 MB of float64 a block
         br, bc = max(1, (64 * 2**20) // max(1, cols * n * 3 * 8)), cols
-    squares = [(0, 0, rows, cols)] if not tile else [
-        (r, c, min(tile, rows - r), min(tile, cols - c))
-        for r in range(0, rows, tile) for c in range(0, cols, tile)
-    ]  # fmt: skip
+    squares = (
+        [(0, 0, rows, cols)]
+        if not tile
+        else [
+            (r, c, min(tile, rows - r), min(tile, cols - c))
+            for r in range(0, rows, tile)
+            for c in range(0, cols, tile)
+        ]
+    )
     for r0, c0, th, tw in squares:
         for r in range((r0 // br) * br, r0 + th, br):
             for c in range((c0 // bc) * bc, c0 + tw, bc):

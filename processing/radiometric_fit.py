@@ -293,14 +293,23 @@ def fit_flat_field(
     coefficients = np.zeros(terms)
     for stage in range(3):
         fit = _fit_radial(
-            values=values[keep], r2=r2[keep], group=group[keep], groups=groups, weight=weight[keep],
+            values=values[keep],
+            r2=r2[keep],
+            group=group[keep],
+            groups=groups,
+            weight=weight[keep],
             start=coefficients,
-        )  # fmt: skip
+        )
         coefficients = np.asarray(fit.x, dtype=np.float64)
         level = _levels(
-            values=values, r2=r2, group=group, groups=groups, weight=weight, coefficients=coefficients,
+            values=values,
+            r2=r2,
+            group=group,
+            groups=groups,
+            weight=weight,
+            coefficients=coefficients,
             keep=keep,
-        )  # fmt: skip
+        )
         model = level[group] * _sensitivity(r2, coefficients)
         if np.any(level <= 0) or np.any(model[keep] <= MIN_SENSITIVITY * level[group][keep]):
             raise InputError(

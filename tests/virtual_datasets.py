@@ -64,10 +64,17 @@ def record(
     instrument = build_virtual_stage(config)
     plan = ScanPlan.model_validate(
         {
-            "rows": rows, "cols": cols, "region": REGION, "exposures": exposures, "bracket": "point",
-            "laser_power_w": power_w, "gain": gain, "dark_frames": dark_frames, "block": block,
+            "rows": rows,
+            "cols": cols,
+            "region": REGION,
+            "exposures": exposures,
+            "bracket": "point",
+            "laser_power_w": power_w,
+            "gain": gain,
+            "dark_frames": dark_frames,
+            "block": block,
         }
-    )  # fmt: skip
+    )
     if calibration is None:
         calibration = calibration_for(instrument)
     commands = plan.commands()
@@ -76,10 +83,17 @@ def record(
     description["plugins"] = {"instrument": {"name": "virtual-stage", "version": "test", "options": {}}}
     height, width, _ = instrument.camera.shape
     layout = Layout(
-        exposures=len(exposures), rows=rows, cols=cols, height=height, width=width, block=block,
-        dark_frames=dark_frames, exposure_times=exposures,
-        dtype="uint8" if instrument.camera.bit_depth == 8 else "uint16", bracket="point",
-    )  # fmt: skip
+        exposures=len(exposures),
+        rows=rows,
+        cols=cols,
+        height=height,
+        width=width,
+        block=block,
+        dark_frames=dark_frames,
+        exposure_times=exposures,
+        dtype="uint8" if instrument.camera.bit_depth == 8 else "uint16",
+        bracket="point",
+    )
     dataset = Dataset.create(
         path, layout, plan=plan.to_dict(), instrument=description, calibration=calibration, rays=rays
     )

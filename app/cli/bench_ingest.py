@@ -96,10 +96,15 @@ def _telemetry(layout: Layout, e: int, bi: int, bj: int, first: int) -> dict[str
         np.meshgrid(np.arange(rows.start, rows.stop), np.arange(cols.start, cols.stop), indexing="ij"), -1
     )
     values: dict[str, NDArray[Any]] = {
-        "command": grid * 100, "readback": grid * 100 + 1, "timestamp": index * 1e-3,
-        "exposure": np.full(shape, layout.exposure_times[e]), "saturated": np.zeros(shape),
-        "l_avg": np.ones((*shape, 3)), "frame_index": index, "attempts": np.ones(shape),
-    }  # fmt: skip
+        "command": grid * 100,
+        "readback": grid * 100 + 1,
+        "timestamp": index * 1e-3,
+        "exposure": np.full(shape, layout.exposure_times[e]),
+        "saturated": np.zeros(shape),
+        "l_avg": np.ones((*shape, 3)),
+        "frame_index": index,
+        "attempts": np.ones(shape),
+    }
     return {name: values[name].astype(TELEMETRY[name][0]) for name in TELEMETRY}
 
 
@@ -134,9 +139,13 @@ def _memory_store_fps(layout: Layout, source: SyntheticFrames, blocks: int) -> f
     """Frames/s of the same full blocks written to an in-memory Zarr array: compression and Zarr, no disk."""
     br, bc = layout.block
     array = zarr.open_group(MemoryStore(), mode="w").create_array(
-        "frames", shape=(br, bc, *source.shape), chunks=(br, bc, *source.shape), dtype=layout.dtype,
-        compressors=RAW_CODEC, config=WRITE_ALL,
-    )  # fmt: skip
+        "frames",
+        shape=(br, bc, *source.shape),
+        chunks=(br, bc, *source.shape),
+        dtype=layout.dtype,
+        compressors=RAW_CODEC,
+        config=WRITE_ALL,
+    )
     block = np.empty((br, bc, *source.shape), dtype=layout.dtype)
     seconds = 0.0
     for k in range(blocks):  # one chunk, replaced each time: memory stays that of one block
@@ -188,9 +197,15 @@ def ingest_run(
     block replacing its chunks as a resumed scan's would. Both must leave every block journaled and intact.
     """
     layout = Layout(
-        exposures=1, rows=size, cols=size, height=frame, width=frame, block=block,
-        exposure_times=(0.01,), dtype=dtype,
-    )  # fmt: skip
+        exposures=1,
+        rows=size,
+        cols=size,
+        height=frame,
+        width=frame,
+        block=block,
+        exposure_times=(0.01,),
+        dtype=dtype,
+    )
     source = SyntheticFrames(frame, frame, dtype, seed=seed)
     path = Path(tempfile.mkdtemp(prefix="ingest-", dir=directory)) / "scan.zarr"
     origin = np.zeros((size, size, 3))
@@ -266,8 +281,10 @@ def _isolated(directory: Path, **options: Any) -> dict[str, Any]:
     )
     child = subprocess.run(
         [sys.executable, "-c", code, str(directory), json.dumps(options)],
-        stdout=subprocess.PIPE, text=True, check=False,
-    )  # fmt: skip
+        stdout=subprocess.PIPE,
+        text=True,
+        check=False,
+    )
     if child.returncode != 0:
         raise RuntimeError(f"bench ingest: the run {options} failed (exit status {child.returncode})")
     result: dict[str, Any] = json.loads(child.stdout.strip().splitlines()[-1])

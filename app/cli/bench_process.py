@@ -92,13 +92,25 @@ def _write(path: Path, grid: int, source: dict[str, Any]) -> Dataset:
     brackets = source["brackets"]
     height, width, _ = brackets[0][0].shape[1:]
     layout = Layout(
-        exposures=len(plan.exposures), rows=grid, cols=grid, height=height, width=width, block=plan.block,
-        dark_frames=0, exposure_times=plan.exposures, dtype="uint16", bracket="point",
-    )  # fmt: skip
+        exposures=len(plan.exposures),
+        rows=grid,
+        cols=grid,
+        height=height,
+        width=width,
+        block=plan.block,
+        dark_frames=0,
+        exposure_times=plan.exposures,
+        dtype="uint16",
+        bracket="point",
+    )
     dataset = Dataset.create(
-        path, layout, plan=plan.to_dict(), instrument=source["description"],
-        calibration=source["calibration"], rays=rays,
-    )  # fmt: skip
+        path,
+        layout,
+        plan=plan.to_dict(),
+        instrument=source["description"],
+        calibration=source["calibration"],
+        rays=rays,
+    )
     nbr, nbc = layout.blocks
     for bi in range(nbr):
         for bj in range(nbc):
@@ -149,9 +161,11 @@ def run(args: argparse.Namespace) -> int:
     description = instrument.describe()
     description.setdefault("plugins", {}).setdefault("instrument", {})["options"] = options
     source = {
-        "plan": plan, "calibration": calibration, "description": description,
+        "plan": plan,
+        "calibration": calibration,
+        "description": description,
         "brackets": _source(instrument, plan),
-    }  # fmt: skip
+    }
     root = args.keep or Path(tempfile.mkdtemp(prefix="dualstage-bench-"))
     results: list[dict[str, Any]] = []
     try:

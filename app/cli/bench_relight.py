@@ -49,9 +49,11 @@ FLOORS = {"frames_per_second": 30.0, "relative_l2": 0.01, "p95_relative": 0.05, 
 def register(names: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``bench relight`` to the ``bench`` sub-commands."""
     parser = names.add_parser(
-        "relight", help="GPU preview frames per second and error against the exact relight",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
-    )  # fmt: skip
+        "relight",
+        help="GPU preview frames per second and error against the exact relight",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--rows", type=int, default=200, help="scan rows (default 200)")
     parser.add_argument("--cols", type=int, default=200, help="scan columns (default 200)")
     parser.add_argument("--fisheye", type=int, default=256, help="fisheye pixels a side (default 256)")

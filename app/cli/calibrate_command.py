@@ -31,9 +31,11 @@ from .instrument_options import add_instrument_arguments, instrument_options
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``calibrate`` command."""
     parser = subparsers.add_parser(
-        "calibrate", help="measure a calibration on an instrument (headless); writes a calibration file",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
-    )  # fmt: skip
+        "calibrate",
+        help="measure a calibration on an instrument (headless); writes a calibration file",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_instrument_arguments(parser)
     parser.add_argument("--nominal", type=Path, help="design calibration file (.json or .toml)")
     parser.add_argument("--out", type=Path, required=True, help="the calibration file to write (.json)")

@@ -19,9 +19,11 @@ from pathlib import Path
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``gui`` command."""
     parser = subparsers.add_parser(
-        "gui", help="the desktop application (the default command)", description=__doc__,
+        "gui",
+        help="the desktop application (the default command)",
+        description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
-    )  # fmt: skip
+    )
     parser.add_argument(
         "--settings", type=Path, help="settings file (default: ~/.config/dualstage/dualstage.ini)"
     )

@@ -15,9 +15,12 @@ def add_instrument_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scene", help="virtual stage: the scene")
     parser.add_argument("--seed", type=int, help="virtual stage: the noise seed")
     parser.add_argument(
-        "--option", action="append", default=[], metavar="KEY=VALUE",
+        "--option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
         help="instrument plugin option (repeatable); VALUE is parsed as JSON when it can be",
-    )  # fmt: skip
+    )
 
 
 def instrument_options(args: argparse.Namespace) -> dict[str, Any]:

@@ -44,10 +44,19 @@ class Command:
 COMMANDS = tuple(
     Command(name, f"{name}_command")
     for name in (
-        "envmap", "demo", "plugins", "bench", "scan", "process", "render", "truth", "calibrate", "info",
+        "envmap",
+        "demo",
+        "plugins",
+        "bench",
+        "scan",
+        "process",
+        "render",
+        "truth",
+        "calibrate",
+        "info",
         "gui",
     )
-)  # fmt: skip
+)
 
 
 #: Exit status for bad input (file unreadable, field invalid): the message says which and why.
@@ -160,8 +169,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         # (already imported: with no command, every command was registered)
         if not import_module(f"{__package__}.gui_command").has_display():
             parser.print_help()
-            print("\ndualstage: no display, so the desktop application cannot open here; "
-                  "the commands above run headless.", file=sys.stderr)  # fmt: skip
+            print(
+                "\ndualstage: no display, so the desktop application cannot open here; "
+                "the commands above run headless.",
+                file=sys.stderr,
+            )
             return 0
         args = parser.parse_args(["gui"])
     try:

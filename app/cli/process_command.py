@@ -24,9 +24,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     parser.add_argument("dataset", metavar="DATASET", type=Path, help="a complete dataset directory")
     parser.add_argument(
-        "--scheduler", metavar="ADDRESS",
+        "--scheduler",
+        metavar="ADDRESS",
         help="dask.distributed scheduler, e.g. tcp://10.0.0.5:8786 (default: threads on this machine)",
-    )  # fmt: skip
+    )
     parser.set_defaults(func=run)
 
 

@@ -51,24 +51,33 @@ def add_relight_options(parser: argparse.ArgumentParser) -> None:
     """Add the dataset argument and ``--env``, ``--rotate``, ``--exposure``, ``--out``."""
     parser.add_argument("dataset", metavar="DATASET", type=Path, help="a dataset directory")
     parser.add_argument(
-        "--env", required=True, metavar="FILE|builtin:NAME",
+        "--env",
+        required=True,
+        metavar="FILE|builtin:NAME",
         help="environment map: .exr, .hdr, .png, .jpg or builtin:NAME[?key=value&...] "
         "(docs/environment-maps.md)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--rotate", metavar="YAW,PITCH,ROLL",
+        "--rotate",
+        metavar="YAW,PITCH,ROLL",
         help="rotate the environment by these angles in degrees (yaw about +z, pitch about +y, "
         "roll about +x), e.g. -90,0,0; missing values are 0",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--exposure", type=_exposure, default=0.0, metavar="EV|auto",
+        "--exposure",
+        type=_exposure,
+        default=0.0,
+        metavar="EV|auto",
         help="scale the image by 2**EV (default 0; e.g. -2 for a quarter); auto: the EV at "
         "which 99 %% of the image's lit pixels stay within white (a still image only)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--out", required=True, type=Path, metavar="FILE",
+        "--out",
+        required=True,
+        type=Path,
+        metavar="FILE",
         help="output image: .exr (linear radiance, float32) or .png (8-bit sRGB)",
-    )  # fmt: skip
+    )
 
 
 def rotation_matrix(args: argparse.Namespace) -> NDArray[np.float64] | None:
@@ -98,9 +107,12 @@ def render_image(args: argparse.Namespace, render: Renderer, *, unit: str, desc:
     with progress_bar(desc, unit) as progress:
         auto = args.exposure == AUTO
         image = render(
-            args.dataset, args.env, rotation=rotation, exposure_ev=0.0 if auto else args.exposure,
+            args.dataset,
+            args.env,
+            rotation=rotation,
+            exposure_ev=0.0 if auto else args.exposure,
             progress=progress,
-        )  # fmt: skip
+        )
     exposure = ""
     if auto:
         ev = tonemap.auto_exposure_ev(image)

@@ -34,15 +34,19 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     add_relight_options(parser)
     parser.add_argument(
-        "--method", choices=METHODS, default="exact",
+        "--method",
+        choices=METHODS,
+        default="exact",
         help="exact: the full dot product of every reflectance function with the environment (default); "
         "preview: the GPU preview's compressed transport, one frame through OpenGL (EGL, no display)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--turntable", type=int, metavar="FRAMES",
+        "--turntable",
+        type=int,
+        metavar="FRAMES",
         help="write a turntable animation of FRAMES exact frames (the environment turned once about +z) "
         "to --out NAME.mp4 or NAME_%%04d.exr|png",
-    )  # fmt: skip
+    )
     parser.add_argument("--fps", type=float, default=24.0, help="turntable: frames per second of the MP4")
     parser.add_argument(
         "--batch", type=int, default=12, help="turntable: frames rendered per pass over the field (memory)"
@@ -75,8 +79,15 @@ def _turntable(args: argparse.Namespace) -> int:
     out = check_animation_output(args.out)
     with progress_bar("turntable", "frame", total=args.turntable) as progress:
         write_turntable(
-            args.dataset, args.env, out, frames=args.turntable, start=rotation_matrix(args),
-            exposure_ev=args.exposure, fps=args.fps, batch=args.batch, progress=progress,
-        )  # fmt: skip
+            args.dataset,
+            args.env,
+            out,
+            frames=args.turntable,
+            start=rotation_matrix(args),
+            exposure_ev=args.exposure,
+            fps=args.fps,
+            batch=args.batch,
+            progress=progress,
+        )
     print(f"{out}: turntable of {args.turntable} exact frames under {args.env}")
     return 0

@@ -47,9 +47,11 @@ EXIT_INTERRUPTED = 130
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``scan`` command."""
     parser = subparsers.add_parser(
-        "scan", help="run a scan plan into a dataset", description=__doc__,
+        "scan",
+        help="run a scan plan into a dataset",
+        description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
-    )  # fmt: skip
+    )
     parser.add_argument("plan", nargs="?", type=Path, help="scan plan (TOML); default: the built-in plan")
     parser.add_argument("--out", type=Path, help="new dataset directory")
     parser.add_argument("--resume", type=Path, metavar="DATASET", help="finish an interrupted scan")
@@ -57,9 +59,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument("--grid", help="scan pixels, WIDTHxHEIGHT (overrides the plan)")
     parser.add_argument("--calibration", type=Path, help="calibration file (.toml or .json)")
     parser.add_argument(
-        "--dry-run", action="store_true",
+        "--dry-run",
+        action="store_true",
         help="check the plan, calibration and limits, print the estimate; move nothing",
-    )  # fmt: skip
+    )
     parser.set_defaults(func=run)
 
 
@@ -127,9 +130,12 @@ def run(args: argparse.Namespace) -> int:
     # the bar counts scan frames, not the few dark frames.
     done = frames_done(plan, dataset)
     bar = tqdm(
-        total=plan.rows * plan.cols * len(plan.exposures), initial=done, unit="frame", desc="scanning",
+        total=plan.rows * plan.cols * len(plan.exposures),
+        initial=done,
+        unit="frame",
+        desc="scanning",
         file=sys.stderr,
-    )  # fmt: skip
+    )
     stopped_for: list[str] = []
 
     def listen(event: RunEvent) -> None:

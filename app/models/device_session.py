@@ -54,9 +54,12 @@ class InstrumentChoice:
 
     def to_settings(self) -> dict[str, Any]:
         return {
-            "instrument": self.instrument, "galvo": self.galvo, "camera": self.camera, "laser": self.laser,
+            "instrument": self.instrument,
+            "galvo": self.galvo,
+            "camera": self.camera,
+            "laser": self.laser,
             "options": self.options,
-        }  # fmt: skip
+        }
 
     @classmethod
     def from_recorded(cls, plugins: dict[str, dict[str, Any]]) -> InstrumentChoice:
@@ -75,8 +78,10 @@ class InstrumentChoice:
         options = data.get("options")
         if not isinstance(options, dict):
             options = {}
-        names = {key: data.get(key) if isinstance(data.get(key), str) else None
-                 for key in ("instrument", "galvo", "camera", "laser")}  # fmt: skip
+        names = {
+            key: data.get(key) if isinstance(data.get(key), str) else None
+            for key in ("instrument", "galvo", "camera", "laser")
+        }
         if names["instrument"] is None and not all(names[k] for k in ("galvo", "camera", "laser")):
             return cls()
         return cls(**names, options={k: dict(v) for k, v in options.items() if isinstance(v, dict)})
@@ -127,9 +132,13 @@ class DeviceSession:
                 builtin = None  # a real rig: the operator loads a calibration file
         saturation = camera.describe().get("saturation_dn", 2**camera.bit_depth - 1)
         connected = ConnectedInstrument(
-            choice=choice, instrument=instrument, shape=camera.shape, bit_depth=camera.bit_depth,
-            saturation_dn=float(saturation), builtin_calibration=builtin,
-        )  # fmt: skip
+            choice=choice,
+            instrument=instrument,
+            shape=camera.shape,
+            bit_depth=camera.bit_depth,
+            saturation_dn=float(saturation),
+            builtin_calibration=builtin,
+        )
         with self._lock:
             self.connected = connected
         return connected
@@ -175,7 +184,9 @@ class DeviceSession:
         """Read-back of the settings the panel shows."""
         instrument = self._instrument()
         return {
-            "exposure": instrument.camera.exposure, "gain": instrument.camera.gain,
-            "laser_enabled": instrument.laser.enabled, "laser_power": instrument.laser.power,
+            "exposure": instrument.camera.exposure,
+            "gain": instrument.camera.gain,
+            "laser_enabled": instrument.laser.enabled,
+            "laser_power": instrument.laser.power,
             "position": instrument.galvo.position(),
-        }  # fmt: skip
+        }

@@ -57,8 +57,11 @@ def format_seconds(seconds: float) -> str:
     """
     if not (math.isfinite(seconds) and seconds > 0):
         return repr(seconds)
-    prefix, power = next((p, k) for p, k in (("", 0), ("m", -3), (MICRO, -6), ("n", -9), ("p", -12))
-                         if seconds >= 10.0**k or p == "p")  # fmt: skip
+    prefix, power = next(
+        (p, k)
+        for p, k in (("", 0), ("m", -3), (MICRO, -6), ("n", -9), ("p", -12))
+        if seconds >= 10.0**k or p == "p"
+    )
     number = Decimal(repr(seconds)).scaleb(-power).normalize()
     return f"{number:f} {prefix}s"
 

@@ -61,10 +61,13 @@ class PreviewView:
         about the view axis; ``KEY_STEP_DEG`` each (``FINE_STEP_DEG`` when ``fine``)."""
         step = math.radians(FINE_STEP_DEG if fine else KEY_STEP_DEG)
         axes = {
-            "left": (self.frame.up, -step), "right": (self.frame.up, step),
-            "up": (self.frame.right, -step), "down": (self.frame.right, step),
-            "ccw": (self.frame.back, step), "cw": (self.frame.back, -step),
-        }  # fmt: skip
+            "left": (self.frame.up, -step),
+            "right": (self.frame.up, step),
+            "up": (self.frame.right, -step),
+            "down": (self.frame.right, step),
+            "ccw": (self.frame.back, step),
+            "cw": (self.frame.back, -step),
+        }
         if key not in axes:
             raise ValueError(f"key_turn: {key!r} is not one of {', '.join(axes)}")
         axis, angle = axes[key]

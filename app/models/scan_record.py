@@ -134,9 +134,12 @@ class ScanRecord:
         with self._lock:
             for e, i, j in zip(*np.nonzero(done), strict=True):
                 self._energy.offer(
-                    int(i), int(j), float(np.mean(l_avg[e, i, j])), float(exposure[e, i, j]),
+                    int(i),
+                    int(j),
+                    float(np.mean(l_avg[e, i, j])),
+                    float(exposure[e, i, j]),
                     float(saturated[e, i, j]),
-                )  # fmt: skip
+                )
             self.version += 1
 
     def series(self) -> ScanSeries:
@@ -145,9 +148,13 @@ class ScanRecord:
             values = self._values[:n].copy()
             frame = self._frame[:n].copy()
         return ScanSeries(
-            frame=frame, l_avg=values[:, :3], saturated=values[:, 3], fps=values[:, 4],
-            dropped=values[:, 5].astype(np.int64), exposure=values[:, 6],
-        )  # fmt: skip
+            frame=frame,
+            l_avg=values[:, :3],
+            saturated=values[:, 3],
+            fps=values[:, 4],
+            dropped=values[:, 5].astype(np.int64),
+            exposure=values[:, 6],
+        )
 
     def progress_image(self, mode: str) -> NDArray[np.float64]:
         """(rows, cols) values for ``mode`` ``"energy"`` or ``"direction"``; NaN where nothing is in yet."""

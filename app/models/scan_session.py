@@ -55,9 +55,11 @@ class ScanSession:
         if not done.any():
             return
         self.record.seed_energy(
-            np.asarray(dataset.telemetry("l_avg")[...]), np.asarray(dataset.telemetry("exposure")[...]),
-            np.asarray(dataset.telemetry("saturated")[...]), done,
-        )  # fmt: skip
+            np.asarray(dataset.telemetry("l_avg")[...]),
+            np.asarray(dataset.telemetry("exposure")[...]),
+            np.asarray(dataset.telemetry("saturated")[...]),
+            done,
+        )
 
     def start(self) -> None:
         self.runner.start()

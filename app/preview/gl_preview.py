@@ -144,8 +144,12 @@ class GlPreviewRenderer:
         if not inside.all():
             raise InputError("texels: a (row, col) lies outside the fisheye image or the Haar domain")
         cells = (supersample, refine, source_refine)
-        if size < 2 or not 1 <= supersample <= min(refine, source_refine) or max(cells) > 64 \
-                or not refine_spread >= 0:  # fmt: skip
+        if (
+            size < 2
+            or not 1 <= supersample <= min(refine, source_refine)
+            or max(cells) > 64
+            or not refine_spread >= 0
+        ):
             raise InputError(
                 f"preview: needs S >= 2 (got {size}), 1 <= supersample <= refine, source_refine <= 64 "
                 f"(got {cells}) and refine_spread >= 0 (got {refine_spread})"
@@ -184,8 +188,9 @@ class GlPreviewRenderer:
                 vertex_shader=shader_source("fullscreen.vert"), fragment_shader=shader_source(fragment)
             )
 
-        def texture(shape: tuple[int, int], components: int, data: bytes | None = None,
-                    dtype: str = "f4") -> moderngl.Texture:  # fmt: skip
+        def texture(
+            shape: tuple[int, int], components: int, data: bytes | None = None, dtype: str = "f4"
+        ) -> moderngl.Texture:
             made = ctx.texture(shape, components, data, dtype=dtype)
             made.filter = _NEAREST
             return made
@@ -208,9 +213,16 @@ class GlPreviewRenderer:
         self._mark_draw: moderngl.VertexArray | None = None
         self._draws = {
             p: ctx.vertex_array(p, [])
-            for p in (self._lighting, self._haar, self._gather, self._reduce, self._inverse, self._arrange,
-                      self._tonemap)
-        }  # fmt: skip
+            for p in (
+                self._lighting,
+                self._haar,
+                self._gather,
+                self._reduce,
+                self._inverse,
+                self._arrange,
+                self._tonemap,
+            )
+        }
         solid_angles = np.zeros((size, size), dtype=np.float32)  # [row, col] = texel (y, x)
         solid_angles[where[:, 0], where[:, 1]] = omega
         self._solid_angles = texture((size, size), 1, solid_angles.tobytes())
@@ -239,23 +251,44 @@ class GlPreviewRenderer:
         self._pixel_levels = [target(self._row_shape) for _ in range(2 if self.pixel_size > 1 else 0)]
         self.relit_texture, self._relit_fbo = target((self.cols, self.rows))
         self.display_texture, self._display_fbo = target((self.cols, self.rows), "f1")
-        self._set(self._lighting, fisheye=(calibration.cx, calibration.cy, calibration.radius),
-                  roll=(math.cos(calibration.roll), math.sin(calibration.roll)),
-                  lens_samples=LENS_SAMPLES, environment=0, solid_angles=1,
-                  supersample=supersample, refine=refine, refine_spread=float(refine_spread))  # fmt: skip
+        self._set(
+            self._lighting,
+            fisheye=(calibration.cx, calibration.cy, calibration.radius),
+            roll=(math.cos(calibration.roll), math.sin(calibration.roll)),
+            lens_samples=LENS_SAMPLES,
+            environment=0,
+            solid_angles=1,
+            supersample=supersample,
+            refine=refine,
+            refine_spread=float(refine_spread),
+        )
         self._set(self._lighting, sources=3, source_refine=source_refine)
-        self._set(self._marks, fisheye=(calibration.cx, calibration.cy, calibration.radius),
-                  roll=(math.cos(calibration.roll), math.sin(calibration.roll)), inverse_samples=LENS_SAMPLES,
-                  phi_max=phi_max, size=size, inverse_lens=0)  # fmt: skip
+        self._set(
+            self._marks,
+            fisheye=(calibration.cx, calibration.cy, calibration.radius),
+            roll=(math.cos(calibration.roll), math.sin(calibration.roll)),
+            inverse_samples=LENS_SAMPLES,
+            phi_max=phi_max,
+            size=size,
+            inverse_lens=0,
+        )
         self._set(self._haar, scaling_in=0)
         self._set(self._gather, chunk_count=chunk_count, width=partial_width)
         self._set(self._reduce, partials=0, partial_width=partial_width, width=self._row_shape[0])
         self._set(self._inverse, scaling_in=0, coefficients=1)
-        self._set(self._arrange, image=0, rows=self.rows, cols=self.cols, words=support_words(size, pixels),
-                  gate=support is not None, capacity=GATE_CELLS,
-                  nonnegative=transport.nonnegative)  # fmt: skip
-        self._set(self._lit_cells, lighting=0, side=cell_side(size, pixels), cells=self._cells,
-                  capacity=GATE_CELLS)  # fmt: skip
+        self._set(
+            self._arrange,
+            image=0,
+            rows=self.rows,
+            cols=self.cols,
+            words=support_words(size, pixels),
+            gate=support is not None,
+            capacity=GATE_CELLS,
+            nonnegative=transport.nonnegative,
+        )
+        self._set(
+            self._lit_cells, lighting=0, side=cell_side(size, pixels), cells=self._cells, capacity=GATE_CELLS
+        )
         self._set(self._tonemap, relit=0)
 
     @staticmethod
@@ -292,8 +325,9 @@ class GlPreviewRenderer:
         if points.shape[0]:
             self._mark_buffer = self.ctx.buffer(points.tobytes())
             self._mark_draw = self.ctx.vertex_array(self._marks, [(self._mark_buffer, "3f", "direction")])
-        self._set(self._lighting, map_size=(float(w), float(h)),
-                  min_pixel_solid_angle=min_texel_solid_angle((h, w)))  # fmt: skip
+        self._set(
+            self._lighting, map_size=(float(w), float(h)), min_pixel_solid_angle=min_texel_solid_angle((h, w))
+        )
 
     # -- the passes -------------------------------------------------------------------------------------
 
@@ -519,14 +553,37 @@ class GlPreviewRenderer:
         if any(self.ctx.fbo is fbo for fbo in own):
             # moderngl rebinds the current framebuffer after making a new one: it must not be a deleted one
             self.ctx.detect_framebuffer(0).use()
-        for obj in (*self._draws.values(), *self._draws, self._environment, self._solid_angles, self._lens,
-                    self._lens_buffer,
-                    self._inverse_lens, self._mark_draw, self._mark_buffer, self._marks, self._source_texture,
-                    self._source_fbo, self._lit_cells, self._lit, self._support_texture, self._support,
-                    self._chunks, self._chunk_offsets, self._term_texture, self._terms,
-                    self.lighting_texture, self._lighting_fbo, self._coefficient_texture, self._coefficients,
-                    self.relit_texture, self._relit_fbo, self.display_texture,
-                    self._display_fbo, *(o for pair in pairs for o in pair)):  # fmt: skip
+        for obj in (
+            *self._draws.values(),
+            *self._draws,
+            self._environment,
+            self._solid_angles,
+            self._lens,
+            self._lens_buffer,
+            self._inverse_lens,
+            self._mark_draw,
+            self._mark_buffer,
+            self._marks,
+            self._source_texture,
+            self._source_fbo,
+            self._lit_cells,
+            self._lit,
+            self._support_texture,
+            self._support,
+            self._chunks,
+            self._chunk_offsets,
+            self._term_texture,
+            self._terms,
+            self.lighting_texture,
+            self._lighting_fbo,
+            self._coefficient_texture,
+            self._coefficients,
+            self.relit_texture,
+            self._relit_fbo,
+            self.display_texture,
+            self._display_fbo,
+            *(o for pair in pairs for o in pair),
+        ):
             if obj is not None:
                 obj.release()
         self._environment = None

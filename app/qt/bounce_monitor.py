@@ -121,8 +121,12 @@ class QtBounceMonitor(QWidget):
         values = QGridLayout()
         values.setHorizontalSpacing(VALUE_POINT_SIZE // 2)
         names = (
-            "L_avg\nDN/s", f"{RHO}·L_avg\nDN/s", "saturated\n%", "frame rate\nframes/s", "dropped\nframes",
-        )  # fmt: skip
+            "L_avg\nDN/s",
+            f"{RHO}·L_avg\nDN/s",
+            "saturated\n%",
+            "frame rate\nframes/s",
+            "dropped\nframes",
+        )
         for col, (name, label) in enumerate(zip(names, self._value_labels(), strict=True)):
             label.setFont(font)
             label.setAlignment(Qt.AlignmentFlag.AlignCenter)
@@ -200,7 +204,7 @@ class QtBounceMonitor(QWidget):
                 ("dropped", self.dropped_curve, dropped_a),
             ):
                 if key in chosen:
-                    curve.setData(x, series)  # fmt: skip
+                    curve.setData(x, series)
         self.l_avg_label.setText(si_value(float(l_avg[-1].mean())))
         self.bounce_label.setText(si_value(float(bounce[-1].mean())))
         self.saturated_label.setText(percent_text(float(saturated_pc[-1])))
@@ -236,8 +240,13 @@ class QtBounceMonitor(QWidget):
 
     def clear(self) -> None:
         """Empty every plot and show no values (a new scan)."""
-        for curve in (*self.l_avg_curves, *self.bounce_curves, self.saturated_curve, self.fps_curve,
-                      self.dropped_curve):  # fmt: skip
+        for curve in (
+            *self.l_avg_curves,
+            *self.bounce_curves,
+            self.saturated_curve,
+            self.fps_curve,
+            self.dropped_curve,
+        ):
             curve.setData([], [])
         for label in self._value_labels():
             label.setText(NO_VALUE)

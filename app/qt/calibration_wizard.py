@@ -335,11 +335,16 @@ class QtCalibrationWizard(QWizard):
         self.summary.completeChanged.emit()
         if outcome == "exists":
             self.summary.save_status.setText("")
-            self._dialogs.append(confirm(
-                self, "Replace the file?", f"{path} exists already. Replace it?",
-                "The file there is overwritten with this calibration.",
-                yes="Replace", on_yes=lambda: self._save(overwrite=True),
-            ))  # fmt: skip
+            self._dialogs.append(
+                confirm(
+                    self,
+                    "Replace the file?",
+                    f"{path} exists already. Replace it?",
+                    "The file there is overwritten with this calibration.",
+                    yes="Replace",
+                    on_yes=lambda: self._save(overwrite=True),
+                )
+            )
             return
         log.info("calibration: written to %s", path)
         self.saved = path

@@ -81,8 +81,14 @@ class QtFisheyeMonitor(QWidget):
         self.exposure_label.setMinimumWidth(self.exposure_label.sizeHint().width())  # no re-layout per frame
         self.exposure_label.setText("")
         controls = QHBoxLayout()
-        for widget in (self.scale_combo, self.false_colour_box, self.saturation_box, self.masks_box,
-                       self.grid_box, self.auto_levels_button):  # fmt: skip
+        for widget in (
+            self.scale_combo,
+            self.false_colour_box,
+            self.saturation_box,
+            self.masks_box,
+            self.grid_box,
+            self.auto_levels_button,
+        ):
             controls.addWidget(widget)
         controls.addStretch(1)
         layout = QVBoxLayout(self)
@@ -162,15 +168,21 @@ class QtFisheyeMonitor(QWidget):
     def display_options(self) -> dict[str, bool | str]:
         """The display choices, by their ``MonitorSettings`` names (persisted by the window)."""
         return {
-            "false_colour": self.false_colour_box.isChecked(), "saturated": self.saturation_box.isChecked(),
-            "masks": self.masks_box.isChecked(), "grid": self.grid_box.isChecked(),
+            "false_colour": self.false_colour_box.isChecked(),
+            "saturated": self.saturation_box.isChecked(),
+            "masks": self.masks_box.isChecked(),
+            "grid": self.grid_box.isChecked(),
             "fisheye_scale": self.scale_combo.currentText(),
-        }  # fmt: skip
+        }
 
     def set_display_options(self, options: Mapping[str, bool | str | None]) -> None:
         """Apply the choices ``display_options`` names; None, or an unknown scale, keeps the present one."""
-        boxes = {"false_colour": self.false_colour_box, "saturated": self.saturation_box,
-                 "masks": self.masks_box, "grid": self.grid_box}  # fmt: skip
+        boxes = {
+            "false_colour": self.false_colour_box,
+            "saturated": self.saturation_box,
+            "masks": self.masks_box,
+            "grid": self.grid_box,
+        }
         for key, box in boxes.items():
             if isinstance(options.get(key), bool):
                 box.setChecked(bool(options[key]))

@@ -40,9 +40,12 @@ from .tasks import QtTaskQueue
 log = logging.getLogger(__name__)
 
 STATE_COLOURS = {
-    DeviceState.DISCONNECTED: "#8a8a8a", DeviceState.CONNECTING: "#d89a00", DeviceState.CONNECTED: "#1e9e3a",
-    DeviceState.SCANNING: "#1565c0", DeviceState.FAILED: "#c62828",
-}  # fmt: skip
+    DeviceState.DISCONNECTED: "#8a8a8a",
+    DeviceState.CONNECTING: "#d89a00",
+    DeviceState.CONNECTED: "#1e9e3a",
+    DeviceState.SCANNING: "#1565c0",
+    DeviceState.FAILED: "#c62828",
+}
 LIVE_INTERVAL_MS = 60  # about 15 live frames a second: enough to aim, little load on a real camera
 
 
@@ -147,9 +150,11 @@ class QtInstrumentPanel(QWidget):
         grid.addWidget(self.jog_step, 1, 3)
         self.jog_buttons: dict[str, QPushButton] = {}
         for text, (r, c), (dx, dy) in (
-            ("\u2191", (0, 1), (0, 1)), ("\u2190", (1, 0), (-1, 0)), ("\u2192", (1, 2), (1, 0)),
+            ("\u2191", (0, 1), (0, 1)),
+            ("\u2190", (1, 0), (-1, 0)),
+            ("\u2192", (1, 2), (1, 0)),
             ("\u2193", (2, 1), (0, -1)),
-        ):  # fmt: skip
+        ):
             button = QPushButton(text)
             button.setFixedWidth(32)
             button.clicked.connect(lambda _=False, dx=dx, dy=dy: self.jog(dx, dy))
@@ -207,8 +212,13 @@ class QtInstrumentPanel(QWidget):
         self.exposure_ms.setRange(limits.exposure_min * 1e3, limits.exposure_max * 1e3)
         self.gain.setRange(limits.gain_min, limits.gain_max)
         self.laser_mw.setMaximum(connected.instrument.laser.limits.max_power * 1e3)
-        log.info("connected %s (camera %dx%d, %d bit)", connected.choice.describe(),
-                 connected.shape[1], connected.shape[0], connected.bit_depth)  # fmt: skip
+        log.info(
+            "connected %s (camera %dx%d, %d bit)",
+            connected.choice.describe(),
+            connected.shape[1],
+            connected.shape[0],
+            connected.bit_depth,
+        )
         self._update_enabled()
         self.refresh_status()
         self.instrument_changed.emit(connected)
@@ -288,9 +298,10 @@ class QtInstrumentPanel(QWidget):
             log.debug("device status predates %d command(s): not shown", self._commands - issued)
             return
         shown = (
-            (self.exposure_ms, status["exposure"] * 1e3), (self.gain, status["gain"]),
+            (self.exposure_ms, status["exposure"] * 1e3),
+            (self.gain, status["gain"]),
             (self.laser_mw, status["laser_power"] * 1e3),
-        )  # fmt: skip
+        )
         for widget, value in shown:
             widget.blockSignals(True)
             widget.setValue(float(value))

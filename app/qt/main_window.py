@@ -535,12 +535,17 @@ class QtMainWindow(QMainWindow):
         self.instrument_panel.stop_live_view()
         out = self.scan_panel.output_path()
         wizard = QtCalibrationWizard(
-            connected.instrument, nominal, device_tasks=self.device_tasks, disk_tasks=self.disk_tasks,
-            instrument_name=connected.choice.describe(), nominal_source=source,
+            connected.instrument,
+            nominal,
+            device_tasks=self.device_tasks,
+            disk_tasks=self.disk_tasks,
+            instrument_name=connected.choice.describe(),
+            nominal_source=source,
             saturation_dn=connected.saturation_dn,
             folder=out.parent if out is not None else Path.home() / "dualstage-scans",
-            use_calibration=self.use_calibration, parent=self,
-        )  # fmt: skip
+            use_calibration=self.use_calibration,
+            parent=self,
+        )
         wizard.finished.connect(lambda _result: self._calibration_wizard_closed(wizard))
         self.calibration_wizard = wizard
         self._update_calibrate_action()

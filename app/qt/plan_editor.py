@@ -52,22 +52,44 @@ from ..models.plan_text import (
 
 #: The form: group boxes of (dotted plan path, label); ``block`` is one row of two spin boxes.
 _GROUPS = (
-    ("Grid", (
-        ("rows", "Rows"), ("cols", "Columns"), ("order", "Order"), ("block", "Block (rows \u00d7 cols)"),
-    )),
-    ("Region (galvo command units)", (
-        ("region.x_min", "x min"), ("region.x_max", "x max"),
-        ("region.y_min", "y min"), ("region.y_max", "y max"),
-    )),
-    ("Exposure", (
-        ("exposures", "Exposures"), ("bracket", "Bracket"), ("laser_power_w", "Laser power"),
-        ("gain", "Gain"), ("dark_frames", "Dark frames"),
-    )),
-    ("Timing", (
-        ("trigger", "Trigger"), ("retries", "Retries"), ("settle_timeout_s", "Settle timeout"),
-        ("grab_timeout_s", "Grab timeout"),
-    )),
-)  # fmt: skip
+    (
+        "Grid",
+        (
+            ("rows", "Rows"),
+            ("cols", "Columns"),
+            ("order", "Order"),
+            ("block", "Block (rows \u00d7 cols)"),
+        ),
+    ),
+    (
+        "Region (galvo command units)",
+        (
+            ("region.x_min", "x min"),
+            ("region.x_max", "x max"),
+            ("region.y_min", "y min"),
+            ("region.y_max", "y max"),
+        ),
+    ),
+    (
+        "Exposure",
+        (
+            ("exposures", "Exposures"),
+            ("bracket", "Bracket"),
+            ("laser_power_w", "Laser power"),
+            ("gain", "Gain"),
+            ("dark_frames", "Dark frames"),
+        ),
+    ),
+    (
+        "Timing",
+        (
+            ("trigger", "Trigger"),
+            ("retries", "Retries"),
+            ("settle_timeout_s", "Settle timeout"),
+            ("grab_timeout_s", "Grab timeout"),
+        ),
+    ),
+)
 #: Inputs shown in other units than the plan's: path -> (form units per plan unit, suffix).
 _UNITS = {"laser_power_w": (1e3, " mW"), "settle_timeout_s": (1.0, " s"), "grab_timeout_s": (1.0, " s")}
 _DEFAULTS = flat_fields(ScanPlan().to_dict())  # an integer default makes an integer spin box

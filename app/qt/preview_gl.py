@@ -34,9 +34,13 @@ from ..preview.gl_preview import GlPreviewRenderer
 
 FloatArray = NDArray[np.float64]
 KEYS = {
-    Qt.Key.Key_Left: "left", Qt.Key.Key_Right: "right", Qt.Key.Key_Up: "up", Qt.Key.Key_Down: "down",
-    Qt.Key.Key_PageUp: "ccw", Qt.Key.Key_PageDown: "cw",
-}  # fmt: skip
+    Qt.Key.Key_Left: "left",
+    Qt.Key.Key_Right: "right",
+    Qt.Key.Key_Up: "up",
+    Qt.Key.Key_Down: "down",
+    Qt.Key.Key_PageUp: "ccw",
+    Qt.Key.Key_PageDown: "cw",
+}
 MASK_VERTEX = """#version 430 core
 void main() {
     vec2 corner = vec2(float((gl_VertexID << 1) & 2), float(gl_VertexID & 2));
@@ -199,9 +203,11 @@ class QtPreviewGl(QOpenGLWidget):
             return
         here = event.position().toPoint()
         turn = drag_rotation(
-            (self._drag_from.x(), self._drag_from.y()), (here.x(), here.y()),
-            (self.width(), self.height()), self.view.frame,
-        )  # fmt: skip
+            (self._drag_from.x(), self._drag_from.y()),
+            (here.x(), here.y()),
+            (self.width(), self.height()),
+            self.view.frame,
+        )
         self._drag_from = here
         self.view.turn(turn, time.monotonic())
         self.turned()

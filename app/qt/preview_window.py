@@ -169,8 +169,10 @@ class QtPreviewWindow(QMainWindow):
             box.valueChanged.connect(self._pose_from_panel)
             form.addRow(name, box)
             self.angle_boxes.append(box)
-        hint = QLabel("Drag the image to turn the environment; arrow keys and Page Up/Down turn it 5 degrees "
-                      "(Shift: 1).")  # fmt: skip
+        hint = QLabel(
+            "Drag the image to turn the environment; arrow keys and Page Up/Down turn it 5 degrees "
+            "(Shift: 1)."
+        )
         hint.setWordWrap(True)
         pose_layout.addWidget(hint)
         layout.addWidget(pose_box)
@@ -386,8 +388,9 @@ class QtPreviewWindow(QMainWindow):
         progress = self._progress_relay()
 
         def work() -> Path:
-            return write_turntable(self.dataset, env, path, frames=frames, start=start, exposure_ev=exposure,
-                                   progress=progress)  # fmt: skip
+            return write_turntable(
+                self.dataset, env, path, frames=frames, start=start, exposure_ev=exposure, progress=progress
+            )
 
         self._export_started("turntable")
         self.tasks.submit(work, lambda out: self._export_done(f"{out} written"), self._export_failed)
@@ -438,9 +441,11 @@ class QtPreviewWindow(QMainWindow):
 
     def _turntable_dialog(self) -> None:
         path, _ = QFileDialog.getSaveFileName(
-            self, "Save a turntable", str(self.dataset.parent / "turntable.mp4"),
+            self,
+            "Save a turntable",
+            str(self.dataset.parent / "turntable.mp4"),
             "MP4 video (*.mp4);;EXR sequence (*_%04d.exr);;PNG sequence (*_%04d.png)",
-        )  # fmt: skip
+        )
         if path:
             self.save_turntable(Path(path), self.turntable_frames.value())
 

@@ -62,9 +62,15 @@ class QtScanController(QObject):
             options = choice.options.get(choice.instrument, {}) if choice.instrument else {}
             name = choice.instrument
             setup = create_scan_dataset(
-                out, plan, connected.instrument, calibration, instrument_name=name, options=options,
-                field="output", resume="finish it with Resume interrupted scan",
-            )  # fmt: skip
+                out,
+                plan,
+                connected.instrument,
+                calibration,
+                instrument_name=name,
+                options=options,
+                field="output",
+                resume="finish it with Resume interrupted scan",
+            )
             return self._session(setup, connected.saturation_dn)
 
         todo = "Choose a new output directory (or correct what the message names) and start again."
@@ -103,8 +109,12 @@ class QtScanController(QObject):
         self.preparing = False
         self.session = session
         done = session.setup.dataset.frames_done()
-        log.info("scanning into %s (%d of %d frames already written)", session.setup.dataset.path, done,
-                 session.setup.dataset.frames_total())  # fmt: skip
+        log.info(
+            "scanning into %s (%d of %d frames already written)",
+            session.setup.dataset.path,
+            done,
+            session.setup.dataset.frames_total(),
+        )
         self.started.emit(session)
         session.start()
 

@@ -74,8 +74,11 @@ def take(
         window.show()
         window.instrument_panel.chooser.set_option("virtual-stage", "scene", "glossy-sphere")
         window.instrument_panel.connect_instrument()
-        _wait(lambda: window.instrument_panel.connected is not None and window.calibration is not None, 60,
-              "the virtual stage to connect")  # fmt: skip
+        _wait(
+            lambda: window.instrument_panel.connected is not None and window.calibration is not None,
+            60,
+            "the virtual stage to connect",
+        )
         plan = {"rows": grid, "cols": grid, "exposures": [2e-6, 5e-4, 4e-3], "block": [4, 4]}
         window.editor.set_plan(plan_from_dict(plan))
         window.scan_panel.out_edit.setText(str(Path(tmp) / "scan"))
@@ -113,8 +116,11 @@ def take(
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m dualstage.app.qt.screenshots", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    parser = argparse.ArgumentParser(
+        prog="python -m dualstage.app.qt.screenshots",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--out", type=Path, required=True, help="folder for the PNG files")
     parser.add_argument("--grid", type=int, default=16, help="scan pixels across and down (default 16)")
     parser.add_argument("--only-main", action="store_true", help="only the main window, half-way")

@@ -157,6 +157,11 @@ def dry_run(
     finally:
         gen.close()
     return DryRun(
-        seconds=walk.seconds, moves=walk.moves, frames=walk.frames, dark_frames=walk.darks,
-        points=walk.points, writes=walk.writes, problems=tuple(walk.problems),
-    )  # fmt: skip
+        seconds=walk.seconds,
+        moves=walk.moves,
+        frames=walk.frames,
+        dark_frames=walk.darks,
+        points=walk.points,
+        writes=walk.writes,
+        problems=tuple(walk.problems),
+    )

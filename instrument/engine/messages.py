@@ -147,6 +147,18 @@ class Progress:
 
 
 Msg = (
-    Checkpoint | Move | SetExposure | SetGain | SetTrigger | Grab | Beam | BeamIntact | PlayWaveform | Fault
-    | WriteBlock | WriteDark | ReadBlock | Progress
-)  # fmt: skip
+    Checkpoint
+    | Move
+    | SetExposure
+    | SetGain
+    | SetTrigger
+    | Grab
+    | Beam
+    | BeamIntact
+    | PlayWaveform
+    | Fault
+    | WriteBlock
+    | WriteDark
+    | ReadBlock
+    | Progress
+)

@@ -40,9 +40,14 @@ def true_calibration(config: StageConfig) -> FisheyeCalibration:
     """The fisheye calibration the simulated camera really has (what the calibration wizard must find)."""
     c = config.camera
     return FisheyeCalibration(
-        width=c.width, height=c.height, cx=c.cx, cy=c.cy, radius=c.radius,
-        roll=math.radians(c.roll_deg), radial=tuple(c.radial),
-    )  # fmt: skip
+        width=c.width,
+        height=c.height,
+        cx=c.cx,
+        cy=c.cy,
+        radius=c.radius,
+        roll=math.radians(c.roll_deg),
+        radial=tuple(c.radial),
+    )
 
 
 @dataclass(frozen=True)

@@ -43,8 +43,13 @@ def true_calibration_dict(optics: Optics) -> dict[str, Any]:
         "version": CALIBRATION_VERSION,
         "source": f"virtual stage truth (scene {config.scene}, seed {config.seed})",
         "fisheye": {
-            "width": cam.width, "height": cam.height, "cx": cam.cx, "cy": cam.cy, "radius": cam.radius,
-            "roll_deg": cam.roll_deg, "radial": list(cam.radial),
+            "width": cam.width,
+            "height": cam.height,
+            "cx": cam.cx,
+            "cy": cam.cy,
+            "radius": cam.radius,
+            "roll_deg": cam.roll_deg,
+            "radial": list(cam.radial),
         },
         "camera": {
             "bit_depth": cam.bit_depth,
@@ -65,7 +70,7 @@ def true_calibration_dict(optics: Optics) -> dict[str, Any]:
         "flat_field": {"radial": [cam.vignetting]},
         "radiometry": {"direct_scale": scale.tolist(), "reference_power_w": config.laser.power_w},
         "laser_frame": optics.galvo.to_dict(),
-    }  # fmt: skip
+    }
 
 
 def true_response(gamma: float) -> list[list[float]]:

@@ -142,9 +142,12 @@ class StageTruth:
             first = renderer.first_material(o[p], d[p])
             samples = laser.beam_samples if beam and isinstance(first, Mirror | Glass) else 1
             bo, bd = beam_rays(
-                o[p], d[p], radius=0.5 * laser.beam_diameter_m / self.config.sphere.radius_m,
-                divergence=laser.divergence_mrad * 1e-3, count=samples,
-            )  # fmt: skip
+                o[p],
+                d[p],
+                radius=0.5 * laser.beam_diameter_m / self.config.sphere.radius_m,
+                divergence=laser.divergence_mrad * 1e-3,
+                count=samples,
+            )
             events, escapes = trace(scene, bo, bd, np.full((samples, 3), 1.0 / samples))
             events = merge_events(events)
             if escapes.walls.shape[0]:
@@ -168,9 +171,13 @@ class StageTruth:
     ) -> FloatArray:
         """``sum f_r cos L(w) dw`` over the grid's directions seen from the hit point (not the centre)."""
         shifted = ScatterEvents(
-            np.zeros((1, 3)), events.normals[k : k + 1], events.w_in[k : k + 1], events.weights[k : k + 1],
-            events.objects[k : k + 1], events.paths[k : k + 1],
-        )  # fmt: skip
+            np.zeros((1, 3)),
+            events.normals[k : k + 1],
+            events.w_in[k : k + 1],
+            events.weights[k : k + 1],
+            events.objects[k : k + 1],
+            events.paths[k : k + 1],
+        )
         # From the centre, the formula's cos(theta_P) / |P|^2 is 1: it integrates f_r cos over directions.
         values = renderer.gather_event(shifted, 0, visibility_origin=events.positions[k]).astype(np.float64)
         return np.asarray(np.einsum("nc,nc->c", values, env_grid * pixels.solid_angle[:, None]))

@@ -57,9 +57,14 @@ class DatasetTruth:
 
         # Each scan pixel is the stage's laser beam where a mirror or glass spreads it, as recorded.
         return self.truth.render(
-            origins, directions, at_stage_resolution, at="wall", grid=self.grid,
-            grid_environment=environment.fisheye_radiance, beam=True,
-        )  # fmt: skip
+            origins,
+            directions,
+            at_stage_resolution,
+            at="wall",
+            grid=self.grid,
+            grid_environment=environment.fisheye_radiance,
+            beam=True,
+        )
 
 
 def truth(description: Mapping[str, Any]) -> DatasetTruth:

@@ -49,8 +49,11 @@ def test_bench_ingest_quick_prints_one_json_object_and_loses_no_frame():
     assert summary["benchmark"] == "ingest" and summary["frames_lost"] == 0
     runs = summary["runs"]
     assert [(r["dtype"], r["grid"]) for r in runs] == [
-        ("uint8", [4, 4]), ("uint8", [6, 6]), ("uint16", [4, 4]), ("uint16", [6, 6])
-    ]  # fmt: skip
+        ("uint8", [4, 4]),
+        ("uint8", [6, 6]),
+        ("uint16", [4, 4]),
+        ("uint16", [6, 6]),
+    ]
     for run in runs:
         assert run["frames"] == run["grid"][0] * run["grid"][1] and run["frames_lost"] == 0
         assert run["blocks_verified"] >= 1 and run["checksum_mismatches"] == 0

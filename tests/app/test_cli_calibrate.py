@@ -25,9 +25,12 @@ SCAN = np.array([(x, y) for y in np.linspace(-12000, 12000, 9) for x in np.linsp
 
 def _dualstage(*args):
     return subprocess.run(
-        [sys.executable, "-m", "dualstage.app.cli.main", *args], capture_output=True, text=True, timeout=300,
+        [sys.executable, "-m", "dualstage.app.cli.main", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
         check=False,
-    )  # fmt: skip
+    )
 
 
 def test_calibrate_writes_a_file_that_recovers_the_stage_and_scans_use_it(tmp_path):

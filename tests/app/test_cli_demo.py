@@ -17,7 +17,9 @@ def test_demo_writes_images_and_the_albedo_check_holds(tmp_path):
     out = tmp_path / "demo"
     result = subprocess.run(
         [DUALSTAGE, "demo", "--out", str(out), "--pixels", "12", "--texels", "48"],
-        capture_output=True, text=True, check=True,
+        capture_output=True,
+        text=True,
+        check=True,
     )
     pngs = sorted(out.glob("*.png"))
     assert len(pngs) == 16
@@ -34,7 +36,9 @@ def test_demo_writes_images_and_the_albedo_check_holds(tmp_path):
 def test_demo_refuses_bad_sizes_in_one_line(tmp_path):
     result = subprocess.run(
         [DUALSTAGE, "demo", "--out", str(tmp_path), "--pixels", "1"],
-        capture_output=True, text=True, check=False,
+        capture_output=True,
+        text=True,
+        check=False,
     )
     assert result.returncode == 2
     assert result.stderr.strip().count("\n") == 0

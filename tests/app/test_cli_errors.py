@@ -63,9 +63,9 @@ def test_unwritable_output_names_it(tmp_path, sky):
     ],
 )
 def test_usage_errors_are_one_line(tmp_path, args, words):
-    _assert_one_line_error(subprocess.run(
-        [DUALSTAGE, *args], capture_output=True, text=True, check=False, cwd=tmp_path
-    ), *words)
+    _assert_one_line_error(
+        subprocess.run([DUALSTAGE, *args], capture_output=True, text=True, check=False, cwd=tmp_path), *words
+    )
 
 
 def test_existing_file_as_demo_folder_is_named_plainly(tmp_path):

@@ -20,16 +20,26 @@ DUALSTAGE = Path(sys.executable).with_name("dualstage")
 
 def _dataset(path, *, complete):
     layout = Layout(
-        exposures=2, rows=4, cols=3, height=4, width=4, block=(2, 2), dark_frames=1,
-        exposure_times=(0.0005, 0.004), dtype="uint16",
-    )  # fmt: skip
+        exposures=2,
+        rows=4,
+        cols=3,
+        height=4,
+        width=4,
+        block=(2, 2),
+        dark_frames=1,
+        exposure_times=(0.0005, 0.004),
+        dtype="uint16",
+    )
     direction = np.broadcast_to([0.0, 0.0, -1.0], (4, 3, 3))
     instrument = {"plugins": {"instrument": {"name": "virtual-stage"}}, "camera": {"model": "fisheye"}}
     dataset = Dataset.create(
-        path, layout, plan={"gain": 1.0}, instrument=instrument,
+        path,
+        layout,
+        plan={"gain": 1.0},
+        instrument=instrument,
         calibration={"version": 1, "fisheye": {"cx": 2.0, "cy": 2.0, "radius": 1.9}},
         rays=(np.zeros((4, 3, 3)), direction),
-    )  # fmt: skip
+    )
     dataset.journal.append("start")
     blocks = dataset.all_blocks() if complete else dataset.all_blocks()[:3]
     for e, bi, bj in blocks:

@@ -19,7 +19,7 @@ from dualstage.instrument.registry import PluginError
 
 DUALSTAGE = Path(sys.executable).with_name("dualstage")
 
-GOOD = '''
+GOOD = """
     from dualstage.instrument.plugin import PluginKind, PluginSpec
 
     PLUGIN = PluginSpec(
@@ -30,11 +30,11 @@ GOOD = '''
         create=lambda options: None,
         options={"colour": "the lamp's colour", "brightness": "how bright, 0 to 1"},
     )
-'''
+"""
 
-BROKEN = '''
+BROKEN = """
     raise ImportError("the vendor SDK is not installed")
-'''
+"""
 
 
 @pytest.fixture
@@ -57,7 +57,12 @@ def test_it_lists_loaded_and_failed_plugins_and_exits_0(site, capsys):
     rows = _rows(out)
     assert rows["NAME"][:5] == ["NAME", "KIND", "VERSION", "STATUS", "DISTRIBUTION"]
     assert rows["test-lamp"] == [
-        "test-lamp", "laser", "4.2", "loaded", "ds-test-lamp", "a lamp that pretends to be a laser"
+        "test-lamp",
+        "laser",
+        "4.2",
+        "loaded",
+        "ds-test-lamp",
+        "a lamp that pretends to be a laser",
     ]
     assert rows["test-sdk"][:5] == ["test-sdk", "-", "0.9", "FAILED", "ds-test-broken"]
     assert rows["test-sdk"][5] == "import failed: ImportError: the vendor SDK is not installed"

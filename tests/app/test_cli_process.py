@@ -78,9 +78,20 @@ def test_exposure_auto_picks_the_ev_from_the_image_and_says_which(scan, tmp_path
     assert f"at {ev:+.2f} EV (auto)" in out
     np.testing.assert_allclose(read_envmap(auto), linear * 2.0**ev, rtol=1e-6)
     _one_line_error(
-        capsys, ["render", str(scan), *env, "--exposure", "auto", "--turntable", "8", "--out",
-                 str(tmp_path / "t.mp4")], "same exposure",
-    )  # fmt: skip
+        capsys,
+        [
+            "render",
+            str(scan),
+            *env,
+            "--exposure",
+            "auto",
+            "--turntable",
+            "8",
+            "--out",
+            str(tmp_path / "t.mp4"),
+        ],
+        "same exposure",
+    )
     _one_line_error(capsys, ["render", str(scan), *env, "--exposure", "bright", "--out", "a.exr"], "'auto'")
 
 
@@ -126,8 +137,10 @@ def test_commands_are_listed() -> None:
 def test_bench_process_prints_one_json_object() -> None:
     result = subprocess.run(
         [DUALSTAGE, "bench", "process", "--grids", "2,3", "--camera", "48"],
-        capture_output=True, text=True, check=False,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert result.returncode == 0, result.stderr
     lines = result.stdout.strip().splitlines()
     assert len(lines) == 1

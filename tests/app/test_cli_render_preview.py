@@ -61,6 +61,16 @@ def test_an_unprocessed_dataset_says_to_process_it(tmp_path, capsys) -> None:
 
 
 def test_a_turntable_is_exact_only(tmp_path, capsys) -> None:
-    argv = ["render", str(tmp_path), "--env", "builtin:white", "--method", "preview", "--turntable", "4",
-            "--out", str(tmp_path / "t.mp4")]  # fmt: skip
+    argv = [
+        "render",
+        str(tmp_path),
+        "--env",
+        "builtin:white",
+        "--method",
+        "preview",
+        "--turntable",
+        "4",
+        "--out",
+        str(tmp_path / "t.mp4"),
+    ]
     assert "--turntable renders exact frames" in _one_line_error(capsys, argv)

@@ -35,8 +35,19 @@ def _scan(*args: object, check: bool = True) -> subprocess.CompletedProcess[str]
 
 
 def _start(plan: Path, out: Path) -> subprocess.Popen[bytes]:
-    command = [DUALSTAGE, "scan", str(plan), "--scene", "diffuse-sphere", "--seed", "5",
-               "--option", f"overrides={SMALL}", "--out", str(out)]  # fmt: skip
+    command = [
+        DUALSTAGE,
+        "scan",
+        str(plan),
+        "--scene",
+        "diffuse-sphere",
+        "--seed",
+        "5",
+        "--option",
+        f"overrides={SMALL}",
+        "--out",
+        str(out),
+    ]
     return subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
@@ -80,8 +91,9 @@ def test_sigkill_at_any_point_then_resume_gives_identical_raw_data(
     os.kill(process.pid, signal.SIGKILL)
     process.wait(10)
     assert process.returncode == -signal.SIGKILL
-    info = json.loads(subprocess.run([DUALSTAGE, "info", out, "--json"], capture_output=True, text=True,
-                                     check=True).stdout)  # fmt: skip
+    info = json.loads(
+        subprocess.run([DUALSTAGE, "info", out, "--json"], capture_output=True, text=True, check=True).stdout
+    )
     assert info["completeness"] < 1.0
     resumed = _scan("--resume", out)
     assert "complete" in resumed.stderr
@@ -101,8 +113,15 @@ def test_bad_plan_and_calibration_are_refused_before_anything_moves(tmp_path) ->
     result = _scan("--grid", "4x4", "--calibration", calibration, "--out", tmp_path / "b", check=False)
     assert result.returncode == 2 and "cal.json: fisheye.width: missing" in result.stderr
     assert not (tmp_path / "b").exists()
-    result = _scan("--grid", "4x4", "--option", 'overrides={"galvo": {"limit_x": [-1000, 1000]}}',
-                   "--out", tmp_path / "c", check=False)  # fmt: skip
+    result = _scan(
+        "--grid",
+        "4x4",
+        "--option",
+        'overrides={"galvo": {"limit_x": [-1000, 1000]}}',
+        "--out",
+        tmp_path / "c",
+        check=False,
+    )
     assert result.returncode == 2 and "plan: region:" in result.stderr and "galvo limits" in result.stderr
     dry = _scan("--grid", "4x4", "--dry-run")
     assert "16 points, 72 frames (8 dark)" in dry.stderr and "nothing moved" in dry.stderr
@@ -157,8 +176,19 @@ def test_sigterm_stops_a_scan_as_ctrl_c_does_and_resume_finishes_it(tmp_path, re
     # `kill` or a system shutting down: the laser off, the abort journaled, what was written kept.
     plan, expected = reference
     out = tmp_path / "terminated"
-    command = [DUALSTAGE, "scan", str(plan), "--scene", "diffuse-sphere", "--seed", "5",
-               "--option", f"overrides={SMALL}", "--out", str(out)]  # fmt: skip
+    command = [
+        DUALSTAGE,
+        "scan",
+        str(plan),
+        "--scene",
+        "diffuse-sphere",
+        "--seed",
+        "5",
+        "--option",
+        f"overrides={SMALL}",
+        "--out",
+        str(out),
+    ]
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     journal = out / "journal.jsonl"
     deadline = time.monotonic() + 60

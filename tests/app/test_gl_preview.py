@@ -97,9 +97,13 @@ def full_transport(field, texels, size, dtype=np.float32) -> PreviewTransport:
 def glossy(tmp_path_factory) -> Scan:
     # 4 x 6: not square, so a transposed or flipped image cannot pass
     dataset, _ = record(
-        tmp_path_factory.mktemp("glossy") / "scan", scene="glossy-sphere", rows=4, cols=6, block=(2, 3),
+        tmp_path_factory.mktemp("glossy") / "scan",
+        scene="glossy-sphere",
+        rows=4,
+        cols=6,
+        block=(2, 3),
         camera={"noise": False},
-    )  # fmt: skip
+    )
     process_dataset(dataset.path)
     return Scan(dataset.path)
 
@@ -107,9 +111,13 @@ def glossy(tmp_path_factory) -> Scan:
 @pytest.fixture(scope="module")
 def mirror(tmp_path_factory) -> Scan:
     dataset, _ = record(
-        tmp_path_factory.mktemp("mirror") / "scan", scene="mirror-sphere", rows=6, cols=6, block=(3, 3),
+        tmp_path_factory.mktemp("mirror") / "scan",
+        scene="mirror-sphere",
+        rows=6,
+        cols=6,
+        block=(3, 3),
         camera={"noise": False},
-    )  # fmt: skip
+    )
     process_dataset(dataset.path)
     return Scan(dataset.path)
 
@@ -335,8 +343,9 @@ def test_the_gate_blacks_the_pixels_no_light_reaches_as_the_cpu_does(ctx, glossy
 # -- the whole frame against the exact relight -----------------------------------------------------------
 
 
-@pytest.mark.parametrize(("scene", "spec"), [("glossy", "builtin:studio"), ("glossy", SUN),
-                                             ("mirror", "builtin:studio")])  # fmt: skip
+@pytest.mark.parametrize(
+    ("scene", "spec"), [("glossy", "builtin:studio"), ("glossy", SUN), ("mirror", "builtin:studio")]
+)
 def test_preview_agrees_with_the_exact_relight(ctx, request, scene, spec) -> None:
     scan: Scan = request.getfixturevalue(scene)
     env = EnvironmentMap.load(spec, size=256)
@@ -359,15 +368,23 @@ def sharp_lighting(scan: Scan, env: EnvironmentMap, rotation, texels) -> np.ndar
     solid_angles = np.zeros(domain.shape)
     solid_angles[rows, cols] = domain.solid_angles[rows, cols]
     fine = resample_to_domain(
-        env.image, env.layout, dataclasses.replace(domain, solid_angles=solid_angles), rotation=rotation,
-        supersample=48, conserve_energy=False,
-    )  # fmt: skip
+        env.image,
+        env.layout,
+        dataclasses.replace(domain, solid_angles=solid_angles),
+        rotation=rotation,
+        supersample=48,
+        conserve_energy=False,
+    )
     return scan.lighting(fine)
 
 
 #: Turns that put the sun's glint on the 6 x 6 mirror scan (ROTATIONS leave it black there).
-GLINTS = (euler_to_matrix(2.5, 0.6, 0), euler_to_matrix(2.0, 0, 0), euler_to_matrix(-3.0, 0.6, 0),
-          euler_to_matrix(0, 0.6, 0))  # fmt: skip
+GLINTS = (
+    euler_to_matrix(2.5, 0.6, 0),
+    euler_to_matrix(2.0, 0, 0),
+    euler_to_matrix(-3.0, 0.6, 0),
+    euler_to_matrix(0, 0.6, 0),
+)
 
 
 def test_a_mirror_under_a_small_sun_matches_a_converged_gather(ctx, mirror) -> None:
@@ -403,9 +420,13 @@ def ramp(ctx, glossy):
     size = glossy.transport.size
     values = np.geomspace(1e-4, 30, rows * cols * 3).reshape(-1, 3) * size / glossy.omega.sum()
     transport = PreviewTransport(
-        rows, cols, size, np.arange(rows * cols + 1, dtype=np.int64), np.zeros(rows * cols, np.uint32),
+        rows,
+        cols,
+        size,
+        np.arange(rows * cols + 1, dtype=np.int64),
+        np.zeros(rows * cols, np.uint32),
         values.astype(np.float32),
-    )  # fmt: skip
+    )
     renderer = glossy.renderer(ctx, transport)
     renderer.set_environment(EnvironmentMap.load("builtin:white", size=32))
     yield renderer

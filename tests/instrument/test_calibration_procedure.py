@@ -25,18 +25,30 @@ SCAN = np.array([(x, y) for y in np.linspace(-12000, 12000, 13) for x in np.lins
 def _perturbed(seed: int) -> dict:
     rng = np.random.default_rng(100 + seed)
     return {
-        "scene": "empty", "seed": seed,
+        "scene": "empty",
+        "seed": seed,
         "sphere": {"albedo": [rng.uniform(0.25, 0.5) for _ in range(3)]},
-        "camera": {"cx": 193.6 + rng.uniform(-3, 3), "cy": 190.8 + rng.uniform(-3, 3),
-                   "radius": rng.uniform(182, 188), "roll_deg": rng.uniform(-6, 6),
-                   "radial": [0.015 + rng.uniform(-0.02, 0.02), -0.008 + rng.uniform(-0.015, 0.015)]},
-        "galvo": {"standoff": rng.uniform(0.03, 0.07), "mirror_separation_m": rng.uniform(0.009, 0.016),
-                  "gain_x_deg": rng.uniform(11.0, 13.0), "gain_y_deg": rng.uniform(11.0, 13.0),
-                  "offset_x_deg": rng.uniform(-1.5, 1.5), "offset_y_deg": rng.uniform(-1.5, 1.5),
-                  "nonlinearity_x": rng.uniform(-0.04, 0.04), "nonlinearity_y": rng.uniform(-0.04, 0.04),
-                  "yaw_deg": rng.uniform(-2, 2), "pitch_deg": rng.uniform(-2, 2),
-                  "roll_deg": rng.uniform(-3, 3)},
-    }  # fmt: skip
+        "camera": {
+            "cx": 193.6 + rng.uniform(-3, 3),
+            "cy": 190.8 + rng.uniform(-3, 3),
+            "radius": rng.uniform(182, 188),
+            "roll_deg": rng.uniform(-6, 6),
+            "radial": [0.015 + rng.uniform(-0.02, 0.02), -0.008 + rng.uniform(-0.015, 0.015)],
+        },
+        "galvo": {
+            "standoff": rng.uniform(0.03, 0.07),
+            "mirror_separation_m": rng.uniform(0.009, 0.016),
+            "gain_x_deg": rng.uniform(11.0, 13.0),
+            "gain_y_deg": rng.uniform(11.0, 13.0),
+            "offset_x_deg": rng.uniform(-1.5, 1.5),
+            "offset_y_deg": rng.uniform(-1.5, 1.5),
+            "nonlinearity_x": rng.uniform(-0.04, 0.04),
+            "nonlinearity_y": rng.uniform(-0.04, 0.04),
+            "yaw_deg": rng.uniform(-2, 2),
+            "pitch_deg": rng.uniform(-2, 2),
+            "roll_deg": rng.uniform(-3, 3),
+        },
+    }
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -62,8 +74,10 @@ def test_every_step_recovers_a_perturbed_stage(seed):
         "nominal_lens_px": radial_error_px(nominal.fisheye_calibration(), truth.fisheye_calibration()),
     }
     rays = ray_errors_deg(measured.scanner(), truth.scanner(), SCAN)
-    print(f"seed {seed}: {errors}, rays {np.sqrt(np.mean(rays.direction_deg**2)):.4f} rms "
-          f"{rays.direction_deg.max():.4f} max deg, {laser.lines[0]}")  # fmt: skip
+    print(
+        f"seed {seed}: {errors}, rays {np.sqrt(np.mean(rays.direction_deg**2)):.4f} rms "
+        f"{rays.direction_deg.max():.4f} max deg, {laser.lines[0]}"
+    )
     assert errors["centre_px"] < 0.2
     assert errors["radius_rel"] < 1e-3
     assert errors["roll_deg"] < 0.1

@@ -57,9 +57,15 @@ def test_a_measured_calibration_relights_within_half_a_percentage_point_of_the_t
     scans = {}
     for name, calibration in (("true", None), ("measured", measured)):
         dataset, _ = record(
-            tmp_path / name, scene="glossy-sphere", rows=REGION_ROWS, cols=REGION_ROWS, block=(2, 2),
-            seed=seed, stage=stage, calibration=calibration,
-        )  # fmt: skip
+            tmp_path / name,
+            scene="glossy-sphere",
+            rows=REGION_ROWS,
+            cols=REGION_ROWS,
+            block=(2, 2),
+            seed=seed,
+            stage=stage,
+            calibration=calibration,
+        )
         process_dataset(dataset.path)
         scans[name] = dataset
     # the same frames: only the calibration differs
@@ -70,7 +76,9 @@ def test_a_measured_calibration_relights_within_half_a_percentage_point_of_the_t
         relit = relight_dataset(scans["measured"].path, env)
         l2_pp = 100 * np.linalg.norm(relit - truth) / np.linalg.norm(truth)
         own_pp = 100 * np.abs(relit - truth) / np.abs(truth)
-        print(f"seed {seed}, {environment}: measured vs true calibration: relative L2 {l2_pp:.3f} pp; "
-              f"per pixel median {np.median(own_pp):.3f}, max {own_pp.max():.3f} pp")  # fmt: skip
+        print(
+            f"seed {seed}, {environment}: measured vs true calibration: relative L2 {l2_pp:.3f} pp; "
+            f"per pixel median {np.median(own_pp):.3f}, max {own_pp.max():.3f} pp"
+        )
         assert l2_pp < 0.5
         assert np.median(own_pp) < 0.5

@@ -73,8 +73,10 @@ def test_the_response_step_recovers_the_true_response(gamma):
     assert np.all(np.diff(response, axis=0) >= 0)
     error = np.abs(np.log(response[CODES] / truth[CODES]))
     share = np.max(error / _tolerance(gamma)[:, None])
-    print(f"gamma {gamma}: |ln error| max {error.max():.4f}, codes 64-192 {error[54:183].max():.4f}, "
-          f"worst share of the bound {share:.2f}; {result.lines}")  # fmt: skip
+    print(
+        f"gamma {gamma}: |ln error| max {error.max():.4f}, codes 64-192 {error[54:183].max():.4f}, "
+        f"worst share of the bound {share:.2f}; {result.lines}"
+    )
     # Measured: at most 0.043 (gamma 1.8) and 0.23 (gamma 2.6, at code 13), 0.18 and 0.42 of the bound;
     # codes 64-192 within 0.011.
     assert np.all(error <= _tolerance(gamma)[:, None])
@@ -102,9 +104,11 @@ def test_an_eight_bit_run_calibrates_the_perturbed_stage_through_its_response():
     rays = ray_errors_deg(measured.scanner(), truth.scanner(), SCAN)
     albedo = np.abs(np.asarray(measured.sphere.albedo) / np.asarray(truth.sphere.albedo) - 1.0)
     scale = np.abs(np.divide(measured.radiometry.direct_scale, truth.radiometry.direct_scale) - 1.0)
-    print(f"8-bit run: centre {centre:.4f} px, rays {np.sqrt(np.mean(rays.direction_deg**2)):.4f} rms "
-          f"{rays.direction_deg.max():.4f} max deg, albedo {albedo}, scale {scale}, "
-          f"{results['sphere'].lines}")  # fmt: skip
+    print(
+        f"8-bit run: centre {centre:.4f} px, rays {np.sqrt(np.mean(rays.direction_deg**2)):.4f} rms "
+        f"{rays.direction_deg.max():.4f} max deg, albedo {albedo}, scale {scale}, "
+        f"{results['sphere'].lines}"
+    )
     # The requirements of the linear camera (test_calibration_procedure.py). Measured on gamma 1.8-2.6:
     # centre 0.003-0.005 px, rays 0.004-0.010 deg rms, albedo within 0.44 %, scale within 0.8 %.
     assert centre < 0.2

@@ -27,9 +27,17 @@ CALIBRATION = {"version": 1, "fisheye": {"width": W, "height": H, "cx": 4.0, "cy
 
 def layout(**changes):
     values = {
-        "exposures": 2, "rows": 5, "cols": 3, "height": H, "width": W, "block": (2, 2), "dark_frames": 2,
-        "exposure_times": (0.001, 0.01), "dtype": "uint16", "bracket": "pass",
-    }  # fmt: skip
+        "exposures": 2,
+        "rows": 5,
+        "cols": 3,
+        "height": H,
+        "width": W,
+        "block": (2, 2),
+        "dark_frames": 2,
+        "exposure_times": (0.001, 0.01),
+        "dtype": "uint16",
+        "bracket": "pass",
+    }
     return Layout(**{**values, **changes})
 
 
@@ -42,10 +50,14 @@ def rays(shape):
 def create(path, lay=None, **kwargs):
     lay = lay or layout()
     return Dataset.create(
-        path, lay, plan={"name": "test plan", "gain": 1.0},
-        instrument={"plugins": {"instrument": {"name": "x"}}}, calibration=CALIBRATION,
-        rays=rays((lay.rows, lay.cols)), **kwargs,
-    )  # fmt: skip
+        path,
+        lay,
+        plan={"name": "test plan", "gain": 1.0},
+        instrument={"plugins": {"instrument": {"name": "x"}}},
+        calibration=CALIBRATION,
+        rays=rays((lay.rows, lay.cols)),
+        **kwargs,
+    )
 
 
 def block_data(lay, e, bi, bj, seed=0):
@@ -90,10 +102,14 @@ def test_layout_round_trips_and_names_bad_fields():
     lay = layout()
     assert Layout.from_dict(json.loads(json.dumps(lay.to_dict()))) == lay
     for changes, field in (
-        ({"rows": 0}, "layout.rows"), ({"channels": 4}, "layout.channels"), ({"block": (2,)}, "layout.block"),
-        ({"exposure_times": (0.1,)}, "layout.exposure_times"), ({"dtype": "float32"}, "layout.dtype"),
-        ({"bracket": "zigzag"}, "layout.bracket"), ({"dark_frames": -1}, "layout.dark_frames"),
-    ):  # fmt: skip
+        ({"rows": 0}, "layout.rows"),
+        ({"channels": 4}, "layout.channels"),
+        ({"block": (2,)}, "layout.block"),
+        ({"exposure_times": (0.1,)}, "layout.exposure_times"),
+        ({"dtype": "float32"}, "layout.dtype"),
+        ({"bracket": "zigzag"}, "layout.bracket"),
+        ({"dark_frames": -1}, "layout.dark_frames"),
+    ):
         with pytest.raises(ValueError, match=field):
             layout(**changes)
     with pytest.raises(InputError, match=r"scan: layout\.colour: unknown field"):
@@ -271,7 +287,7 @@ def test_bad_arguments_are_refused_naming_the_key_and_nothing_is_written(tmp_pat
         ((0, 0, 0, frames, t(attempts=np.full((2, 2), 10**6))), "outside the range of int16"),
         ((2, 0, 0, frames, telemetry), "exposure: 2 is not one of the 2 exposures"),
         ((0, 3, 0, frames, telemetry), r"block \(3, 0\) is outside"),
-    ]  # fmt: skip
+    ]
     for arguments, message in cases:
         with pytest.raises(ValueError, match=message):
             dataset.write_block(*arguments)

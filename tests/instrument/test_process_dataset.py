@@ -194,9 +194,13 @@ def test_incomplete_scans_are_refused(tmp_path) -> None:
 
 def test_eight_bit_scans_without_the_camera_response_are_refused(tmp_path) -> None:
     dataset, _ = record(
-        tmp_path / "scan", rows=1, cols=1, block=(1, 1), dark_frames=0,
+        tmp_path / "scan",
+        rows=1,
+        cols=1,
+        block=(1, 1),
+        dark_frames=0,
         camera={"bit_depth": 8, "black_level_dn": 0},
-    )  # fmt: skip
+    )
     calibration = dataset.calibration
     calibration["camera"]["response"] = []  # as a design calibration, before the response step
     zarr.open_group(dataset.path, mode="r+").attrs["calibration"] = calibration

@@ -124,9 +124,13 @@ def test_an_unprocessed_dataset_has_nothing_to_relight(tmp_path) -> None:
 def test_only_simulated_datasets_have_a_ground_truth(scanned, tmp_path) -> None:
     dataset, _ = scanned
     real = Dataset.create(
-        tmp_path / "real", dataset.layout, plan=dataset.plan, calibration=dataset.calibration,
-        instrument={"plugins": {"galvo": {"name": "serial-galvo"}}}, rays=dataset.rays(),
-    )  # fmt: skip
+        tmp_path / "real",
+        dataset.layout,
+        plan=dataset.plan,
+        calibration=dataset.calibration,
+        instrument={"plugins": {"galvo": {"name": "serial-galvo"}}},
+        rays=dataset.rays(),
+    )
     with pytest.raises(InputError, match="not a simulated dataset"):
         truth_renderer(real)
     with pytest.raises(ValueError, match="not recorded by the virtual stage"):

@@ -27,18 +27,31 @@ def _setup(tmp_path: Path, name: str = "scan", camera: dict[str, Any] | None = N
     config = stage_config({"scene": "diffuse-sphere", "seed": 3, "camera": {**CAMERA, **(camera or {})}})
     instrument = build_virtual_stage(config)
     calibration = calibration_from_dict(calibration_for(instrument))
-    plan = ScanPlan(**{"rows": 4, "cols": 6, "block": (2, 2), "exposures": (0.002, 0.02), "dark_frames": 1,
-                       **plan_fields})  # fmt: skip
+    plan = ScanPlan(
+        **{"rows": 4, "cols": 6, "block": (2, 2), "exposures": (0.002, 0.02), "dark_frames": 1, **plan_fields}
+    )
     layout = Layout(
-        exposures=len(plan.exposures), rows=plan.rows, cols=plan.cols, height=64, width=64, channels=3,
-        block=plan.block, dark_frames=plan.dark_frames, exposure_times=plan.exposures, dtype="uint16",
+        exposures=len(plan.exposures),
+        rows=plan.rows,
+        cols=plan.cols,
+        height=64,
+        width=64,
+        channels=3,
+        block=plan.block,
+        dark_frames=plan.dark_frames,
+        exposure_times=plan.exposures,
+        dtype="uint16",
         bracket=plan.bracket,
-    )  # fmt: skip
+    )
     c = plan.commands()
     dataset = Dataset.create(
-        tmp_path / name, layout, plan=plan.to_dict(), instrument=instrument.describe(),
-        calibration=calibration.to_dict(), rays=calibration.rays(c[..., 0], c[..., 1]),
-    )  # fmt: skip
+        tmp_path / name,
+        layout,
+        plan=plan.to_dict(),
+        instrument=instrument.describe(),
+        calibration=calibration.to_dict(),
+        rays=calibration.rays(c[..., 0], c[..., 1]),
+    )
     instrument.connect()
     return instrument, plan, dataset, calibration
 

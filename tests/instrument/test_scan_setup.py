@@ -52,9 +52,10 @@ PLAN = {"rows": 4, "cols": 4, "exposures": [5e-4, 4e-3], "block": [2, 2], "dark_
 @pytest.fixture
 def parts_registry(install_distribution):
     install_distribution(
-        "rig-parts", {"rig_parts": RIG_PARTS},
+        "rig-parts",
+        {"rig_parts": RIG_PARTS},
         {"part-galvo": "rig_parts:GALVO", "part-camera": "rig_parts:CAMERA", "part-laser": "rig_parts:LASER"},
-    )  # fmt: skip
+    )
     return PluginRegistry()
 
 
@@ -83,9 +84,11 @@ def test_a_scan_on_separate_device_plugins_is_recorded_and_resumes_on_the_same_p
 
     registry = parts_registry
     instrument = registry.build_instrument(
-        galvo="part-galvo", camera="part-camera", laser="part-laser",
+        galvo="part-galvo",
+        camera="part-camera",
+        laser="part-laser",
         options={"part-galvo": {"seed": 5}, "part-camera": {"seed": 5}, "part-laser": {"seed": 5}},
-    )  # fmt: skip
+    )
     out = tmp_path / "scan"
     setup = create_scan_dataset(
         out, plan_from_dict(PLAN), instrument, _calibration(registry), instrument_name=None, options={}

@@ -52,7 +52,9 @@ def _wheel_from_egg_info(package, folder):
     meta.mkdir()
     subprocess.run(
         [sys.executable, "-c", "import setuptools; setuptools.setup()", "egg_info", "--egg-base", str(meta)],
-        cwd=package, check=True, capture_output=True,
+        cwd=package,
+        check=True,
+        capture_output=True,
     )
     (egg_info,) = meta.glob("*.egg-info")
     pkg_info = (egg_info / "PKG-INFO").read_text()
@@ -93,9 +95,23 @@ def installed(tmp_path_factory):
     source = package if _setuptools_builds_wheels() else _wheel_from_egg_info(package, root)
     site = root / "site"
     subprocess.run(
-        [sys.executable, "-m", "pip", "install", "--no-deps", "--no-build-isolation", "--no-index",
-         "--disable-pip-version-check", "--quiet", "--target", str(site), str(source)],
-        check=True, capture_output=True, text=True,
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "--no-deps",
+            "--no-build-isolation",
+            "--no-index",
+            "--disable-pip-version-check",
+            "--quiet",
+            "--target",
+            str(site),
+            str(source),
+        ],
+        check=True,
+        capture_output=True,
+        text=True,
     )
     return site
 
@@ -159,7 +175,11 @@ def test_the_guide_usage_snippet_runs_as_shown(installed, tmp_path):
     (tmp_path / "try_it.py").write_text(guide_examples()["try_it.py"])
     result = subprocess.run(
         [sys.executable, "try_it.py"],
-        cwd=tmp_path, env=_env(installed), capture_output=True, text=True, check=True,
+        cwd=tmp_path,
+        env=_env(installed),
+        capture_output=True,
+        text=True,
+        check=True,
     )
     shown = re.search(  # the plain block right after the snippet
         r"^<!-- example: try_it.py -->\n```python\n.*?^```\n\n```\n(.*?)^```$",

@@ -50,9 +50,12 @@ class Shot:
 def _perturbed_camera(seed: int) -> dict[str, object]:
     rng = np.random.default_rng(seed)
     return {
-        "cx": 193.6 + rng.uniform(-3, 3), "cy": 190.8 + rng.uniform(-3, 3), "radius": rng.uniform(182, 188),
-        "roll_deg": rng.uniform(-8, 8), "radial": [rng.uniform(-0.03, 0.03), rng.uniform(-0.02, 0.02)],
-    }  # fmt: skip
+        "cx": 193.6 + rng.uniform(-3, 3),
+        "cy": 190.8 + rng.uniform(-3, 3),
+        "radius": rng.uniform(182, 188),
+        "roll_deg": rng.uniform(-8, 8),
+        "radial": [rng.uniform(-0.03, 0.03), rng.uniform(-0.02, 0.02)],
+    }
 
 
 def _spot_centroid(frame: np.ndarray) -> tuple[float, float] | None:
@@ -79,9 +82,13 @@ def _far_wall(origin: np.ndarray, direction: np.ndarray) -> np.ndarray:
 @pytest.fixture(scope="module", params=SEEDS, ids=lambda s: f"seed{s}")
 def shot(request: pytest.FixtureRequest) -> Shot:
     config = stage_config(
-        {"scene": "empty", "seed": request.param, "camera": _perturbed_camera(request.param),
-         "galvo": {"jitter_units": 0.0}}  # the spots' truth is evaluated at the commands
-    )  # fmt: skip
+        {
+            "scene": "empty",
+            "seed": request.param,
+            "camera": _perturbed_camera(request.param),
+            "galvo": {"jitter_units": 0.0},
+        }  # the spots' truth is evaluated at the commands
+    )
     instrument = build_virtual_stage(config)
     instrument.connect()
     try:
@@ -148,8 +155,14 @@ def test_circle_roll_and_lens_fitted_together(shot: Shot) -> None:
     t, alpha = shot.truth, shot.camera_port.half_angle
     circle = fit_image_circle(shot.image, camera_port_half_angle=alpha)
     roll = fit_roll(shot.image, circle, ports=shot.ports)
-    lens = fit_radial(shot.spots[:, 0], shot.spots[:, 1], shot.directions, circle, roll=roll.roll,
-                      camera_port_half_angle=alpha)  # fmt: skip
+    lens = fit_radial(
+        shot.spots[:, 0],
+        shot.spots[:, 1],
+        shot.directions,
+        circle,
+        roll=roll.roll,
+        camera_port_half_angle=alpha,
+    )
     assert abs(lens.radius / t.radius - 1) < RADIUS_REL, lens
     assert abs(circle.cx - t.cx) < CENTRE_PX and abs(circle.cy - t.cy) < CENTRE_PX
     assert abs(roll.roll_deg - math.degrees(t.roll)) < ROLL_DEG  # the roll does not need the radius

@@ -52,28 +52,44 @@ def perturbed(seed, *, extreme=False):
     u = rng.uniform
     if extreme:
         keys = {
-            "yaw_deg": u(-20, 20), "pitch_deg": u(-20, 20), "roll_deg": u(-180, 180),
-            "standoff": u(0.01, 0.3), "mirror_separation_m": u(0.003, 0.03),
-            "gain_x_deg": u(6, 24), "gain_y_deg": u(6, 24),
-            "offset_x_deg": u(-10, 10), "offset_y_deg": u(-10, 10),
-            "nonlinearity_x": u(-0.2, 0.2), "nonlinearity_y": u(-0.2, 0.2),
-        }  # fmt: skip
+            "yaw_deg": u(-20, 20),
+            "pitch_deg": u(-20, 20),
+            "roll_deg": u(-180, 180),
+            "standoff": u(0.01, 0.3),
+            "mirror_separation_m": u(0.003, 0.03),
+            "gain_x_deg": u(6, 24),
+            "gain_y_deg": u(6, 24),
+            "offset_x_deg": u(-10, 10),
+            "offset_y_deg": u(-10, 10),
+            "nonlinearity_x": u(-0.2, 0.2),
+            "nonlinearity_y": u(-0.2, 0.2),
+        }
         shift = 0.02
     else:
         keys = {
-            "yaw_deg": u(-3, 3), "pitch_deg": u(-3, 3), "roll_deg": u(-5, 5),
-            "standoff": u(0.02, 0.08), "mirror_separation_m": 0.012 * u(0.7, 1.3),
-            "gain_x_deg": 12 * u(0.9, 1.1), "gain_y_deg": 12 * u(0.9, 1.1),
-            "offset_x_deg": u(-2, 2), "offset_y_deg": u(-2, 2),
-            "nonlinearity_x": u(-0.05, 0.05), "nonlinearity_y": u(-0.05, 0.05),
-        }  # fmt: skip
+            "yaw_deg": u(-3, 3),
+            "pitch_deg": u(-3, 3),
+            "roll_deg": u(-5, 5),
+            "standoff": u(0.02, 0.08),
+            "mirror_separation_m": 0.012 * u(0.7, 1.3),
+            "gain_x_deg": 12 * u(0.9, 1.1),
+            "gain_y_deg": 12 * u(0.9, 1.1),
+            "offset_x_deg": u(-2, 2),
+            "offset_y_deg": u(-2, 2),
+            "nonlinearity_x": u(-0.05, 0.05),
+            "nonlinearity_y": u(-0.05, 0.05),
+        }
         shift = 0.01
     config = stage_config({"galvo": keys})
     s = scanner_from_config(config.galvo, config.sphere)
     return TwoMirrorScanner(
-        position=s.position + rng.normal(0.0, shift, 3), rotation=s.rotation, separation=s.separation,
-        gain=s.gain, offset=s.offset, nonlinearity=s.nonlinearity,
-    ), rng  # fmt: skip
+        position=s.position + rng.normal(0.0, shift, 3),
+        rotation=s.rotation,
+        separation=s.separation,
+        gain=s.gain,
+        offset=s.offset,
+        nonlinearity=s.nonlinearity,
+    ), rng
 
 
 def with_noise(points, sigma_deg, rng):
@@ -160,10 +176,13 @@ def test_a_turn_about_the_y_mirror_axis_is_invisible():
     pivot = NOMINAL.position + NOMINAL.rotation @ np.array([0.0, NOMINAL.separation, 0.0])
     turn = rotation_from_vector(a * NOMINAL.rotation[:, 0])
     turned = TwoMirrorScanner(
-        position=pivot + turn @ (NOMINAL.position - pivot), rotation=turn @ NOMINAL.rotation,
-        separation=NOMINAL.separation, gain=NOMINAL.gain,
-        offset=(NOMINAL.offset[0], NOMINAL.offset[1] + a / 2), nonlinearity=NOMINAL.nonlinearity,
-    )  # fmt: skip
+        position=pivot + turn @ (NOMINAL.position - pivot),
+        rotation=turn @ NOMINAL.rotation,
+        separation=NOMINAL.separation,
+        gain=NOMINAL.gain,
+        offset=(NOMINAL.offset[0], NOMINAL.offset[1] + a / 2),
+        nonlinearity=NOMINAL.nonlinearity,
+    )
     err = ray_errors_deg(turned, NOMINAL, FIT_GRID)
     assert err.direction_deg.max() < 1e-9 and err.origin_distance.max() < 1e-12
 
@@ -195,19 +214,32 @@ def test_bad_inputs_are_refused():
 def test_virtual_stage_end_to_end():
     """Empty sphere, a galvo off in every config key: frames -> spots -> wall points -> fit, vs the truth."""
     galvo = {
-        "standoff": 0.055, "mirror_separation_m": 0.015, "gain_x_deg": 12.6, "gain_y_deg": 11.5,
-        "offset_x_deg": 1.2, "offset_y_deg": -0.8, "nonlinearity_x": 0.03, "nonlinearity_y": -0.02,
-        "yaw_deg": 1.5, "pitch_deg": -2.0, "roll_deg": 3.0,
-    }  # fmt: skip
+        "standoff": 0.055,
+        "mirror_separation_m": 0.015,
+        "gain_x_deg": 12.6,
+        "gain_y_deg": 11.5,
+        "offset_x_deg": 1.2,
+        "offset_y_deg": -0.8,
+        "nonlinearity_x": 0.03,
+        "nonlinearity_y": -0.02,
+        "yaw_deg": 1.5,
+        "pitch_deg": -2.0,
+        "roll_deg": 3.0,
+    }
     instrument = build_virtual_stage(stage_config({"scene": "empty", "galvo": galvo}))
     instrument.connect()
     try:
         truth_file = calibration_for(instrument)
         fc, cam = truth_file["fisheye"], truth_file["camera"]
         calib = FisheyeCalibration(
-            width=fc["width"], height=fc["height"], cx=fc["cx"], cy=fc["cy"], radius=fc["radius"],
-            roll=math.radians(fc["roll_deg"]), radial=tuple(fc["radial"]),
-        )  # fmt: skip
+            width=fc["width"],
+            height=fc["height"],
+            cx=fc["cx"],
+            cy=fc["cy"],
+            radius=fc["radius"],
+            roll=math.radians(fc["roll_deg"]),
+            radial=tuple(fc["radial"]),
+        )
         ports = [
             Port(p["name"], tuple(p["direction"]), math.radians(p["half_angle_deg"]))
             for p in truth_file["sphere"]["ports"]

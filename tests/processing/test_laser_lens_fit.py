@@ -30,18 +30,30 @@ def _circle(lens: FisheyeCalibration) -> CircleFit:
     the nominal lens is not used by the joint fit, which re-derives it)."""
     edge = lens.radius * port_edge_scale(PORT, lens.radial)
     return CircleFit(
-        cx=lens.cx, cy=lens.cy, radius=edge / port_edge_scale(PORT, NOMINAL_RADIAL), edge_radius=edge,
-        residual_rms_px=0.1, points=np.zeros((0, 2)), rejected=0, width=lens.width, height=lens.height,
-    )  # fmt: skip
+        cx=lens.cx,
+        cy=lens.cy,
+        radius=edge / port_edge_scale(PORT, NOMINAL_RADIAL),
+        edge_radius=edge,
+        residual_rms_px=0.1,
+        points=np.zeros((0, 2)),
+        rejected=0,
+        width=lens.width,
+        height=lens.height,
+    )
 
 
 def _spots(seed: int, noise_px: float = NOISE_PX):
     rng = np.random.default_rng(50 + seed)
     truth, _ = perturbed(seed)
     lens = FisheyeCalibration(
-        width=384, height=384, cx=193.6, cy=190.8, radius=186.0, roll=math.radians(1.2),
+        width=384,
+        height=384,
+        cx=193.6,
+        cy=190.8,
+        radius=186.0,
+        roll=math.radians(1.2),
         radial=(0.015 + rng.uniform(-0.02, 0.02), -0.008 + rng.uniform(-0.015, 0.015)),
-    )  # fmt: skip
+    )
     rows, cols = fisheye.direction_to_pixel(lens, predicted_wall_points(truth, FIT_GRID))
     rows = rows + rng.normal(0.0, noise_px, rows.shape)
     cols = cols + rng.normal(0.0, noise_px, cols.shape)
@@ -52,14 +64,22 @@ def _spots(seed: int, noise_px: float = NOISE_PX):
 def test_the_lens_and_the_rays_are_recovered_from_the_nominal_design(seed):
     truth, lens, rows, cols = _spots(seed)
     fit = fit_laser_frame_and_lens(
-        FIT_GRID, rows, cols, _circle(lens), roll=lens.roll, initial=NOMINAL, radial=NOMINAL_RADIAL,
+        FIT_GRID,
+        rows,
+        cols,
+        _circle(lens),
+        roll=lens.roll,
+        initial=NOMINAL,
+        radial=NOMINAL_RADIAL,
         camera_port_half_angle=PORT,
-    )  # fmt: skip
+    )
     rays = ray_errors_deg(fit.laser.scanner, truth, SCAN).direction_deg
     error = np.asarray(fit.fisheye.radial) - np.asarray(lens.radial)
     rms = float(np.sqrt(np.mean(rays**2)))
-    print(f"seed {seed}: radial error {error} (+-{fit.radial_uncertainty}), rays {rms:.4f} rms "
-          f"{rays.max():.4f} max deg, {fit.residual_rms_px:.4f} px")  # fmt: skip
+    print(
+        f"seed {seed}: radial error {error} (+-{fit.radial_uncertainty}), rays {rms:.4f} rms "
+        f"{rays.max():.4f} max deg, {fit.residual_rms_px:.4f} px"
+    )
     # the pixels are explained to their noise (2 axes: rms distance sqrt(2) sigma), within 10 %
     assert abs(fit.residual_rms_px / (math.sqrt(2) * NOISE_PX) - 1) < 0.1
     # each coefficient within 5 of its own reported sigmas, and those small: the lens is pinned down
@@ -75,8 +95,17 @@ def test_the_lens_and_the_rays_are_recovered_from_the_nominal_design(seed):
 def test_without_lens_terms_it_is_the_laser_frame_fit_through_the_given_lens():
     # Noiseless spots: both fits reach the truth (with noise they weigh pixels and angles differently).
     truth, lens, rows, cols = _spots(0, noise_px=0.0)
-    fit = fit_laser_frame_and_lens(FIT_GRID, rows, cols, _circle(lens), roll=lens.roll, initial=NOMINAL,
-                                   radial=lens.radial, terms=0, camera_port_half_angle=PORT)  # fmt: skip
+    fit = fit_laser_frame_and_lens(
+        FIT_GRID,
+        rows,
+        cols,
+        _circle(lens),
+        roll=lens.roll,
+        initial=NOMINAL,
+        radial=lens.radial,
+        terms=0,
+        camera_port_half_angle=PORT,
+    )
     alone = fit_laser_frame(FIT_GRID, fisheye.pixel_to_direction(lens, rows, cols), initial=NOMINAL)
     assert fit.fisheye.radial == lens.radial
     for scanner in (fit.laser.scanner, alone.scanner):

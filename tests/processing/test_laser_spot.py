@@ -40,9 +40,14 @@ def true_fisheye(calibration):
     """The virtual stage's true fisheye from its calibration file contents."""
     fc = calibration["fisheye"]
     return FisheyeCalibration(
-        width=fc["width"], height=fc["height"], cx=fc["cx"], cy=fc["cy"], radius=fc["radius"],
-        roll=math.radians(fc["roll_deg"]), radial=tuple(fc["radial"]),
-    )  # fmt: skip
+        width=fc["width"],
+        height=fc["height"],
+        cx=fc["cx"],
+        cy=fc["cy"],
+        radius=fc["radius"],
+        roll=math.radians(fc["roll_deg"]),
+        radial=tuple(fc["radial"]),
+    )
 
 
 def circle(size=SIZE, radius=44.0):

@@ -169,8 +169,9 @@ def test_count_relative_and_coarse_rules() -> None:
 
 def test_a_chunked_zarr_field_gives_the_same_transport_as_the_array(tmp_path) -> None:
     field, texels = _field(5, 3), _texels()
-    stored = zarr.create_array(tmp_path / "f.zarr", shape=field.shape, chunks=(2, 2, *field.shape[2:]),
-                               dtype=field.dtype)  # fmt: skip
+    stored = zarr.create_array(
+        tmp_path / "f.zarr", shape=field.shape, chunks=(2, 2, *field.shape[2:]), dtype=field.dtype
+    )
     stored[...] = field
     a = compress_transport(stored, texels, SIZE, budget=12)
     b = compress_transport(field, texels, SIZE, budget=12)
@@ -178,8 +179,13 @@ def test_a_chunked_zarr_field_gives_the_same_transport_as_the_array(tmp_path) ->
     np.testing.assert_array_equal(a.index, b.index)
     np.testing.assert_array_equal(a.values, b.values)
     assert list(field_blocks(field.shape, (2, 2))) == [
-        (0, 0, 2, 2), (0, 2, 2, 1), (2, 0, 2, 2), (2, 2, 2, 1), (4, 0, 1, 2), (4, 2, 1, 1),
-    ]  # fmt: skip
+        (0, 0, 2, 2),
+        (0, 2, 2, 1),
+        (2, 0, 2, 2),
+        (2, 2, 2, 1),
+        (4, 0, 1, 2),
+        (4, 2, 1, 1),
+    ]
 
 
 def test_float16_values_beyond_its_range_are_kept_as_float32() -> None:

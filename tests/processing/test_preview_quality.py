@@ -109,16 +109,23 @@ def test_the_comparison_lists_every_scheme_under_every_lighting() -> None:
     lightings = {"flat": np.ones((1, size * size, 3)), "sweep": sweep}
     # The 4 x 4 block does not fit a budget of 8: skipped.
     haar = [
-        ("global", 0, "float32"), ("count", 0, "float32"), ("relative", 0, "float16"),
-        ("global", 2, "float32"), ("global", 4, "float32"),
-    ]  # fmt: skip
+        ("global", 0, "float32"),
+        ("count", 0, "float32"),
+        ("relative", 0, "float16"),
+        ("global", 2, "float32"),
+        ("global", 4, "float32"),
+    ]
     rows = compare_previews(
         field, texels, size, lightings, budget=8, haar=haar, ranks=[4], lighting_terms=[64]
     )
     schemes = [
-        "haar global", "haar count", "haar relative float16", "haar global + coarse 2x2", "pca rank 4",
+        "haar global",
+        "haar count",
+        "haar relative float16",
+        "haar global + coarse 2x2",
+        "pca rank 4",
         "haar lighting top 64",
-    ]  # fmt: skip
+    ]
     assert [r["scheme"] for r in rows] == [s for s in schemes for _ in range(2)] and len(rows) == 12
     assert all(r["lighting"] == name for r, name in zip(rows, ["flat", "sweep"] * 6, strict=True))
     # All 64 lighting terms of the 8 x 8 domain against every transport term: the exact relight.

@@ -204,10 +204,14 @@ def test_albedo_uncertainty_matches_the_scatter_of_noisy_frames():
     fits = [
         fit_albedo(
             image + np.sqrt(variance) * rng.standard_normal(image.shape),
-            variance, calib, ports, flat_field=v, spot_mask=spot,
+            variance,
+            calib,
+            ports,
+            flat_field=v,
+            spot_mask=spot,
         )
         for _ in range(300)
-    ]  # fmt: skip
+    ]
     albedo = np.array([f.albedo for f in fits])
     predicted = np.mean([f.uncertainty for f in fits], axis=0)
     # the scatter of 300 draws is known to sqrt(1/600) = 4 %
@@ -237,10 +241,15 @@ def test_albedo_rejects_a_clipped_spot_and_a_bad_mask():
 
 def test_direct_scale_refers_the_spot_to_the_reference_power_and_gain():
     one = AlbedoFit(
-        albedo=np.full(3, 0.5), l_avg=np.ones(3), floor=np.ones(3), direct=np.array([2.0, 3.0, 4.0]),
-        uncertainty=np.full(3, 1e-3), direct_uncertainty=np.array([0.1, 0.1, 0.2]),
-        port_fraction=0.0, floor_pixels=1000,
-    )  # fmt: skip
+        albedo=np.full(3, 0.5),
+        l_avg=np.ones(3),
+        floor=np.ones(3),
+        direct=np.array([2.0, 3.0, 4.0]),
+        uncertainty=np.full(3, 1e-3),
+        direct_uncertainty=np.array([0.1, 0.1, 0.2]),
+        port_fraction=0.0,
+        floor_pixels=1000,
+    )
     other = AlbedoFit(**{**one.__dict__, "direct": np.array([2.2, 3.0, 4.4])})
     scale = fit_direct_scale([one, other], power_w=0.004, reference_power_w=0.005, gain=2.0)
     np.testing.assert_allclose(scale.direct_scale, np.array([2.1, 3.0, 4.2]) * 0.005 / 0.008)
@@ -258,7 +267,7 @@ CASES = [
     {"seed": 2, "albedo": (0.52, 0.61, 0.45), "vignetting": 0.12, "black": 100, "reference": 8, "power": 4},
     {"seed": 3, "albedo": (0.90, 0.85, 0.94), "vignetting": 0.38, "black": 24, "reference": 3, "power": 6},
     {"seed": 4, "albedo": (0.21, 0.27, 0.18), "vignetting": 0.05, "black": 180, "reference": 12, "power": 8},
-]  # fmt: skip
+]
 DARK_FRAMES, SHORT_FRAMES = 3, 8
 
 
@@ -269,11 +278,13 @@ def measured(request):
     case = request.param
     config = stage_config(
         {
-            "scene": "empty", "seed": case["seed"], "sphere": {"albedo": list(case["albedo"])},
+            "scene": "empty",
+            "seed": case["seed"],
+            "sphere": {"albedo": list(case["albedo"])},
             "camera": {"vignetting": case["vignetting"], "black_level_dn": case["black"]},
             "laser": {"power_w": case["reference"] * 1e-3},
         }
-    )  # fmt: skip
+    )
     inst = build_virtual_stage(config)
     inst.connect()
     truth = calibration_from_dict(calibration_for(inst))
@@ -307,16 +318,29 @@ def measured(request):
     times = [t_short] * SHORT_FRAMES + [math.sqrt(t_short * t_long), t_long]
     bracket = np.concatenate([grab(t_short, SHORT_FRAMES), grab(times[-2]), grab(t_long)])
     hdr = merge_linear(
-        bracket, times, black_level=level.dn, saturation=clip,
-        gain=truth.camera.electrons_per_dn, read_noise=level.noise_dn,
-    )  # fmt: skip
+        bracket,
+        times,
+        black_level=level.dn,
+        saturation=clip,
+        gain=truth.camera.electrons_per_dn,
+        read_noise=level.noise_dn,
+    )
     flat = flat_field_map(calib, flat_fit.radial)
     albedo = fit_albedo(hdr.radiance, hdr.variance, calib, ports, flat_field=flat, spot_mask=near)
     scale = fit_direct_scale(albedo, power_w=power, reference_power_w=truth.radiometry.reference_power_w)
     return SimpleNamespace(
-        case=case, truth=truth, calib=calib, dark=dark, level=level, long=long, wall=wall & ~near,
-        flat=flat_fit, flat2=flat_fit2, albedo=albedo, scale=scale,
-    )  # fmt: skip
+        case=case,
+        truth=truth,
+        calib=calib,
+        dark=dark,
+        level=level,
+        long=long,
+        wall=wall & ~near,
+        flat=flat_fit,
+        flat2=flat_fit2,
+        albedo=albedo,
+        scale=scale,
+    )
 
 
 def test_virtual_stage_black_level_and_read_noise(measured):

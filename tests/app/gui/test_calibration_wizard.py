@@ -56,8 +56,13 @@ def test_steps_run_in_order_one_at_a_time_and_the_calibration_is_complete_when_a
     assert model.complete
     assert calls == ["a", None, "b", None, "c", None]  # the view hears of every change
     assert model.summary_lines() == [
-        "1. A: done", "    a measured", "2. B: done", "    b measured", "3. C: done", "    c measured",
-    ]  # fmt: skip
+        "1. A: done",
+        "    a measured",
+        "2. B: done",
+        "    b measured",
+        "3. C: done",
+        "    c measured",
+    ]
     assert model.source() == "calibration wizard on virtual-stage"
     with pytest.raises(RuntimeError, match="not running"):
         model.succeeded("c", _result("c"))

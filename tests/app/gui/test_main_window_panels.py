@@ -32,7 +32,7 @@ def test_a_broken_plugin_is_listed_with_its_error_and_the_rest_works(
         "broken-camera",
         {"broken_camera": "raise ImportError('libfancycam.so: cannot open shared object')\n"},
         {"fancy-camera": "broken_camera:PLUGIN"},
-    )  # fmt: skip
+    )
     window = make_window(registry=PluginRegistry())
     label = window.instrument_panel.chooser.broken_label
     assert label.isVisible()
@@ -151,8 +151,10 @@ def test_closing_during_a_scan_asks_then_stops_keeping_what_was_written(qtbot, w
     out = tmp_path / "scan"
     set_plan(window, out, rows=8, cols=8, exposures=[5e-4, 4e-3], block=[2, 4])
     window.start_scan()
-    qtbot.waitUntil(lambda: window.session is not None and bool(window.session.setup.dataset.done_blocks()),
-                    timeout=30_000)  # fmt: skip
+    qtbot.waitUntil(
+        lambda: window.session is not None and bool(window.session.setup.dataset.done_blocks()),
+        timeout=30_000,
+    )
     window.close()
     qtbot.waitUntil(lambda: dialog("confirm-dialog") is not None, timeout=5_000)
     assert window.isVisible()  # nothing happens before the operator answers
@@ -189,18 +191,25 @@ def test_dualstage_without_a_display_lists_the_commands_instead():
     assert "scan" in done.stdout and "gui" in done.stdout
     assert "no display" in done.stderr
     refused = subprocess.run(
-        [sys.executable, "-m", "dualstage.app.cli.main", "gui"], env=env, capture_output=True, text=True,
-        timeout=60, check=False,
-    )  # fmt: skip
+        [sys.executable, "-m", "dualstage.app.cli.main", "gui"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert refused.returncode == 2
     assert refused.stderr.count("\n") == 1 and "xvfb-run" in refused.stderr
 
 
 def test_gui_check_starts_the_toolkit_here():
     done = subprocess.run(
-        [sys.executable, "-m", "dualstage.app.cli.main", "gui", "--check"], capture_output=True, text=True,
-        timeout=60, check=False,
-    )  # fmt: skip
+        [sys.executable, "-m", "dualstage.app.cli.main", "gui", "--check"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert done.returncode == 0, done.stderr
     assert "ready" in done.stderr
 
@@ -230,8 +239,14 @@ def test_a_question_left_open_when_the_scan_ends_goes_away_and_quit_still_quits(
     assert not abort_box.isVisible()  # and the question about it is gone
     set_plan(window, tmp_path / "second", rows=8, cols=8, block=[2, 4])
     window.start_scan()
-    qtbot.waitUntil(lambda: window.session is not None and window.session.record.frames > 2
-                    and window.session.setup.dataset.path.name == "second", timeout=30_000)  # fmt: skip
+    qtbot.waitUntil(
+        lambda: (
+            window.session is not None
+            and window.session.record.frames > 2
+            and window.session.setup.dataset.path.name == "second"
+        ),
+        timeout=30_000,
+    )
     window.close()  # asked, not answered, and the scan ends meanwhile: the window closes as asked
     qtbot.waitUntil(lambda: dialog("confirm-dialog") is not None, timeout=5_000)
     qtbot.waitUntil(lambda: not window.isVisible(), timeout=60_000)
@@ -260,9 +275,16 @@ def test_the_mouse_wheel_scrolls_the_panel_and_leaves_the_plan_alone(qtbot, wind
     before = rows.value()
     qtbot.waitExposed(rows)
     centre = rows.rect().center()
-    event = QWheelEvent(QPointF(centre), QPointF(rows.mapToGlobal(centre)), QPoint(0, 0), QPoint(0, -120),
-                        Qt.MouseButton.NoButton, Qt.KeyboardModifier.NoModifier, Qt.ScrollPhase.NoScrollPhase,
-                        False)  # fmt: skip
+    event = QWheelEvent(
+        QPointF(centre),
+        QPointF(rows.mapToGlobal(centre)),
+        QPoint(0, 0),
+        QPoint(0, -120),
+        Qt.MouseButton.NoButton,
+        Qt.KeyboardModifier.NoModifier,
+        Qt.ScrollPhase.NoScrollPhase,
+        False,
+    )
     QApplication.sendEvent(rows, event)
     assert rows.value() == before
     rows.setFocus()

@@ -30,11 +30,18 @@ def _event(row, col, exposure, value, *, saturated=0.0, retakes=0):
     image = np.full((4, 4, 3), 10 + value * exposure, dtype=np.float64).astype(np.uint16)
     meta = FrameMetadata(index=0, timestamp=0.0, exposure=exposure, gain=1.0, saturated_fraction=saturated)
     return RunEvent(
-        state=RunState.RUNNING, reason=Reason.PROGRESS, points_done=1, points_total=8, frames_per_second=5.0,
+        state=RunState.RUNNING,
+        reason=Reason.PROGRESS,
+        points_done=1,
+        points_total=8,
+        frames_per_second=5.0,
         eta_s=1.0,
-        l_avg=(value, value, value), saturated=saturated, frame=Frame(image, meta), pixel=(0, row, col),
+        l_avg=(value, value, value),
+        saturated=saturated,
+        frame=Frame(image, meta),
+        pixel=(0, row, col),
         retakes=retakes,
-    )  # fmt: skip
+    )
 
 
 def test_the_record_keeps_the_longest_unsaturated_exposure_and_counts_retakes():

@@ -70,8 +70,14 @@ def _hover(qtbot, graphics, view, row, col):
     qtbot.wait(int(1000 / pg.getConfigOption("mouseRateLimit")) + 5)
     point = QPointF(_viewport_point(graphics, view, row, col))
     global_point = QPointF(graphics.viewport().mapToGlobal(point.toPoint()))
-    event = QMouseEvent(QEvent.Type.MouseMove, point, global_point, Qt.MouseButton.NoButton,
-                        Qt.MouseButton.NoButton, Qt.KeyboardModifier.NoModifier)  # fmt: skip
+    event = QMouseEvent(
+        QEvent.Type.MouseMove,
+        point,
+        global_point,
+        Qt.MouseButton.NoButton,
+        Qt.MouseButton.NoButton,
+        Qt.KeyboardModifier.NoModifier,
+    )
     QApplication.sendEvent(graphics.viewport(), event)
 
 
@@ -210,8 +216,9 @@ def test_bounce_monitor_plots_series_and_shows_last_values_large(qtbot):
     assert font.bold() and font.pointSize() >= 1.6 * QApplication.font().pointSize()  # readable from afar
     np.testing.assert_array_equal(widget.l_avg_curves[1].getOriginalDataset()[1], l_avg[:, 1])
     np.testing.assert_allclose(widget.bounce_curves[2].getOriginalDataset()[1], 0.33 * l_avg[:, 2])
-    widget.update_series(frame=frame, l_avg=l_avg, saturated=saturated, fps=fps, dropped=dropped,
-                         rho=(0.3, 0.3, 0.39))  # the calibration's albedo is per channel  # fmt: skip
+    widget.update_series(
+        frame=frame, l_avg=l_avg, saturated=saturated, fps=fps, dropped=dropped, rho=(0.3, 0.3, 0.39)
+    )  # the calibration's albedo is per channel
     assert widget.bounce_label.text() == f"{(0.3 * 1000 + 0.3 * 1200 + 0.39 * 1400) / 3:.0f}"
     np.testing.assert_allclose(widget.bounce_curves[2].getOriginalDataset()[1], 0.39 * l_avg[:, 2])
     widget.clear()
@@ -220,16 +227,24 @@ def test_bounce_monitor_plots_series_and_shows_last_values_large(qtbot):
     assert x is None or x.size == 0
 
 
-@pytest.mark.parametrize(("value", "text"), [(1234.0, "1230"), (4.5, "4.50"), (0.0123, "0.0123"),
-                                             (1.5e7, "1.50e+07"), (math.nan, "—")])  # fmt: skip
+@pytest.mark.parametrize(
+    ("value", "text"),
+    [(1234.0, "1230"), (4.5, "4.50"), (0.0123, "0.0123"), (1.5e7, "1.50e+07"), (math.nan, "—")],
+)
 def test_three_significant_digits(value, text):
     assert three_significant(value) == text
 
 
 @pytest.mark.parametrize(
     ("value", "text"),
-    [(396.0, "396"), (999.4, "999"), (1200.0, "1.20 k"), (1.5e7, "15.0 M"), (2.5e9, "2.50 G"),
-     (math.inf, "—")],
+    [
+        (396.0, "396"),
+        (999.4, "999"),
+        (1200.0, "1.20 k"),
+        (1.5e7, "15.0 M"),
+        (2.5e9, "2.50 G"),
+        (math.inf, "—"),
+    ],
 )
 def test_si_values_stay_short(value, text):
     assert si_value(value) == text
@@ -295,8 +310,14 @@ def test_bounce_monitor_names_the_exposure_and_marks_where_each_pass_begins(qtbo
     qtbot.addWidget(widget)
     n = 30
     exposure = np.repeat([2e-6, 5e-4, 4e-3], 10)
-    series = {"frame": np.arange(n), "l_avg": np.ones((n, 3)), "saturated": np.zeros(n), "fps": np.ones(n),
-              "dropped": np.zeros(n), "rho": 0.3}  # fmt: skip
+    series = {
+        "frame": np.arange(n),
+        "l_avg": np.ones((n, 3)),
+        "saturated": np.zeros(n),
+        "fps": np.ones(n),
+        "dropped": np.zeros(n),
+        "rho": 0.3,
+    }
     widget.update_series(**series, exposure=exposure)
     assert widget.exposure_label.text() == "newest frame: exposure 4 ms, pass 3"
     assert [line.value() for line in widget._pass_lines] == [10.0, 20.0]

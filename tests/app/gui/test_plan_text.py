@@ -32,12 +32,27 @@ MU = "\u00b5"
 @pytest.mark.parametrize(
     ("text", "seconds"),
     [
-        ("200n", 2e-7), ("500u", 0.0005), ("4m", 0.004), ("32m", 0.032), ("0.5m", 0.0005),
-        ("2e-7", 2e-7), ("0.0005", 0.0005), (f"0.2 {MU}s", 2e-7), ("0.2 \u03bcs", 2e-7), ("0.2us", 2e-7),
-        ("4 ms", 0.004), ("  4 ms ", 0.004), ("1 s", 1.0), ("1s", 1.0), ("3", 3.0), (".5", 0.5),
-        ("2e-1m", 0.0002), ("100 ps", 1e-10), ("-1", -1.0),
+        ("200n", 2e-7),
+        ("500u", 0.0005),
+        ("4m", 0.004),
+        ("32m", 0.032),
+        ("0.5m", 0.0005),
+        ("2e-7", 2e-7),
+        ("0.0005", 0.0005),
+        (f"0.2 {MU}s", 2e-7),
+        ("0.2 \u03bcs", 2e-7),
+        ("0.2us", 2e-7),
+        ("4 ms", 0.004),
+        ("  4 ms ", 0.004),
+        ("1 s", 1.0),
+        ("1s", 1.0),
+        ("3", 3.0),
+        (".5", 0.5),
+        ("2e-1m", 0.0002),
+        ("100 ps", 1e-10),
+        ("-1", -1.0),
     ],
-)  # fmt: skip
+)
 def test_parse_seconds_reads_si_prefixes_exactly(text, seconds):
     # Exact equality: 200n must be the very float 2e-7 the plan file holds (200 * 1e-9 is not).
     assert parse_seconds(text) == seconds
@@ -61,8 +76,12 @@ def test_format_seconds_reads_back_to_the_same_float(seconds):
 
 def test_format_seconds_uses_the_largest_prefix():
     assert [format_seconds(t) for t in (2e-7, 0.0005, 0.004, 1.5, 1e-10)] == [
-        "200 ns", f"500 {MU}s", "4 ms", "1.5 s", "100 ps",
-    ]  # fmt: skip
+        "200 ns",
+        f"500 {MU}s",
+        "4 ms",
+        "1.5 s",
+        "100 ps",
+    ]
 
 
 def test_parse_exposures_reads_lists_and_names_the_bad_entry():
@@ -158,12 +177,24 @@ def test_check_plan_keeps_a_plan_that_only_breaks_limits():
 
 
 def test_plan_to_toml_reads_back_to_an_equal_plan(tmp_path):
-    plan = plan_from_dict({
-        "rows": 17, "cols": 5, "region": {"x_min": -300, "x_max": 4000, "y_min": -7, "y_max": 99},
-        "order": "raster", "exposures": [2e-7, 0.1 + 0.2, 1.25e-5], "bracket": "pass",
-        "laser_power_w": 0.0075, "gain": 2.5, "dark_frames": 0, "trigger": "hardware", "block": [4, 16],
-        "retries": 0, "settle_timeout_s": 0.25, "grab_timeout_s": 7.0,
-    })  # fmt: skip
+    plan = plan_from_dict(
+        {
+            "rows": 17,
+            "cols": 5,
+            "region": {"x_min": -300, "x_max": 4000, "y_min": -7, "y_max": 99},
+            "order": "raster",
+            "exposures": [2e-7, 0.1 + 0.2, 1.25e-5],
+            "bracket": "pass",
+            "laser_power_w": 0.0075,
+            "gain": 2.5,
+            "dark_frames": 0,
+            "trigger": "hardware",
+            "block": [4, 16],
+            "retries": 0,
+            "settle_timeout_s": 0.25,
+            "grab_timeout_s": 7.0,
+        }
+    )
     path = tmp_path / "plan.toml"
     path.write_text(plan_to_toml(plan), "utf-8")
     assert load_plan(path) == plan
@@ -174,8 +205,12 @@ def test_nearest_existing_and_sizes(tmp_path):
     assert nearest_existing(tmp_path / "a" / "b") == tmp_path
     assert nearest_existing(tmp_path) == tmp_path
     assert [format_bytes(b) for b in (12, 1500, 2.5e6, 3.3e9, 4e12)] == [
-        "12 B", "1.5 kB", "2.5 MB", "3.3 GB", "4.0 TB",
-    ]  # fmt: skip
+        "12 B",
+        "1.5 kB",
+        "2.5 MB",
+        "3.3 GB",
+        "4.0 TB",
+    ]
 
 
 def test_plan_files_that_cannot_be_read_or_written_are_named(tmp_path):

@@ -27,8 +27,13 @@ pytestmark = pytest.mark.gui
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     """An 8 x 8 noiseless glossy-ball scan, processed (with its preview cache)."""
-    scan, _ = record(tmp_path_factory.mktemp("preview") / "scan", rows=8, cols=8, scene="glossy-sphere",
-                     camera={"noise": False})  # fmt: skip
+    scan, _ = record(
+        tmp_path_factory.mktemp("preview") / "scan",
+        rows=8,
+        cols=8,
+        scene="glossy-sphere",
+        camera={"noise": False},
+    )
     process_dataset(scan.path)
     return scan.path
 
@@ -90,8 +95,12 @@ def test_a_mouse_drag_turns_the_environment_by_the_arc_and_the_exact_image_repla
     axis = np.array([turn[2, 1] - turn[1, 2], turn[0, 2] - turn[2, 0], turn[1, 0] - turn[0, 1]])
     np.testing.assert_allclose(axis / np.linalg.norm(axis), window.view.frame.up, atol=1e-6)
     # the same as one drag over the whole way (the arcball's steps compose about the same axis)
-    whole = drag_rotation((centre.x(), centre.y()), (centre.x() + quarter, centre.y()),
-                          (gl.width(), gl.height()), window.view.frame)  # fmt: skip
+    whole = drag_rotation(
+        (centre.x(), centre.y()),
+        (centre.x() + quarter, centre.y()),
+        (gl.width(), gl.height()),
+        window.view.frame,
+    )
     np.testing.assert_allclose(turn, whole, atol=1e-9)
     assert not window.view.showing_exact
     moving = _scan_pixels(gl)
@@ -161,8 +170,13 @@ def test_exposure_tone_curve_background_and_environment(qtbot, window, tmp_path)
     write_envmap(dropped, builtin_envmap("orientation", size=64))
     mime = QMimeData()
     mime.setUrls([QUrl.fromLocalFile(str(dropped))])
-    event = QDropEvent(QPointF(10, 10), Qt.DropAction.CopyAction, mime, Qt.MouseButton.NoButton,
-                       Qt.KeyboardModifier.NoModifier)  # fmt: skip
+    event = QDropEvent(
+        QPointF(10, 10),
+        Qt.DropAction.CopyAction,
+        mime,
+        Qt.MouseButton.NoButton,
+        Qt.KeyboardModifier.NoModifier,
+    )
     window.dropEvent(event)  # what Qt calls on a drop (xdotool cannot drag a file under Xvfb)
     assert event.isAccepted()
     qtbot.waitUntil(lambda: window.environment_spec == str(dropped), timeout=10_000)
@@ -196,8 +210,9 @@ def test_exports_are_exact(qtbot, window, tmp_path):
     frames = tmp_path / "turn_%02d.exr"
     window.save_turntable(frames, 3)
     assert window.export_progress.isVisible()
-    qtbot.waitUntil(lambda: (tmp_path / "turn_02.exr").exists() and window.turntable_button.isEnabled(),
-                    timeout=60_000)  # fmt: skip
+    qtbot.waitUntil(
+        lambda: (tmp_path / "turn_02.exr").exists() and window.turntable_button.isEnabled(), timeout=60_000
+    )
     assert "turn_%02d.exr written" in window.export_label.text()
 
 

@@ -13,10 +13,23 @@ pytestmark = pytest.mark.gui
 
 def test_the_screenshot_script_saves_the_main_window_half_way_through_a_scan(tmp_path):
     done = subprocess.run(
-        [sys.executable, "-m", "dualstage.app.qt.screenshots", "--out", str(tmp_path), "--grid", "6",
-         "--only-main", "--width", "900"],
-        capture_output=True, text=True, timeout=240, check=False,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "dualstage.app.qt.screenshots",
+            "--out",
+            str(tmp_path),
+            "--grid",
+            "6",
+            "--only-main",
+            "--width",
+            "900",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        check=False,
+    )
     assert done.returncode == 0, done.stderr
     image = QImage(str(tmp_path / "main-window.png"))
     assert image.width() == 900 and image.height() > 400

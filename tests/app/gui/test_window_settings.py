@@ -34,9 +34,13 @@ def test_what_is_written_reads_back_the_same() -> None:
 
 def test_values_that_do_not_parse_fall_back_to_the_defaults() -> None:
     store = {
-        "instrument/choice": "{not json", "scan/plan": json.dumps([1, 2]), "scan/folder": "",
-        "scan/calibration_file": 7, "monitors/grid": "maybe", "monitors/fisheye_scale": "",
-    }  # fmt: skip
+        "instrument/choice": "{not json",
+        "scan/plan": json.dumps([1, 2]),
+        "scan/folder": "",
+        "scan/calibration_file": 7,
+        "monitors/grid": "maybe",
+        "monitors/fisheye_scale": "",
+    }
     assert WindowSettings.read(store.get) == WindowSettings()
 
 

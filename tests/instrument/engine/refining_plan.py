@@ -35,9 +35,13 @@ COARSE = 8
 BUDGET = 12
 #: A row across the glossy ball's silhouette and highlight: frames change fast at its edges.
 PLAN = ScanPlan(
-    rows=1, cols=COLUMNS, block=(1, 1), exposures=(0.01,), dark_frames=0,
+    rows=1,
+    cols=COLUMNS,
+    block=(1, 1),
+    exposures=(0.01,),
+    dark_frames=0,
     region={"x_min": -12000, "x_max": 12000, "y_min": -400, "y_max": 400},
-)  # fmt: skip
+)
 
 
 def refine(dataset: Dataset, level: QuickLevel, budget: int = BUDGET) -> Plan[list[int]]:

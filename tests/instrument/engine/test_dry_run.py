@@ -22,8 +22,17 @@ def instrument():
 )
 def test_the_dry_run_counts_what_the_plan_takes(instrument, bracket, trigger) -> None:
     exposures = (0.001, 0.004) if trigger == "software" else (0.002,)
-    plan = plan_from_dict({"rows": 5, "cols": 7, "block": [2, 3], "exposures": list(exposures),
-                           "dark_frames": 2, "bracket": bracket, "trigger": trigger})  # fmt: skip
+    plan = plan_from_dict(
+        {
+            "rows": 5,
+            "cols": 7,
+            "block": [2, 3],
+            "exposures": list(exposures),
+            "dark_frames": 2,
+            "bracket": bracket,
+            "trigger": trigger,
+        }
+    )
     walked = scan_dry_run(plan, instrument)
     points = 5 * 7 * len(exposures)
     assert walked.points == points and walked.problems == ()
@@ -40,10 +49,15 @@ def test_the_dry_run_counts_what_the_plan_takes(instrument, bracket, trigger) ->
 
 def test_the_dry_run_names_what_the_limits_refuse(instrument) -> None:
     galvo, camera, laser = instrument.galvo.limits, instrument.camera.limits, instrument.laser.limits
-    plan = plan_from_dict({
-        "rows": 2, "cols": 2, "region": {"x_min": galvo.x_max - 10, "x_max": galvo.x_max + 1000},
-        "exposures": [camera.exposure_max * 2], "laser_power_w": laser.max_power * 3,
-    })  # fmt: skip
+    plan = plan_from_dict(
+        {
+            "rows": 2,
+            "cols": 2,
+            "region": {"x_min": galvo.x_max - 10, "x_max": galvo.x_max + 1000},
+            "exposures": [camera.exposure_max * 2],
+            "laser_power_w": laser.max_power * 3,
+        }
+    )
     problems = scan_dry_run(plan, instrument).problems
     assert any(p.startswith("move to (") and "galvo's limits" in p for p in problems)
     assert any(p.startswith(f"exposure {camera.exposure_max * 2:g} s") for p in problems)

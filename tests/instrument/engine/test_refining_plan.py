@@ -38,8 +38,11 @@ def test_the_plan_chooses_columns_from_its_frames(reference) -> None:
     # the refinements went where the frames change: not the even spread a raster of the budget would take
     refined = order[len(coarse) :]
     assert refined != sorted(refined)
-    differences = {c: float(np.abs(frames[0, 0, c].astype(float) - frames[0, 0, c + 1].astype(float)).sum())
-                   for c in range(rp.COLUMNS - 1) if c in order and c + 1 in order}  # fmt: skip
+    differences = {
+        c: float(np.abs(frames[0, 0, c].astype(float) - frames[0, 0, c + 1].astype(float)).sum())
+        for c in range(rp.COLUMNS - 1)
+        if c in order and c + 1 in order
+    }
     assert differences  # at least one refined pair of neighbours
     untouched = [c for c in range(rp.COLUMNS) if c not in order]
     assert np.all(frames[0, 0, untouched] == 0)  # never measured: nothing written there

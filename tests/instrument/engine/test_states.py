@@ -34,8 +34,12 @@ def test_only_the_listed_transitions_pass_and_the_rest_raise_naming_both_states(
             with pytest.raises(IllegalTransition, match=f"{old.value} -> {new.value}"):
                 check_transition(old, new)
     # the ones the engine relies on never to happen
-    for old, new in [(RunState.PAUSED, RunState.DONE), (RunState.IDLE, RunState.PAUSED),
-                     (RunState.STOPPING, RunState.RUNNING), (RunState.DONE, RunState.PAUSED)]:  # fmt: skip
+    for old, new in [
+        (RunState.PAUSED, RunState.DONE),
+        (RunState.IDLE, RunState.PAUSED),
+        (RunState.STOPPING, RunState.RUNNING),
+        (RunState.DONE, RunState.PAUSED),
+    ]:
         with pytest.raises(IllegalTransition):
             check_transition(old, new)
 

@@ -96,6 +96,7 @@ class FakeLiveCapture:
 @pytest.fixture
 def live(monkeypatch):
     """``live(**kwargs)`` -> a FakeLiveCapture that the driver opens for camera index 0."""
+
     def install(**kwargs):
         capture = FakeLiveCapture(**kwargs)
         monkeypatch.setattr(driver, "open_capture", lambda source: capture)

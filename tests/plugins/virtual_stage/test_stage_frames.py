@@ -27,9 +27,13 @@ def _bracket(instrument: Instrument, command: tuple[int, int], times: list[float
         frames.append(instrument.camera.grab().image)
     d = instrument.camera.describe()
     return hdr.merge_linear(
-        np.stack(frames), times, black_level=d["black_level_dn"], saturation=d["saturation_dn"],
-        gain=d["electrons_per_dn"], read_noise=d["read_noise_dn"],
-    )  # fmt: skip
+        np.stack(frames),
+        times,
+        black_level=d["black_level_dn"],
+        saturation=d["saturation_dn"],
+        gain=d["electrons_per_dn"],
+        read_noise=d["read_noise_dn"],
+    )
 
 
 def _truth(instrument: Instrument) -> StageTruth:

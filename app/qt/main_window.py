@@ -33,8 +33,10 @@ from dualstage.instrument.scan_plan import plan_from_dict
 from dualstage.instrument.scan_setup import free_bytes
 
 from ..models.device_session import ConnectedInstrument, DeviceSession, InstrumentChoice
+from ..models.display_schedule import DISPLAY_INTERVAL_MS, DisplaySchedule
 from ..models.fisheye_overlay import overlay_rgba
 from ..models.scan_session import ScanSession
+from ..models.scan_start import why_not_start
 from ..models.scan_status import FAULT_TITLE, FAULT_TODO, fault_detail, finished_status, running_status
 from ..models.shortcuts import SHORTCUTS
 from ..models.window_settings import MonitorSettings, WindowSettings
@@ -47,6 +49,7 @@ from .messages import confirm, show_error
 from .preview_window import QtPreviewWindow
 from .progress_image import QtProgressImage
 from .scan_controller import QtScanController
+from .scan_monitors import QtScanMonitors
 from .scan_panel import QtScanPanel, default_dataset_path
 from .steady_label import steady_label
 from .tasks import QtTaskQueue
@@ -54,13 +57,7 @@ from .wheel_guard import guard_wheel
 
 log = logging.getLogger(__name__)
 
-DISPLAY_INTERVAL_MS = 50  # 20 frames/s on the fisheye monitor: enough to aim by, cheap enough not to stall
-RECORD_EVERY = 5  # display ticks per redraw of the progress image and the bounce-light numbers: 4 a second
-CURVES_EVERY = (
-    5  # display ticks per redraw of one bounce-light plot (the four take 10-14 ms): each once a second
-)
 DISK_INTERVAL_MS = 10_000
-PLOT_ORDER = ("bounce", "saturated", "fps", "dropped")
 
 
 class QtMainWindow(QMainWindow):
@@ -80,10 +77,7 @@ class QtMainWindow(QMainWindow):
         self.relight_windows: list[QtPreviewWindow] = []
         self.session: ScanSession | None = None
         self.finished_event: RunEvent | None = None  # the last scan's end, once the window has shown it
-        self.picked: tuple[int, int] | None = None
-        self.progress_mode = "energy"
-        self._shown_versions: dict[str, int] = {}
-        self._ticks = 0
+        self.schedule = DisplaySchedule()
         self._close_after_scan = False
         self._dialogs: list[QMessageBox] = []
 
@@ -93,6 +87,7 @@ class QtMainWindow(QMainWindow):
         self.editor = self.scan_panel.editor
         self.bounce = QtBounceMonitor()
         self.progress_image = QtProgressImage()
+        self.monitors = QtScanMonitors(self.bounce, self.progress_image)
         self.log_panel = QtLogPanel()
         self.controller = QtScanController(self.devices, self.device_tasks, self)
         self.setCentralWidget(self.fisheye)
@@ -201,8 +196,8 @@ class QtMainWindow(QMainWindow):
         self.controller.finished.connect(self._scan_finished)
         self.controller.failed_to_start.connect(self._not_started)
         self.controller.instrument_adopted.connect(self.instrument_panel.show_connected)
-        self.fisheye.direction_picked.connect(self._direction_picked)
-        self.progress_image.mode_changed.connect(self._progress_mode)
+        self.fisheye.direction_picked.connect(self.monitors.pick_direction)
+        self.progress_image.mode_changed.connect(self.monitors.set_mode)
 
     def _timers(self) -> None:
         self.display_timer, self.disk_timer = QTimer(self), QTimer(self)
@@ -343,41 +338,25 @@ class QtMainWindow(QMainWindow):
             return
         connected = self.instrument_panel.connected
         plan, out = self.editor.plan(), self.scan_panel.output_path()
-        if connected is None:
-            self._error(
-                "The scan did not start",
-                "no instrument is connected",
-                "Choose the plugins in the Instrument panel and press Connect (Ctrl+K).",
-            )
-        elif plan is None:
-            problems = self.editor.problems()
-            self._error(
-                "The scan did not start: the plan has problems",
-                problems[0] if problems else "invalid",
-                "Correct the fields marked in red in the Scan panel.",
-            )
-        elif out is None:
-            self._error("The scan did not start", "no output directory", "Give the new dataset's directory.")
-        elif self.calibration is None:
-            self._error(
-                "The scan did not start",
-                "no calibration is active",
-                "Load a calibration file (File > Load calibration).",
-            )
-        elif self.calibration_wizard is not None:
-            self._error(
-                "The scan did not start",
-                "the calibration wizard is using the instrument",
-                "Finish or cancel the calibration wizard first.",
-            )
-        else:
-            try:
-                self.controller.start_new(plan, out, connected, self.calibration)
-            except ValueError as exc:
-                self._error("The scan did not start", exc)
-                return
-            self.scan_status.setText(f"creating {out}")
-            self._update_calibrate_action()
+        refusal = why_not_start(
+            connected=connected is not None,
+            plan_problems=None if plan is not None else self.editor.problems(),
+            has_output=out is not None,
+            has_calibration=self.calibration is not None,
+            wizard_open=self.calibration_wizard is not None,
+        )
+        if refusal is not None:
+            self._error(refusal.title, refusal.reason, refusal.todo or None)
+            return
+        if connected is None or plan is None or out is None or self.calibration is None:
+            return  # refused above; this narrows the types
+        try:
+            self.controller.start_new(plan, out, connected, self.calibration)
+        except ValueError as exc:
+            self._error("The scan did not start", exc)
+            return
+        self.scan_status.setText(f"creating {out}")
+        self._update_calibrate_action()
 
     def resume_dataset(self, path: Path) -> None:
         if self.controller.active or self.calibration_wizard is not None:
@@ -422,10 +401,7 @@ class QtMainWindow(QMainWindow):
         self.save_settings()  # the choices that made this scan survive a crash of the application
         self.session = session
         self.finished_event = None
-        self._shown_versions = {}
-        if self.picked is not None:
-            session.record.pick_direction(*self.picked)
-        self.bounce.clear()
+        self.monitors.attach(session)
         self.instrument_panel.set_locked(True)
         self.scan_panel.set_state(RunState.RUNNING)
         self.scan_status.setText(f"scanning into {session.setup.dataset.path}")
@@ -441,7 +417,7 @@ class QtMainWindow(QMainWindow):
         if status is not None:
             self.scan_status.setText(status)
         if event.state.active and event.reason is not Reason.STARTED:
-            detail = event.message if event.message not in ("", event.state.value) else ""
+            detail = "" if event.reason is Reason.PAUSED_BY_USER else event.message  # "paused" says no more
             log.info("scan %s%s", event.state.value, f": {detail}" if detail else "")
         if event.state is RunState.PAUSED and event.reason.fault:
             self._error(FAULT_TITLE, fault_detail(event.message), FAULT_TODO)
@@ -454,7 +430,7 @@ class QtMainWindow(QMainWindow):
         quit_pending = any(b.property("about") == "quit" for b in questions)
         for box in questions:  # a question about the running scan has no object any more
             box.close()
-        self._record_tick(final=True)
+        self.monitors.redraw(final=True)
         self.instrument_panel.set_locked(False)
         self.scan_panel.set_state(event.state, event.message)
         path = self.session.setup.dataset.path if self.session else None
@@ -560,16 +536,12 @@ class QtMainWindow(QMainWindow):
 
     # --- monitors ---------------------------------------------------------------------------------
     def _display_tick(self) -> None:
-        """One monitor per tick, so that no paint carries two of them: the fisheye most ticks, the
-        progress image and the bounce-light numbers every ``RECORD_EVERY``-th, the plots every
-        ``CURVES_EVERY``-th (each costs 5-15 ms of GUI thread; together they would stall the loop)."""
-        self._ticks += 1
-        if self._ticks % CURVES_EVERY == CURVES_EVERY // 2:
-            self._record_tick(curves=True, plot=PLOT_ORDER[(self._ticks // CURVES_EVERY) % len(PLOT_ORDER)])
-        elif self._ticks % RECORD_EVERY == 0:
-            self._record_tick(curves=False)
-        else:
+        """One monitor per tick (``models/display_schedule.py``)."""
+        tick = self.schedule.next()
+        if tick.kind == "frame":
             self._frame_tick()
+        else:
+            self.monitors.redraw(curves=tick.kind == "curves", plot=tick.plot)
 
     def _frame_tick(self) -> None:
         frame = None
@@ -587,59 +559,6 @@ class QtMainWindow(QMainWindow):
         self.fisheye.show_frame(
             frame.image, exposure_s=frame.meta.exposure, black_dn=black, saturation_dn=saturation
         )
-
-    def _record_tick(self, *, curves: bool = False, final: bool = False, plot: str | None = None) -> None:
-        """Redraw from the scan record what changed since the last redraw (``final``: everything)."""
-        if self.session is None:
-            return
-        record = self.session.record
-        version = record.version
-        if final:
-            self._shown_versions = {}
-        if curves or final:
-            key = f"curves-{plot}" if plot and not final else "curves"
-            if self._shown_versions.get(key) != version:
-                self._shown_versions[key] = version
-                self._show_series(curves=True, plots=None if final else (plot,) if plot else None)
-            if not final:
-                return
-        if self._shown_versions.get("record") == version:
-            return
-        self._shown_versions["record"] = version
-        self._show_series(curves=False)
-        title = "total reflected energy (L_avg, DN/s)"
-        if self.progress_mode == "direction":
-            title = (
-                f"value at fisheye pixel {record.picked} (DN/s), filling in as frames arrive"
-                if record.picked
-                else "pick a direction on the fisheye"
-            )
-        self.progress_image.update_image(record.progress_image(self.progress_mode), title=title)
-
-    def _show_series(self, *, curves: bool, plots: tuple[str, ...] | None = None) -> None:
-        assert self.session is not None
-        series = self.session.record.series()
-        self.bounce.update_series(
-            frame=series.frame,
-            l_avg=series.l_avg,
-            saturated=series.saturated,
-            fps=series.fps,
-            dropped=series.dropped,
-            rho=self.session.setup.calibration.sphere.albedo,
-            curves=curves,
-            plots=plots,
-            exposure=series.exposure,
-        )
-
-    def _direction_picked(self, row: float, col: float) -> None:
-        self.picked = (round(row), round(col))
-        if self.session is not None:
-            self.session.record.pick_direction(*self.picked)
-        self._record_tick(final=True)
-
-    def _progress_mode(self, mode: str) -> None:
-        self.progress_mode = mode
-        self._record_tick(final=True)
 
     def _check_disk(self) -> None:
         out = self.scan_panel.output_path()

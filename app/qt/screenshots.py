@@ -91,13 +91,13 @@ def take(
         _wait(lambda: session.record.frames >= half, 300, "half the scan")
         window.controller.pause()
         _wait(lambda: session.state is RunState.PAUSED, 60, "the pause")
-        window._record_tick(final=True)
+        window.monitors.redraw(final=True)
         _settle(1.5)  # the plots and the fisheye catch up
         written.append(_save(window, out / "main-window.png", width, jpeg))
         if not only_main:
             window.controller.resume()
             _wait(lambda: not window.controller.active, 600, "the scan to finish")
-            window._record_tick(final=True)
+            window.monitors.redraw(final=True)
             window.docks["instrument"].raise_()
             _settle(1.0)
             written.append(_save(window.instrument_panel, out / "instrument-panel.png", width, jpeg))

@@ -30,7 +30,7 @@ def set_plan(window, out, **fields):
 def wait_finished(qtbot, window, timeout=60_000):
     qtbot.waitUntil(lambda: window.session is not None and window.finished_event is not None, timeout=timeout)
     qtbot.waitUntil(lambda: not window.session.latest.pending, timeout=5_000)  # the last frame is shown
-    window._record_tick(final=True)
+    window.monitors.redraw(final=True)
 
 
 def dialog(name):

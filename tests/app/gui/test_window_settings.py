@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from dualstage.app.models.display_schedule import CURVES_EVERY, PLOT_ORDER, DisplaySchedule
+from dualstage.app.models.scan_start import why_not_start
 from dualstage.app.models.scan_status import finished_status, running_status
 from dualstage.app.models.window_settings import DEFAULT_SCAN_FOLDER, MonitorSettings, WindowSettings
 from dualstage.instrument.engine.states import RunState
@@ -54,3 +56,24 @@ def test_the_status_line_follows_the_state() -> None:
     assert finished_status(RunState.DONE, "D") == "complete: D (next: dualstage process D)"
     assert finished_status(RunState.IDLE, "D").startswith("aborted: D")
     assert finished_status(RunState.FAILED, "D") == "failed: D"
+
+
+def test_a_scan_is_refused_for_the_first_thing_missing_and_started_when_nothing_is() -> None:
+    def refusal(**changes):
+        ready = {"connected": True, "plan_problems": None, "has_output": True, "has_calibration": True}
+        return why_not_start(**{**ready, "wizard_open": False, **changes})
+
+    assert refusal() is None
+    assert refusal(connected=False, has_output=False).reason == "no instrument is connected"
+    bad_plan = refusal(plan_problems=["rows: must be at least 1"])
+    assert bad_plan.reason == "rows: must be at least 1" and "red" in bad_plan.todo
+    assert refusal(has_calibration=False).reason == "no calibration is active"
+    assert refusal(wizard_open=True).reason.startswith("the calibration wizard")
+
+
+def test_one_monitor_redraws_per_tick_and_each_plot_gets_its_turn() -> None:
+    schedule = DisplaySchedule()
+    ticks = [schedule.next() for _ in range(4 * CURVES_EVERY * len(PLOT_ORDER))]
+    kinds = [t.kind for t in ticks]
+    assert kinds.count("frame") > kinds.count("record") > 0
+    assert [t.plot for t in ticks if t.kind == "curves"][: len(PLOT_ORDER)] == list(PLOT_ORDER)

@@ -23,6 +23,9 @@ from typing import Any
 
 from tqdm import tqdm
 
+from dualstage.instrument.engine.engine import RunEngine
+from dualstage.instrument.engine.events import RunEvent
+from dualstage.instrument.plans.point_brackets import point_brackets
 from dualstage.instrument.registry import PluginRegistry
 
 from . import bench_ingest, bench_process, bench_relight
@@ -79,24 +82,33 @@ def run_simulate(args: argparse.Namespace) -> int:
         "virtual-stage", options={"virtual-stage": {"scene": args.scene, "seed": args.seed}}
     )
     build_seconds = time.perf_counter() - started
+    step = 2 * SIMULATE_SPAN / (args.grid - 1)
+    commands = [
+        (round(-SIMULATE_SPAN + col * step), round(SIMULATE_SPAN - row * step))
+        for row in range(args.grid)
+        for col in range(args.grid)
+    ]
+    row_fps: list[float] = []
+    per_row = args.grid * len(exposures)
+    bar = tqdm(total=args.grid, desc="simulating", unit="row", file=sys.stderr)
+    row_start = time.perf_counter()
+
+    def frame_taken(event: RunEvent) -> None:  # the engine's thread: times each row of the grid
+        nonlocal row_start
+        if event.frame is not None and event.points_done % per_row == 0:
+            now = time.perf_counter()
+            row_fps.append(per_row / (now - row_start))
+            row_start = now
+            bar.update(1)
+
     instrument.connect()
     try:
-        instrument.laser.set_enabled(True)
-        step = 2 * SIMULATE_SPAN / (args.grid - 1)
-        row_fps: list[float] = []
-        total_start = time.perf_counter()
-        for row in tqdm(range(args.grid), desc="simulating", unit="row", file=sys.stderr):
-            y = round(SIMULATE_SPAN - row * step)
-            row_start = time.perf_counter()
-            for col in range(args.grid):
-                instrument.galvo.move(round(-SIMULATE_SPAN + col * step), y)
-                instrument.galvo.wait_settled()
-                for t in exposures:
-                    instrument.camera.set_exposure(t)
-                    instrument.camera.grab()
-            row_fps.append(args.grid * len(exposures) / (time.perf_counter() - row_start))
+        total_start = row_start = time.perf_counter()
+        plan = point_brackets(commands, exposures, keep=False, cols=args.grid)
+        RunEngine(instrument, listener=frame_taken).run(plan)
         total = time.perf_counter() - total_start
     finally:
+        bar.close()
         instrument.close()
     fps = statistics.median(row_fps)
     result: dict[str, Any] = {

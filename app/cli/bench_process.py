@@ -24,7 +24,9 @@ import numpy as np
 from tqdm import tqdm
 
 from dualstage.instrument.calibration import calibration_from_dict
+from dualstage.instrument.engine.engine import RunEngine
 from dualstage.instrument.instrument import Instrument
+from dualstage.instrument.plans.point_brackets import point_brackets
 from dualstage.instrument.plugin import PluginKind
 from dualstage.instrument.registry import PluginRegistry
 from dualstage.instrument.scan_plan import ScanPlan
@@ -67,20 +69,11 @@ def _grids(text: str) -> list[int]:
 
 def _source(instrument: Instrument, plan: ScanPlan) -> list[tuple[np.ndarray, np.ndarray]]:
     """Brackets (frames (E, H, W, 3), exposures (E,)) at ``POINTS`` scan points across the region."""
-    brackets = []
+    xs = [round(-SPAN + 2 * SPAN * (k + 0.5) / POINTS) for k in range(POINTS)]
     with instrument:
-        instrument.laser.set_power(plan.laser_power_w)
-        instrument.laser.set_enabled(True)
-        for k in range(POINTS):
-            x = round(-SPAN + 2 * SPAN * (k + 0.5) / POINTS)
-            instrument.galvo.move(x, x // 2)
-            instrument.galvo.wait_settled()
-            frames, times = [], []
-            for t in plan.exposures:
-                times.append(instrument.camera.set_exposure(t))
-                frames.append(instrument.camera.grab().image)
-            brackets.append((np.stack(frames), np.asarray(times)))
-    return brackets
+        return RunEngine(instrument).run(
+            point_brackets([(x, x // 2) for x in xs], plan.exposures, power_w=plan.laser_power_w)
+        )
 
 
 def _write(path: Path, grid: int, source: dict[str, Any]) -> Dataset:

@@ -37,6 +37,7 @@ processing reproduces by linearising the same way. Until it has run, the nominal
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
@@ -56,6 +57,7 @@ from dualstage.processing.sphere_fit import fit_albedo, fit_direct_scale, spot_n
 from .calibration import Calibration
 from .calibration_merge import merged_calibration
 from .calibration_steps import STEPS, CalibrationCancelled, CalibrationSettings, CalibrationStep, StepResult
+from .engine import messages as m
 from .engine.engine import RunAborted, RunEngine
 from .engine.plan import Messages, Plan
 from .instrument import Instrument
@@ -80,6 +82,7 @@ class CalibrationRun:
     settings: CalibrationSettings = field(default_factory=CalibrationSettings)
     on_frame: Callable[[NDArray[Any]], None] | None = None
     engine: RunEngine = field(init=False, repr=False)
+    _cancelled: threading.Event = field(default_factory=threading.Event, repr=False)
     results: dict[str, StepResult] = field(default_factory=dict)
     circle: CircleFit | None = None
     roll_deg: float | None = None
@@ -114,7 +117,14 @@ class CalibrationRun:
         names = [step.name for step in self.steps()]
         if name not in names:
             raise ValueError(f"calibration step {name!r}: not one of {', '.join(names)}")
-        result: StepResult = getattr(self, name)()
+        measure: dict[str, Callable[[], StepResult]] = {
+            "dark": self.dark,
+            "response": self.response,
+            "fisheye": self.fisheye,
+            "laser_frame": self.laser_frame,
+            "sphere": self.sphere,
+        }
+        result = measure[name]()
         self._forget_after(name)
         return result
 
@@ -128,13 +138,24 @@ class CalibrationRun:
 
     # --- helpers ---------------------------------------------------------------------------------
     def cancel(self) -> None:
-        """Stop the step that runs (from any thread): it raises ``CalibrationCancelled`` at its next frame."""
+        """Stop the calibration (from any thread): the step that runs raises ``CalibrationCancelled`` at
+        its next frame, and so does every step asked for after it (a step queued when the wizard closed
+        must not start)."""
+        self._cancelled.set()
         self.engine.abort()
 
     def _acquire(self, name: str, messages: Messages[R]) -> R:
         """Run one step's plan on the engine; its result."""
+
+        def unless_cancelled() -> Messages[R]:
+            # Checked once the engine runs: a cancel that came before (the engine idle) is not lost.
+            if self._cancelled.is_set():
+                self.engine.abort()
+                yield m.Checkpoint()
+            return (yield from messages)
+
         try:
-            return self.engine.run(Plan(f"calibration: {name}", messages))
+            return self.engine.run(Plan(f"calibration: {name}", unless_cancelled()))
         except RunAborted:
             raise CalibrationCancelled("calibration: cancelled") from None
 

@@ -152,17 +152,23 @@ def scan_dry_run(plan: ScanPlan, instrument: Instrument) -> DryRun:
     return dry_run(raster_scan(plan, layout, level), limits, frame_shape=(1, 1, layout.channels))
 
 
-def scan_estimate(plan: ScanPlan, instrument: Instrument) -> Estimate:
+def scan_estimate(plan: ScanPlan, instrument: Instrument, walked: DryRun | None = None) -> Estimate:
     """Duration (the exposures' own time: the Protocols carry no frame rate or slew speed, so this is a
-    lower bound) and raw size of ``plan`` on ``instrument``, from the engine's dry run of the scan."""
+    lower bound) and raw size of ``plan`` on ``instrument``: in closed form (``ScanPlan.estimate``, in
+    constant time; tests/instrument/engine/test_dry_run.py holds it equal to the dry run of a
+    software-timed scan), or from ``walked``, the engine's dry run (``scan_dry_run``), with its problems
+    (a hardware-timed scan's figures then count each point's dwell)."""
     height, width, channels = instrument.camera.shape
-    walked = scan_dry_run(plan, instrument)
-    frame_bytes = height * width * channels * (1 if instrument.camera.bit_depth <= 8 else 2)
+    sample = 1 if instrument.camera.bit_depth <= 8 else 2
+    if walked is None:
+        return plan.estimate(
+            frame_shape=(height, width, channels), bytes_per_sample=sample, frame_interval_s=0.0, move_s=0.0
+        )
     return Estimate(
         points=plan.rows * plan.cols,
         frames=walked.frames,
         seconds=walked.seconds,
-        raw_bytes=walked.frames * frame_bytes,
+        raw_bytes=walked.frames * height * width * channels * sample,
         darks=walked.dark_frames,
         problems=walked.problems,
     )

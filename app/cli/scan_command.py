@@ -35,6 +35,7 @@ from dualstage.instrument.scan_setup import (
     frames_done,
     free_bytes,
     reopen_scan,
+    scan_dry_run,
     scan_estimate,
 )
 
@@ -95,7 +96,9 @@ def _new_setup(args: argparse.Namespace) -> ScanSetup | None:
     calibration = _calibration(registry, args.instrument, instrument, args.calibration)
     check_scan(plan, instrument, calibration, source=str(args.plan) if args.plan else "plan")
     free = free_bytes(args.out if args.out is not None else Path.cwd())
-    estimate = scan_estimate(plan, instrument)  # the engine's dry run of the scan
+    # --dry-run walks the scan on the engine's dry run (every move and setting checked; seconds for a
+    # paper-size plan); a scan itself starts from the closed-form estimate, which equals it
+    estimate = scan_estimate(plan, instrument, scan_dry_run(plan, instrument) if args.dry_run else None)
     if estimate.problems:
         raise ValueError(f"{args.plan or 'plan'}: dry run: {estimate.problems[0]}")
     print(f"scan: {estimate.describe()}; {free / 1e9:.1f} GB free", file=sys.stderr)

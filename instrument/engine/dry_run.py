@@ -76,7 +76,7 @@ class _Walk:
     def reply(self, msg: m.Msg) -> Any:
         galvo, camera, laser = self.limits.galvo, self.limits.camera, self.limits.laser
         match msg:
-            case m.Move(x=x, y=y):
+            case m.Move(x=x, y=y, read_back=read_back):
                 if not galvo.contains(x, y):
                     self.problem(
                         f"move to ({x}, {y}): outside the galvo's limits "
@@ -84,7 +84,7 @@ class _Walk:
                     )
                 self.moves += 1
                 self.seconds += self.move_s
-                return (x, y)
+                return (x, y) if read_back else None
             case m.SetExposure(seconds=t):
                 if not camera.exposure_min <= t <= camera.exposure_max:
                     self.problem(

@@ -70,6 +70,7 @@ class RunEngine:
         self._pause_requested = False
         self._abort_requested = False
         self._beam: m.Beam | None = None  # the beam the plan wants; None: off
+        self._hardware_trigger = False  # the camera was left on its hardware trigger by the plan
         self._thread: threading.Thread | None = None
         self._finished = threading.Event()
         self._frame_times: collections.deque[float] = collections.deque(maxlen=64)
@@ -166,6 +167,7 @@ class RunEngine:
             self._frame_times.clear()
             self.result, self.error = None, None
             self._beam = None
+            self._hardware_trigger = False
             self._set(RunState.RUNNING, Reason.STARTED, "")
 
     def _journal(self, event: str, **fields: Any) -> None:
@@ -173,9 +175,9 @@ class RunEngine:
             self.dataset.journal.append(event, **fields)
 
     def _execute_plan(self, plan: Plan[T]) -> T:
-        self._journal("resume" if plan.resuming else "start")
         gen = plan.messages
         try:
+            self._journal("resume" if plan.resuming else "start")
             reply: Any = None
             while True:
                 try:
@@ -184,32 +186,44 @@ class RunEngine:
                     result: T = stop.value
                     break
                 reply = self._execute(msg)
+            self._leave_safe()
+            self._journal("done")
         except RunAborted:
-            self._laser_off()
-            self._journal("abort")
-            with self._cond:
-                self._set(RunState.IDLE, Reason.ABORTED, ABORTED_MESSAGE)
+            self._leave_safe()
+            self._journal_if_possible("abort")
+            self._end_aborted()
             raise
         except BaseException as exc:  # laser off on every exit, a KeyboardInterrupt included
-            self._laser_off()
+            self._leave_safe()
             with self._cond:
                 aborting = self._abort_requested
             if aborting and isinstance(exc, Exception):  # a failure while stopping is part of the abort
-                self._journal("abort", note=f"{type(exc).__name__}: {exc}")
-                with self._cond:
-                    self._set(RunState.IDLE, Reason.ABORTED, ABORTED_MESSAGE)
+                self._journal_if_possible("abort", note=f"{type(exc).__name__}: {exc}")
+                self._end_aborted()
                 raise RunAborted(str(exc)) from exc
-            self._journal("error", message=str(exc))
+            self._journal_if_possible("error", message=str(exc))
             with self._cond:
                 self._set(RunState.FAILED, Reason.FAILED, f"{type(exc).__name__}: {exc}")
             raise
         finally:
             gen.close()
-        self._laser_off()
-        self._journal("done")
         with self._cond:
             self._set(RunState.DONE, Reason.DONE, "complete")
         return result
+
+    def _journal_if_possible(self, event: str, **fields: Any) -> None:
+        """Journal on the way out of a failed run: a journal that cannot be written (the disk that
+        failed) must not hide the error that ended the run."""
+        try:
+            self._journal(event, **fields)
+        except OSError:
+            log.exception("could not journal %r", event)
+
+    def _end_aborted(self) -> None:
+        with self._cond:
+            if self._state is not RunState.STOPPING:  # the plan itself stopped (not through ``abort``)
+                self._set(RunState.STOPPING, Reason.ABORT_REQUESTED, "stopping")
+            self._set(RunState.IDLE, Reason.ABORTED, ABORTED_MESSAGE)
 
     def _set(self, state: RunState, reason: Reason, message: str) -> None:
         """Change state (the caller holds ``_cond``); the transition table is checked."""
@@ -256,10 +270,17 @@ class RunEngine:
                     return camera.gain
                 return self._retrying("set gain", lambda: camera.set_gain(gain))
             case m.SetTrigger(mode=mode):
-                return self._retrying(f"set {mode.value} trigger", lambda: camera.set_trigger(mode))
-            case m.Grab(timeout_s=timeout):
-                return self._grab_counted(timeout)
-            case m.Beam(on=True):
+                self._retrying(f"set {mode.value} trigger", lambda: camera.set_trigger(mode))
+                self._hardware_trigger = mode is TriggerMode.HARDWARE
+                return None
+            case m.Grab(timeout_s=timeout, label=label):
+                return self._grab_counted(timeout, label)
+            case m.Beam(on=True, power_w=power):
+                if self._beam is not None:  # on already: only its power changes
+                    self._beam = m.Beam(on=True, power_w=power if power is not None else self._beam.power_w)
+                    if power is None:
+                        return laser.power
+                    return self._retrying("set the laser power", lambda: laser.set_power(power))
                 self._beam = msg
                 return self._retrying("switch the laser on", self._laser_on)
             case m.Beam(on=False):
@@ -270,8 +291,8 @@ class RunEngine:
                 # ``enabled`` may be a driver's own record; the interlock is asked of the device itself.
                 intact = lambda: laser.enabled and laser.interlock_closed()  # noqa: E731
                 return self._retrying("read the laser's state", intact)
-            case m.PlayWaveform():
-                return self._retrying(f"play a waveform of {len(msg.points)} points", lambda: self._play(msg))
+            case m.PlayWaveform(label=label):
+                return self._retrying(label, lambda: self._play(msg))
             case m.Fault(device=role, what=what, message=text):
                 device = getattr(self.instrument, role)
                 self._pause_for_error(what, DeviceError(device.name, "scan", text))
@@ -295,26 +316,31 @@ class RunEngine:
             raise RuntimeError(f"{type(msg).__name__}: this run has no dataset to write to or read from")
         return self.dataset
 
-    def _move(self, msg: m.Move) -> tuple[int, int]:
+    def _move(self, msg: m.Move) -> tuple[int, int] | None:
         galvo = self.instrument.galvo
         galvo.move(int(msg.x), int(msg.y))
-        galvo.wait_settled(timeout=msg.settle_timeout_s)
-        return galvo.position()
+        if msg.settle_timeout_s is None:
+            galvo.wait_settled()
+        else:
+            galvo.wait_settled(timeout=msg.settle_timeout_s)
+        return galvo.position() if msg.read_back else None
 
-    def _grab_counted(self, timeout: float) -> m.Taken:
+    def _grab_counted(self, timeout: float | None, label: str) -> m.Taken:
         attempts = 0
+        camera = self.instrument.camera
 
         def grab() -> Frame:
             nonlocal attempts
             attempts += 1
-            return self.instrument.camera.grab(timeout=timeout)
+            return camera.grab() if timeout is None else camera.grab(timeout=timeout)
 
-        frame = self._retrying("grab", grab)
+        frame = self._retrying(label, grab)
         return m.Taken(frame, attempts)
 
     def _play(self, msg: m.PlayWaveform) -> dict[int, Frame]:
         camera, galvo = self.instrument.camera, self.instrument.galvo
         got: dict[int, Frame] = {}
+        self._hardware_trigger = True  # put back to software on any exit (a later grab would time out)
         camera.set_trigger(TriggerMode.HARDWARE)
         galvo.arm_waveform(msg.points, dwell=msg.dwell_s)
         galvo.start_waveform()
@@ -357,6 +383,15 @@ class RunEngine:
         with contextlib.suppress(DeviceError):
             self.instrument.laser.set_enabled(False)
 
+    def _leave_safe(self) -> None:
+        """On every exit: the laser off, and the camera back on its software trigger if a waveform left
+        it on the hardware one (a later software grab, a calibration's, would time out)."""
+        self._laser_off()
+        if self._hardware_trigger:
+            with contextlib.suppress(DeviceError):
+                self.instrument.camera.set_trigger(TriggerMode.SOFTWARE)
+                self._hardware_trigger = False
+
     # --- checkpoints, retries, pauses -------------------------------------------------------------
     def _checkpoint(self) -> None:
         """Honour pause and abort requests."""
@@ -389,6 +424,9 @@ class RunEngine:
         reason = Reason.WRITE_FAILURE if isinstance(exc, DatasetWriteError) else Reason.DEVICE_FAULT
         while True:
             self._laser_off()
+            with self._cond:
+                if self._abort_requested:  # stopping anyway: no pause to journal
+                    raise RunAborted
             self._journal("pause", reason=f"{what}: {exc}")
             with self._cond:
                 if self._abort_requested:

@@ -24,12 +24,14 @@ class Checkpoint:
 
 @dataclass(frozen=True)
 class Move:
-    """Move the galvo to command ``(x, y)`` and wait until it settles (``settle_timeout_s``).
-    Reply: the read-back position ``(x, y)``."""
+    """Move the galvo to command ``(x, y)`` and wait until it settles (``settle_timeout_s``; None: the
+    driver's own default). Reply: the read-back position ``(x, y)``, or None when ``read_back`` is False
+    (a step that needs no telemetry saves the round trip)."""
 
     x: int
     y: int
-    settle_timeout_s: float = 2.0
+    settle_timeout_s: float | None = None
+    read_back: bool = True
 
 
 @dataclass(frozen=True)
@@ -55,9 +57,11 @@ class SetTrigger:
 
 @dataclass(frozen=True)
 class Grab:
-    """Trigger and read one frame (``timeout_s``). Reply: ``Taken`` (the frame and the grabs it took)."""
+    """Trigger and read one frame (``timeout_s``; None: the driver's default). ``label`` names the action
+    in a pause's reason. Reply: ``Taken`` (the frame and the grabs it took)."""
 
-    timeout_s: float = 2.0
+    timeout_s: float | None = None
+    label: str = "grab"
 
 
 @dataclass(frozen=True)
@@ -71,8 +75,9 @@ class Taken:
 @dataclass(frozen=True)
 class Beam:
     """The beam the plan wants: on at ``power_w`` (None: the laser's present power), or off. The engine
-    keeps it: after a pause it restores it, and on every exit it switches the laser off.
-    Reply: the power the laser took, W (its present power when off)."""
+    keeps it: after a pause it restores it, and on every exit it switches the laser off. A beam already
+    on is not switched on again (only its power set, when given). Reply: the power the laser took, W (its
+    present power when off)."""
 
     on: bool
     power_w: float | None = None
@@ -87,12 +92,14 @@ class BeamIntact:
 class PlayWaveform:
     """Hardware-timed block: arm the galvo with ``points`` (N, 2) at ``dwell_s`` each, the camera on its
     hardware trigger, start, and read frames until one times out (``grab_timeout_s``), then wait for the
-    waveform's end. Reply: ``dict[int, Frame]`` of the frames that arrived, by their point's index."""
+    waveform's end. ``label`` names it in a pause's reason. Reply: ``dict[int, Frame]`` of the frames that
+    arrived, by their point's index."""
 
     points: NDArray[np.int32]
     dwell_s: float
     grab_timeout_s: float
     settle_timeout_s: float
+    label: str = "play the waveform"
 
 
 @dataclass(frozen=True)

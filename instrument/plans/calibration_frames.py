@@ -63,7 +63,7 @@ class FrameTaker:
 def light_the_wall(settings: CalibrationSettings) -> Messages[None]:
     """The beam on, resting on the wall far from the laser port: the sphere evenly lit."""
     yield m.Beam(on=True)
-    yield m.Move(*settings.lit_command)
+    yield m.Move(*settings.lit_command, read_back=False)
 
 
 def dark_frames(settings: CalibrationSettings, take: FrameTaker) -> Messages[NDArray[Any]]:
@@ -126,7 +126,7 @@ def spot_grid(  # noqa: PLR0917 - the step's settings, each named at the call
     cols: list[float] = []
     brightest: FloatArray | None = None
     for x, y in commands:
-        yield m.Move(int(x), int(y))
+        yield m.Move(int(x), int(y), read_back=False)
         frame = (yield from take.linear_frame()) - black
         brightest = frame if brightest is None else np.maximum(brightest, frame)
         spot = find_laser_spot(frame, valid=valid)

@@ -49,7 +49,7 @@ def _brackets(
     out: list[Bracket] = []
     for k, (x, y) in enumerate(commands):
         yield m.Checkpoint()
-        yield m.Move(int(x), int(y))
+        yield m.Move(int(x), int(y), read_back=False)
         frames, times = [], []
         for e, t in enumerate(exposures):
             times.append((yield m.SetExposure(t)))

@@ -155,7 +155,7 @@ class _Raster:
         yield from self.set_exposure(e)
         frames = []
         for _ in range(plan.dark_frames):
-            taken: m.Taken = yield m.Grab(plan.grab_timeout_s)
+            taken: m.Taken = yield m.Grab(plan.grab_timeout_s, label="grab a dark frame")
             frames.append(taken.frame.image)
         yield m.WriteDark(e, np.stack(frames))
         yield m.Beam(on=True, power_w=plan.laser_power_w)
@@ -197,7 +197,13 @@ class _Raster:
         yield m.Checkpoint()
         yield from self.set_exposure(e)
         dwell = 1.25 * plan.exposures[e] + 1e-3  # the exposure, and room for the camera to be ready again
-        play = m.PlayWaveform(points, dwell, plan.grab_timeout_s, plan.settle_timeout_s)
+        play = m.PlayWaveform(
+            points,
+            dwell,
+            plan.grab_timeout_s,
+            plan.settle_timeout_s,
+            label=f"play the waveform of block ({bi}, {bj})",
+        )
         got: dict[int, Frame] = yield play
         yield m.SetTrigger(TriggerMode.SOFTWARE)
         for k, (i, j) in enumerate(pixels):

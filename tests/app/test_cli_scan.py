@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import signal
 import subprocess
@@ -16,6 +15,8 @@ import pytest
 import zarr
 
 from dualstage.app.cli import main as cli
+
+from ..kill_points import kill_after_blocks as kill_after
 
 DUALSTAGE = Path(sys.executable).with_name("dualstage")
 SMALL = json.dumps({"camera": {"width": 64, "height": 64, "cx": 32.4, "cy": 31.7, "radius": 30.5}})
@@ -80,17 +81,7 @@ def test_sigkill_at_any_point_then_resume_gives_identical_raw_data(
 ) -> None:
     plan, expected = reference
     out = tmp_path / "killed"
-    process = _start(plan, out)
-    journal = out / "journal.jsonl"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        lines = journal.read_text().splitlines() if journal.exists() else []
-        if sum('"block"' in line for line in lines) >= kill_after_blocks:
-            break
-        time.sleep(0.002)
-    os.kill(process.pid, signal.SIGKILL)
-    process.wait(10)
-    assert process.returncode == -signal.SIGKILL
+    kill_after(_start(plan, out), out, kill_after_blocks)
     info = json.loads(
         subprocess.run([DUALSTAGE, "info", out, "--json"], capture_output=True, text=True, check=True).stdout
     )

@@ -2,12 +2,9 @@
 
 from __future__ import annotations
 
-import os
-import signal
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +16,7 @@ from dualstage.instrument.engine.events import RunEvent
 from dualstage.instrument.engine.states import Reason, RunState
 from dualstage.instrument.scan_runner import quick_level
 
+from ...kill_points import kill_after_blocks as kill_after
 from . import refining_plan as rp
 
 SCRIPT = Path(rp.__file__)
@@ -79,16 +77,7 @@ def test_killed_at_any_point_and_resumed_it_ends_with_the_same_dataset(
 ) -> None:
     out = tmp_path / "killed"
     process = subprocess.Popen([sys.executable, str(SCRIPT), str(out)], stderr=subprocess.DEVNULL)
-    journal = out / "journal.jsonl"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and process.poll() is None:
-        lines = journal.read_text().splitlines() if journal.exists() else []
-        if sum('"block"' in line for line in lines) >= kill_after_blocks:
-            break
-        time.sleep(0.002)
-    os.kill(process.pid, signal.SIGKILL)
-    process.wait(10)
-    assert process.returncode == -signal.SIGKILL
+    kill_after(process, out, kill_after_blocks)
     done = len(Dataset.open(out).done_blocks())
     assert kill_after_blocks <= done < rp.BUDGET
     order, frames = reference

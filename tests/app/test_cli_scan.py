@@ -35,21 +35,14 @@ def _scan(*args: object, check: bool = True) -> subprocess.CompletedProcess[str]
     return result
 
 
+def _command(plan: Path, out: Path) -> list[str]:
+    """The scan of ``plan`` on the small diffuse-sphere stage into ``out``."""
+    options = ["--scene", "diffuse-sphere", "--seed", "5", "--option", f"overrides={SMALL}"]
+    return [str(DUALSTAGE), "scan", str(plan), *options, "--out", str(out)]
+
+
 def _start(plan: Path, out: Path) -> subprocess.Popen[bytes]:
-    command = [
-        DUALSTAGE,
-        "scan",
-        str(plan),
-        "--scene",
-        "diffuse-sphere",
-        "--seed",
-        "5",
-        "--option",
-        f"overrides={SMALL}",
-        "--out",
-        str(out),
-    ]
-    return subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return subprocess.Popen(_command(plan, out), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
 def _frames(path: Path) -> np.ndarray:
@@ -167,20 +160,9 @@ def test_sigterm_stops_a_scan_as_ctrl_c_does_and_resume_finishes_it(tmp_path, re
     # `kill` or a system shutting down: the laser off, the abort journaled, what was written kept.
     plan, expected = reference
     out = tmp_path / "terminated"
-    command = [
-        DUALSTAGE,
-        "scan",
-        str(plan),
-        "--scene",
-        "diffuse-sphere",
-        "--seed",
-        "5",
-        "--option",
-        f"overrides={SMALL}",
-        "--out",
-        str(out),
-    ]
-    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        _command(plan, out), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
     journal = out / "journal.jsonl"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not (journal.exists() and '"block"' in journal.read_text()):

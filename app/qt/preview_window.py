@@ -451,6 +451,9 @@ class QtPreviewWindow(QMainWindow):
 
     def closeEvent(self, event: Any) -> None:
         self._fps_timer.stop()
+        # nothing new starts; a relight or export already running ends in its worker, its result dropped
+        self.tasks.shutdown(wait=False)
+        self.disk.shutdown(wait=False)
         super().closeEvent(event)
 
 

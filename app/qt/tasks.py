@@ -3,6 +3,10 @@
 ``QtTaskQueue.submit(work, done, failed)`` runs ``work()`` in the queue's one worker thread (so the device
 calls of one queue never overlap) and then calls ``done(result)`` or ``failed(exception)`` in the GUI
 thread, through a Qt signal (queued across threads). The GUI thread never waits on the worker.
+
+The queue is usually a child of a window; when the window is deleted while work runs (the relight window
+closed during an exact relight), the work finishes in the worker and its result is dropped, silently: the
+signal the worker emits belongs to a relay that the queue does not parent, so it outlives the queue.
 """
 
 from __future__ import annotations
@@ -12,20 +16,27 @@ from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
+import shiboken6
 from PySide6.QtCore import QObject, Signal, Slot
 
 log = logging.getLogger(__name__)
 
 
+class _Relay(QObject):
+    """Carries a finished task from the worker to the GUI thread; it has no parent, so it is not deleted
+    with the queue's window (an emit on a deleted object raises in the worker)."""
+
+    finished = Signal(object, object, object)  # callback, result or exception, is_error
+
+
 class QtTaskQueue(QObject):
     """One worker thread named ``name``; see the module docstring."""
-
-    _finished = Signal(object, object, object)  # callback, result or exception, is_error
 
     def __init__(self, name: str, parent: QObject | None = None) -> None:
         super().__init__(parent)
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=name)
-        self._finished.connect(self._deliver)
+        self._relay = _Relay()  # lives in this (the GUI) thread, owned by this Python object
+        self._relay.finished.connect(self._deliver)  # gone with the queue: Qt drops the connection
         self.pending = 0
         self.closed = False
 
@@ -45,19 +56,22 @@ class QtTaskQueue(QObject):
             return None
         self.pending += 1
         future = self._pool.submit(work)
+        relay = self._relay
 
         def finished(f: Future[Any]) -> None:
             exc = f.exception()
             if exc is not None:
-                self._finished.emit(failed, exc, True)
+                relay.finished.emit(failed, exc, True)
             else:
-                self._finished.emit(done, f.result(), False)
+                relay.finished.emit(done, f.result(), False)
 
         future.add_done_callback(finished)
         return future
 
     @Slot(object, object, object)
     def _deliver(self, callback: Callable[[Any], None] | None, value: Any, is_error: bool) -> None:
+        if not shiboken6.isValid(self):  # the window went while the signal was queued
+            return
         self.pending -= 1
         if callback is not None:
             callback(value)

@@ -4,7 +4,9 @@ panel's settings; exports."""
 
 from __future__ import annotations
 
+import logging
 import math
+import threading
 
 import numpy as np
 import pytest
@@ -214,6 +216,35 @@ def test_exports_are_exact(qtbot, window, tmp_path):
         lambda: (tmp_path / "turn_02.exr").exists() and window.turntable_button.isEnabled(), timeout=60_000
     )
     assert "turn_%02d.exr written" in window.export_label.text()
+
+
+def test_closing_the_window_while_an_exact_relight_runs_is_silent(qtbot, dataset, monkeypatch, caplog):
+    from dualstage.app.qt import preview_window  # noqa: PLC0415 - the module whose relight is slowed
+
+    release, started = threading.Event(), threading.Event()
+
+    def slow_relight(*args, **kwargs):
+        started.set()
+        release.wait(20)
+        return relight_dataset(*args, **kwargs)
+
+    monkeypatch.setattr(preview_window, "relight_dataset", slow_relight)
+    win = QtPreviewWindow(dataset)
+    win.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
+    win.show()
+    qtbot.waitUntil(lambda: win.gl is not None and win.gl.frames > 0, timeout=20_000)
+    win.view.refine_after_s = 0.0
+    qtbot.waitUntil(started.is_set, timeout=20_000)
+    tasks = win.tasks
+    destroyed = []
+    win.destroyed.connect(lambda: destroyed.append(True))
+    win.close()
+    qtbot.waitUntil(lambda: destroyed == [True], timeout=5_000)  # deleted while the relight runs
+    with caplog.at_level(logging.DEBUG):
+        release.set()
+        tasks._pool.shutdown(wait=True)  # the worker has finished and emitted
+        qtbot.wait(100)
+    assert [r for r in caplog.records if r.levelno >= logging.WARNING] == []
 
 
 def test_a_dataset_without_a_preview_cache_says_so(qtbot, tmp_path):

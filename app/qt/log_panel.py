@@ -1,17 +1,32 @@
-"""The log panel: dualstage's log records, from any thread, in the GUI (newest at the bottom)."""
+"""The log panel: dualstage's log records, from any thread, in the GUI (newest at the bottom).
+
+Each line is written with its own character format (errors red, warnings amber, the rest the default), never
+the format of the text before it or of where the panel's cursor happens to sit.
+"""
 
 from __future__ import annotations
 
-import html
 import logging
 import time
 
 from PySide6.QtCore import QObject, Signal
-from PySide6.QtGui import QFontDatabase
+from PySide6.QtGui import QBrush, QColor, QFontDatabase, QTextBlockFormat, QTextCharFormat, QTextCursor
 from PySide6.QtWidgets import QComboBox, QHBoxLayout, QLabel, QPlainTextEdit, QVBoxLayout, QWidget
 
 MAX_LINES = 5000  # older lines scroll away: hours of scanning must not grow the widget without bound
 LEVELS = {"debug": logging.DEBUG, "info": logging.INFO, "warning": logging.WARNING, "error": logging.ERROR}
+ERROR_COLOUR = "#c62828"
+WARNING_COLOUR = "#b26a00"
+
+
+def line_format(level: int) -> QTextCharFormat:
+    """The character format of a line of ``level``: a colour for errors and warnings, else the default."""
+    fmt = QTextCharFormat()
+    if level >= logging.ERROR:
+        fmt.setForeground(QBrush(QColor(ERROR_COLOUR)))
+    elif level >= logging.WARNING:
+        fmt.setForeground(QBrush(QColor(WARNING_COLOUR)))
+    return fmt
 
 
 class _Bridge(QObject):
@@ -64,12 +79,19 @@ class QtLogPanel(QWidget):
     def _append(self, level: int, line: str) -> None:
         if level < LEVELS[self.level_combo.currentText()]:
             return
-        if level >= logging.ERROR:
-            self.text.appendHtml(f"<span style='color:#c62828'>{html.escape(line)}</span>")
-        elif level >= logging.WARNING:
-            self.text.appendHtml(f"<span style='color:#b26a00'>{html.escape(line)}</span>")
-        else:
-            self.text.appendPlainText(line)
+        bar = self.text.verticalScrollBar()
+        follow = bar.value() == bar.maximum()  # the newest line stays in view unless the operator scrolled up
+        document = self.text.document()
+        fmt = line_format(level)
+        cursor = QTextCursor(document)  # its own cursor: the panel's (a click, a selection) is left alone
+        cursor.movePosition(QTextCursor.MoveOperation.End)
+        cursor.beginEditBlock()
+        if not document.isEmpty():
+            cursor.insertBlock(QTextBlockFormat(), fmt)
+        cursor.insertText(line, fmt)
+        cursor.endEditBlock()
+        if follow:
+            bar.setValue(bar.maximum())
 
     def detach(self) -> None:
         """Stop receiving records (the window is closing)."""

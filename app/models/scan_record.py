@@ -8,7 +8,11 @@ Progress image, per scan pixel (row, col): in ``energy`` mode the frame's quick 
 solid-angle mean of (raw - black)/t over the sphere, proportional to the total light the object sends to
 the wall); in ``direction`` mode the value (mean of channels, DN/s) of one fisheye pixel, the lighting
 direction picked on the fisheye monitor. Of an HDR bracket the longest exposure that is not saturated
-wins (the best signal to noise); if every exposure is saturated, the least saturated one.
+wins (the best signal to noise); if every exposure is saturated, the least saturated one. Each exposure's
+values are also kept as a layer of their own: while a ``bracket = "pass"`` scan runs, the monitors show
+the pass in progress (``picture``), so no picture mixes passes. Scan pixels written in an earlier session
+of a resumed scan are marked as such (``seed_energy``): the energy is read back from the telemetry, the
+picked direction's value is not (its frames are on disk, not in memory).
 """
 
 from __future__ import annotations
@@ -30,7 +34,8 @@ class ScanSeries:
     """The bounce-light monitor's data, one entry per frame in acquisition order.
 
     frame (N,) frame number in this session; l_avg (N, 3) DN/s; saturated (N,) fraction of samples;
-    fps (N,) the runner's rate; dropped (N,) cumulative frames lost and taken again; exposure (N,) s.
+    fps (N,) the runner's rate; dropped (N,) cumulative frames lost and taken again; exposure (N,) s;
+    exposure_index (N,) which of the plan's exposures (0-based: the pass, for ``bracket = "pass"``).
     """
 
     frame: NDArray[np.int64]
@@ -39,6 +44,19 @@ class ScanSeries:
     fps: NDArray[np.float64]
     dropped: NDArray[np.int64]
     exposure: NDArray[np.float64]
+    exposure_index: NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class ProgressPicture:
+    """What the progress image shows: ``values`` (rows, cols), NaN where nothing is in memory;
+    ``earlier`` (rows, cols) True where the scan pixel was written in an earlier session; ``layer`` the
+    exposure index shown (None: the best of the bracket); ``which`` says so in words."""
+
+    values: NDArray[np.float64]
+    earlier: NDArray[np.bool_]
+    layer: int | None
+    which: str
 
 
 class _BestOfBracket:
@@ -62,19 +80,35 @@ class _BestOfBracket:
 class ScanRecord:
     """The series and progress images of one scan of ``rows`` x ``cols`` scan pixels.
 
-    ``black_dn`` and ``saturation_dn`` are the camera's black level and the raw value counted as saturated.
+    ``black_dn`` and ``saturation_dn`` are the camera's black level and the raw value counted as saturated;
+    ``exposures`` how many exposures the plan brackets, ``bracket`` its order (``"pass"`` or ``"point"``).
     """
 
-    def __init__(self, rows: int, cols: int, *, black_dn: float, saturation_dn: float) -> None:
+    def __init__(
+        self,
+        rows: int,
+        cols: int,
+        *,
+        black_dn: float,
+        saturation_dn: float,
+        exposures: int = 1,
+        bracket: str = "point",
+    ) -> None:
         self.rows, self.cols = rows, cols
         self.black_dn, self.saturation_dn = float(black_dn), float(saturation_dn)
+        self.exposures, self.bracket = int(exposures), bracket
         self._lock = threading.Lock()
         self._n = 0
         self._frame = np.zeros(1024, dtype=np.int64)
-        self._values = np.zeros((1024, 7))  # l_avg (3), saturated, fps, dropped, exposure
+        self._values = np.zeros((1024, 8))  # l_avg (3), saturated, fps, dropped, exposure, exposure index
         self._dropped = 0
         self._energy = _BestOfBracket(rows, cols)
         self._direction = _BestOfBracket(rows, cols)
+        layers = (self.exposures, rows, cols)
+        self._energy_layers = np.full(layers, np.nan)
+        self._direction_layers = np.full(layers, np.nan)
+        self._earlier = np.zeros(layers, dtype=bool)
+        self._current: int | None = None  # the exposure index of the newest frame
         self._picked: tuple[int, int] | None = None
         self.version = 0  # bumped on every change: the GUI redraws only when it moved
 
@@ -84,7 +118,7 @@ class ScanRecord:
         frame, pixel = event.frame, event.pixel
         if frame is None or pixel is None:
             return
-        _, row, col = pixel
+        e, row, col = pixel
         exposure = float(frame.meta.exposure)
         saturated = float(np.float32(event.saturated or 0.0))  # as the dataset's telemetry stores it
         l_avg = event.l_avg or (np.nan, np.nan, np.nan)
@@ -101,11 +135,17 @@ class ScanRecord:
                 self._values = np.concatenate([self._values, np.zeros_like(self._values)])
             self._dropped += event.retakes
             self._frame[self._n] = self._n
-            self._values[self._n] = (*l_avg, saturated, event.frames_per_second, self._dropped, exposure)
+            self._values[self._n] = (*l_avg, saturated, event.frames_per_second, self._dropped, exposure, e)
             self._n += 1
-            self._energy.offer(row, col, float(np.mean(l_avg)), exposure, saturated)
+            energy = float(np.mean(l_avg))
+            self._energy.offer(row, col, energy, exposure, saturated)
+            self._current = e
+            if e < self.exposures:
+                self._energy_layers[e, row, col] = energy
             if direction_value is not None and picked == self._picked:
                 self._direction.offer(row, col, direction_value, exposure, pixel_saturated)
+                if e < self.exposures:
+                    self._direction_layers[e, row, col] = direction_value
             self.version += 1
 
     # --- GUI thread -------------------------------------------------------------------------------
@@ -115,6 +155,7 @@ class ScanRecord:
         with self._lock:
             self._picked = (int(row), int(col))
             self._direction = _BestOfBracket(self.rows, self.cols)
+            self._direction_layers[...] = np.nan
             self.version += 1
 
     @property
@@ -130,16 +171,17 @@ class ScanRecord:
         done: NDArray[np.bool_],
     ) -> None:
         """Fill the energy image from a dataset's telemetry (a resumed scan): arrays (E, rows, cols[, 3]),
-        ``done`` (E, rows, cols) marks the frames that were written."""
+        ``done`` (E, rows, cols) marks the frames that were written; they count as done in an earlier
+        session (``picture``)."""
         with self._lock:
             for e, i, j in zip(*np.nonzero(done), strict=True):
+                energy = float(np.mean(l_avg[e, i, j]))
                 self._energy.offer(
-                    int(i),
-                    int(j),
-                    float(np.mean(l_avg[e, i, j])),
-                    float(exposure[e, i, j]),
-                    float(saturated[e, i, j]),
+                    int(i), int(j), energy, float(exposure[e, i, j]), float(saturated[e, i, j])
                 )
+                if e < self.exposures:
+                    self._energy_layers[e, i, j] = energy
+                    self._earlier[e, i, j] = True
             self.version += 1
 
     def series(self) -> ScanSeries:
@@ -154,6 +196,7 @@ class ScanRecord:
             fps=values[:, 4],
             dropped=values[:, 5].astype(np.int64),
             exposure=values[:, 6],
+            exposure_index=values[:, 7].astype(np.int64),
         )
 
     def progress_image(self, mode: str) -> NDArray[np.float64]:
@@ -162,6 +205,24 @@ class ScanRecord:
             raise ValueError(f"progress image mode must be 'energy' or 'direction', not {mode!r}")
         with self._lock:
             return (self._energy if mode == "energy" else self._direction).value.copy()
+
+    def picture(self, mode: str) -> ProgressPicture:
+        """What the progress image shows in ``mode`` (``"energy"`` or ``"direction"``): while a
+        ``bracket = "pass"`` scan is under way, the pass in progress alone (a pass of another exposure
+        clips or drowns in noise where this one does not: mixed, the picture shows seams); once every
+        frame is in, and for ``bracket = "point"``, the best exposure of the bracket."""
+        best = self.progress_image(mode)
+        with self._lock:
+            layers = self._energy_layers if mode == "energy" else self._direction_layers
+            earlier = self._earlier.copy()
+            current = self._current
+            complete = bool((np.isfinite(self._energy_layers) | earlier).all())
+            in_pass = self.bracket == "pass" and self.exposures > 1 and not complete
+            values = layers[current].copy() if in_pass and current is not None else None
+        if values is None or current is None:
+            return ProgressPicture(best, earlier.any(axis=0), None, "best exposure of the bracket")
+        which = f"pass {current + 1} of {self.exposures}"
+        return ProgressPicture(values, earlier[current], current, which)
 
     @property
     def frames(self) -> int:

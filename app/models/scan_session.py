@@ -30,7 +30,14 @@ class ScanSession:
         self.setup = setup
         plan = setup.plan
         black = setup.calibration.camera.black_level_dn
-        self.record = ScanRecord(plan.rows, plan.cols, black_dn=black, saturation_dn=saturation_dn)
+        self.record = ScanRecord(
+            plan.rows,
+            plan.cols,
+            black_dn=black,
+            saturation_dn=saturation_dn,
+            exposures=len(plan.exposures),
+            bracket=plan.bracket,
+        )
         self.latest = LatestValue[RunEvent]()
         self._on_state = on_state
         self.runner = ScanRunner(

@@ -21,7 +21,6 @@ CHANNEL_PENS = ((230, 60, 60), (60, 200, 60), (70, 120, 255))
 VALUE_POINT_SIZE = 16
 AXIS_WIDTH = 56  # pixels: room for five-digit tick labels
 NO_VALUE = "—"
-MAX_PASS_LINES = 16  # more exposure changes than this: the bracket is taken at every point
 RHO = "\N{GREEK SMALL LETTER RHO}"  # spelt out: ruff flags a literal rho as a look-alike of p
 
 
@@ -163,6 +162,8 @@ class QtBounceMonitor(QWidget):
         curves: bool = True,
         exposure: NDArray[np.floating] | None = None,
         plots: Collection[str] | None = None,
+        exposure_index: NDArray[np.integer] | None = None,
+        passes: int | None = None,
     ) -> None:
         """Replace the plotted series; all of length N (frame numbers, ``l_avg`` shape ``(N, 3)`` in DN/s,
         ``saturated`` a fraction of pixels in [0, 1], ``fps`` in frames/s, ``dropped`` cumulative counts).
@@ -172,7 +173,10 @@ class QtBounceMonitor(QWidget):
         The big labels show the last values (L_avg as the mean of the channels). With ``curves`` False
         only the labels change: the plots are the costly part (about 10 ms a redraw), so a caller may
         redraw them less often than the numbers. ``exposure`` (N,) seconds, when given, names the newest
-        frame's exposure and marks where a pass of a new exposure begins (``bracket = "pass"``).
+        frame's exposure. ``exposure_index`` (N,) is each frame's place in the bracket (0-based) and
+        ``passes`` the number of passes of a ``bracket = "pass"`` scan (None for ``"point"``): with both
+        the label names the newest frame's pass ("pass 2 of 3", whichever pass the session began in: a
+        resumed scan starts part-way) and a dotted line marks where each pass begins.
         ``plots`` (keys of ``self.plots``) redraws only those: a caller can spread the plots over several
         event-loop turns. The frame axis grows in steps of 1, 2, 5 x 10^k, so that redrawing one plot
         does not move (and repaint) the others it is linked to.
@@ -209,25 +213,36 @@ class QtBounceMonitor(QWidget):
         self.bounce_label.setText(si_value(float(bounce[-1].mean())))
         self.saturated_label.setText(percent_text(float(saturated_pc[-1])))
         if exposure is not None:
-            self._show_exposure(x, np.asarray(exposure, dtype=np.float64), curves=curves)
+            index = None if exposure_index is None or passes is None else np.asarray(exposure_index)
+            self._show_exposure(x, np.asarray(exposure, dtype=np.float64), index, passes, curves=curves)
         self.fps_label.setText(three_significant(float(fps_a[-1])))
         last_dropped = float(dropped_a[-1])
         self.dropped_label.setText(f"{int(last_dropped)}" if math.isfinite(last_dropped) else NO_VALUE)
 
-    def _show_exposure(self, x: NDArray[np.float64], exposure: NDArray[np.float64], *, curves: bool) -> None:
-        starts = np.flatnonzero(np.diff(exposure) != 0) + 1
-        passes = len(starts) + 1
-        self.exposure_label.setText(
-            f"newest frame: exposure {exposure_text(float(exposure[-1]))}"
-            + (f", pass {passes}" if passes <= MAX_PASS_LINES + 1 else "")
-        )
-        if not curves or passes > MAX_PASS_LINES + 1:  # a bracket at every point: no passes to mark
+    def _show_exposure(
+        self,
+        x: NDArray[np.float64],
+        exposure: NDArray[np.float64],
+        index: NDArray[np.integer] | None,
+        passes: int | None,
+        *,
+        curves: bool,
+    ) -> None:
+        text = f"newest frame: exposure {exposure_text(float(exposure[-1]))}"
+        if index is not None and passes is not None:
+            text += f", pass {int(index[-1]) + 1} of {passes}"
+        self.exposure_label.setText(text)
+        if not curves:
             return
+        starts = np.flatnonzero(np.diff(index) != 0) + 1 if index is not None else np.zeros(0, dtype=np.int64)
         while len(self._pass_lines) < len(starts):
             line = pg.InfiniteLine(angle=90, pen=pg.mkPen((160, 160, 160), style=Qt.PenStyle.DotLine))
             self.plots["bounce"].addItem(line)
             self._pass_lines.append(line)
-        for line, start in zip(self._pass_lines, starts, strict=False):
+        for line in self._pass_lines[len(starts) :]:
+            self.plots["bounce"].removeItem(line)
+        del self._pass_lines[len(starts) :]
+        for line, start in zip(self._pass_lines, starts, strict=True):
             line.setValue(float(x[start]))
 
     def _frame_range(self, x: NDArray[np.float64]) -> None:

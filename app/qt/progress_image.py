@@ -17,6 +17,10 @@ pg.setConfigOptions(imageAxisOrder="row-major")
 #: Not yet scanned. Finite values use the full black-to-white ramp, so this grey says "no data" only by
 #: context (the unscanned rows after the scan line); it is neutral so it never reads as a colour of data.
 UNSCANNED_RGB = (48, 48, 48)
+#: Written in an earlier session of a resumed scan, its value not in memory (the picked direction's): done,
+#: in a muted blue no grey of data has.
+EARLIER_RGB = (40, 80, 130)
+EARLIER_TEXT = "done in an earlier session (on disk, not read back)"
 #: Robust levels: a few hot pixels (specular glints) must not turn the rest of the image black.
 LEVEL_PERCENTILES = (1.0, 99.0)
 MODES = {"total reflected energy": "energy", "picked direction": "direction"}
@@ -45,7 +49,8 @@ def grey_levels(values: NDArray[np.float64], *, log: bool) -> NDArray[np.uint8] 
 
 
 class QtProgressImage(QWidget):
-    """Shows ``update_image`` arrays, shape ``(rows, cols)``, NaN where the scan has not yet been."""
+    """Shows ``update_image`` arrays, shape ``(rows, cols)``, NaN where the scan has not yet been (or
+    where its value is on disk only: ``earlier``)."""
 
     #: ``"energy"`` (total reflected energy per scan pixel) or ``"direction"`` (the picked fisheye pixel).
     mode_changed = Signal(str)
@@ -74,6 +79,7 @@ class QtProgressImage(QWidget):
         layout.addWidget(self.graphics, 1)
         layout.addWidget(self.readout_label)
         self._values: NDArray[np.float64] | None = None
+        self._earlier: NDArray[np.bool_] | None = None
         self.mode_combo.currentIndexChanged.connect(lambda _: self.mode_changed.emit(self.mode()))
         self.scale_combo.currentIndexChanged.connect(self._redraw)
         self.graphics.scene().sigMouseMoved.connect(self._on_mouse_moved)
@@ -95,16 +101,23 @@ class QtProgressImage(QWidget):
             if index >= 0:
                 combo.setCurrentIndex(index)
 
-    def update_image(self, values: NDArray[np.floating], *, title: str) -> None:
+    def update_image(
+        self, values: NDArray[np.floating], *, title: str, earlier: NDArray[np.bool_] | None = None
+    ) -> None:
         """Show ``values`` (shape ``(rows, cols)``, any units, NaN = not yet scanned) under ``title``.
 
-        The array is copied: the scan may keep filling its own.
+        ``earlier`` (rows, cols) marks scan pixels written in an earlier session of a resumed scan: where
+        their value is NaN (not in memory) they are painted ``EARLIER_RGB``, done, not unscanned grey.
+        The arrays are copied: the scan may keep filling its own.
         """
         array = np.array(values, dtype=np.float64)
         if array.ndim != 2:
             raise ValueError(f"a progress image has shape (rows, cols), got {array.shape}")
+        if earlier is not None and np.shape(earlier) != array.shape:
+            raise ValueError(f"earlier has shape {np.shape(earlier)}, the values {array.shape}")
         new_shape = self._values is None or self._values.shape != array.shape
         self._values = array
+        self._earlier = None if earlier is None else np.array(earlier, dtype=bool)
         self.title_label.setText(title)
         self._redraw()
         if new_shape:
@@ -116,6 +129,8 @@ class QtProgressImage(QWidget):
         finite = np.isfinite(self._values)
         rgb = np.empty((*self._values.shape, 3), dtype=np.uint8)
         rgb[...] = UNSCANNED_RGB
+        if self._earlier is not None:
+            rgb[self._earlier & ~finite] = EARLIER_RGB
         grey = grey_levels(self._values, log=self.scale_combo.currentText() == "log")
         if grey is not None:
             rgb[finite] = grey[:, None]
@@ -132,5 +147,6 @@ class QtProgressImage(QWidget):
             self.readout_label.setText("")
             return
         value = values[row, col]
-        shown = f"{value:.4g}" if np.isfinite(value) else "not yet scanned"
+        earlier = self._earlier is not None and bool(self._earlier[row, col])
+        shown = f"{value:.4g}" if np.isfinite(value) else EARLIER_TEXT if earlier else "not yet scanned"
         self.readout_label.setText(f"row {row}, col {col}: {shown}")

@@ -61,18 +61,22 @@ class QtScanMonitors:
             return
         self._shown["record"] = version
         self._show_series(curves=False)
-        title = "total reflected energy (L_avg, DN/s)"
+        picture = record.picture(self.mode)
+        title = f"total reflected energy (L_avg, DN/s), {picture.which}"
         if self.mode == "direction":
             title = (
-                f"value at fisheye pixel {record.picked} (DN/s), filling in as frames arrive"
+                f"value at fisheye pixel {record.picked} (DN/s), {picture.which}"
                 if record.picked
                 else "pick a direction on the fisheye"
             )
-        self.progress_image.update_image(record.progress_image(self.mode), title=title)
+        if picture.earlier.any():
+            title += "; blue: done in an earlier session"
+        self.progress_image.update_image(picture.values, title=title, earlier=picture.earlier)
 
     def _show_series(self, *, curves: bool, plots: tuple[str, ...] | None = None) -> None:
         assert self.session is not None
-        series = self.session.record.series()
+        record = self.session.record
+        series = record.series()
         self.bounce.update_series(
             frame=series.frame,
             l_avg=series.l_avg,
@@ -83,4 +87,6 @@ class QtScanMonitors:
             curves=curves,
             plots=plots,
             exposure=series.exposure,
+            exposure_index=series.exposure_index,
+            passes=record.exposures if record.bracket == "pass" else None,
         )

@@ -318,11 +318,13 @@ def test_bounce_monitor_names_the_exposure_and_marks_where_each_pass_begins(qtbo
         "dropped": np.zeros(n),
         "rho": 0.3,
     }
-    widget.update_series(**series, exposure=exposure)
-    assert widget.exposure_label.text() == "newest frame: exposure 4 ms, pass 3"
+    widget.update_series(**series, exposure=exposure, exposure_index=np.repeat([0, 1, 2], 10), passes=3)
+    assert widget.exposure_label.text() == "newest frame: exposure 4 ms, pass 3 of 3"
     assert [line.value() for line in widget._pass_lines] == [10.0, 20.0]
-    widget.update_series(**series, exposure=np.tile([2e-6, 5e-4, 4e-3], 10))  # a bracket at every point
+    point = np.tile([0, 1, 2], 10)  # a bracket at every point: no passes
+    widget.update_series(**series, exposure=np.tile([2e-6, 5e-4, 4e-3], 10), exposure_index=point)
     assert widget.exposure_label.text() == "newest frame: exposure 4 ms"
+    assert widget._pass_lines == []
     widget.clear()
     assert widget.exposure_label.text() == "" and widget._pass_lines == []
 

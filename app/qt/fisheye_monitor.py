@@ -15,6 +15,7 @@ from PySide6.QtWidgets import QCheckBox, QComboBox, QHBoxLayout, QLabel, QPushBu
 from dualstage.instrument.calibration import Calibration
 from dualstage.processing.fisheye import FisheyeCalibration
 
+from ..models.exposure_levels import ExposureLevels, same_exposure
 from ..models.fisheye_overlay import direction_grid, overlay_rgba, pixel_direction_readout, port_markers
 from .steady_label import steady_label
 
@@ -37,7 +38,9 @@ class QtFisheyeMonitor(QWidget):
     """Shows camera frames as they arrive (``show_frame``), ~20 per second, on the GUI thread.
 
     The displayed value is ``raw - black`` in DN, clipped at 0, or ``log10(1 + value)`` on the log scale;
-    levels are the user's (histogram) after the first frame, until "auto levels" is pressed.
+    levels are kept per exposure time (``models/exposure_levels.py``): a frame of a new exposure (the next
+    pass of an HDR bracket) gets auto levels, one of an exposure shown before the levels it had then (the
+    operator's, when they set them on the histogram); "auto levels" levels the current frame afresh.
     A click inside the image circle picks that fisheye pixel as a lighting direction.
     """
 
@@ -107,6 +110,8 @@ class QtFisheyeMonitor(QWidget):
         self._lut_key: tuple[object, ...] | None = None
         self._lut: NDArray[np.float32] | None = None
         self._want_auto_levels = True
+        self._levels = ExposureLevels()
+        self._exposure: float | None = None  # the exposure of the frame shown, s
         self._picked: tuple[int, int] | None = None
         self._histogram_timer = QTimer(self)
         self._histogram_timer.setSingleShot(True)
@@ -201,13 +206,16 @@ class QtFisheyeMonitor(QWidget):
         if self._raw is None:
             self.readout_label.setText(READOUT_HINT)
         self._raw, self._black, self._saturation = image, float(black_dn), float(saturation_dn)
+        self._follow_exposure(float(exposure_s))
         self.exposure_label.setText(f"exposure {exposure_s * 1e3:.3g} ms")
         self._render(auto_levels=self._want_auto_levels)
         if new_shape and self._calibration is None:
             self.view.setRange(xRange=(0, image.shape[1]), yRange=(0, image.shape[0]), padding=0.02)
 
     def auto_levels(self) -> None:
-        """Set the levels to the range of the current frame (or of the next one if none is shown yet)."""
+        """Set the levels to the range of the current frame (or of the next one if none is shown yet);
+        the levels kept for other exposures are dropped (each gets auto levels on its next frame)."""
+        self._levels.forget()
         if self._raw is None:
             self._want_auto_levels = True
         else:
@@ -216,6 +224,22 @@ class QtFisheyeMonitor(QWidget):
     def picked_pixel(self) -> tuple[int, int] | None:
         """(row, col) index of the last fisheye pixel picked by a click, None before any."""
         return self._picked
+
+    def _follow_exposure(self, exposure_s: float) -> None:
+        """On a change of exposure keep the levels of the old one and take those of the new one."""
+        previous = self._exposure
+        self._exposure = exposure_s
+        if previous is None or same_exposure(previous, exposure_s):
+            return
+        if not self._want_auto_levels:
+            low, high = self.histogram.getLevels()
+            self._levels.keep(previous, (float(low), float(high)))
+        kept = self._levels.levels_for(exposure_s)
+        if kept is None:
+            self._want_auto_levels = True
+        else:
+            self._want_auto_levels = False
+            self.histogram.setLevels(*kept)
 
     # --- drawing --------------------------------------------------------------------------------------
     def _linear_lut(self, dtype: np.dtype[np.uint8 | np.uint16]) -> NDArray[np.float32]:
@@ -291,6 +315,7 @@ class QtFisheyeMonitor(QWidget):
     def _display_changed(self) -> None:
         # a new scale or colour mode changes the units of the levels: start again from the data
         self.histogram.gradient.loadPreset("inferno" if self.false_colour_box.isChecked() else "grey")
+        self._levels.forget()
         self._want_auto_levels = True
         self._render(auto_levels=True)
 

@@ -63,6 +63,7 @@ from .engine.plan import Messages, Plan
 from .instrument import Instrument
 from .plans import calibration_frames as frames_of
 from .response_sweep import CHECKED_CODES, exposure_sweep, fit_response, sweep_wall
+from .sphere_contents import contents_text
 
 R = TypeVar("R")
 
@@ -70,6 +71,10 @@ FloatArray = NDArray[np.float64]
 #: Below this share of the grid's spots seen, the laser frame step says the wall may be hidden (an empty
 #: perturbed stage shows all of them; a glossy ball in the sphere hides 12 %).
 COVERAGE_WARNING = 0.95
+#: The fewest laser spots the laser frame's fit takes: its model has 13 parameters (pose, gains, offsets,
+#: separation, nonlinearity and two lens terms), each spot gives 2 equations, and 20 spots leave a
+#: residual to judge it by.
+MIN_SPOTS = 20
 
 
 @dataclass
@@ -112,11 +117,31 @@ class CalibrationRun:
             return np.asarray(self.nominal.camera.response, dtype=np.float32)
         return None
 
+    def planned_frames(self, name: str) -> int:
+        """About how many frames the step ``name`` takes (for the time left): the counts of its plan; the
+        response sweep's from its typical length (its exposures depend on the wall's light)."""
+        s = self.settings
+        return {
+            "dark": s.dark_frames,
+            "response": 40,
+            "fisheye": s.lit_frames,
+            "laser_frame": s.grid**2,
+            "sphere": 14,  # a probe or two, the floor, two long frames and a 10-frame bracket
+        }[name]
+
     def run_step(self, name: str) -> StepResult:
         """Run (or run again: redo) the step called ``name``; later steps use its result."""
         names = [step.name for step in self.steps()]
         if name not in names:
             raise ValueError(f"calibration step {name!r}: not one of {', '.join(names)}")
+        contents = self.instrument.contents
+        if contents is not None and contents.holds_object:
+            title = next(step.title for step in self.steps() if step.name == name)
+            raise ValueError(
+                f"{title}: {contents_text(contents)}: every calibration step needs the sphere empty; take "
+                "the object out (the calibration wizard's first page, or Instrument > Take the object out) "
+                "and run the step again"
+            )
         measure: dict[str, Callable[[], StepResult]] = {
             "dark": self.dark,
             "response": self.response,
@@ -420,10 +445,13 @@ class CalibrationRun:
             ),
         )
         found_commands, rows, cols, brightest = grid.commands, grid.rows, grid.cols, grid.brightest
-        if len(found_commands) < 20:
+        total = len(self.spot_commands())
+        if len(found_commands) < MIN_SPOTS:
             raise ValueError(
-                f"laser frame: only {len(found_commands)} laser spots found on the wall (at least 20 needed):"
-                " check that the sphere is empty and closed, and the exposure and laser power"
+                f"laser frame: {len(found_commands)} of the grid's {total} laser spots found on the wall, "
+                f"at least {MIN_SPOTS} needed: check that the sphere is empty and closed, that the laser "
+                "is on (interlock closed), and the spot exposure and laser power (a spot must stand out "
+                "of the bounce light without clipping)"
             )
         joint = fit_laser_frame_and_lens(
             np.asarray(found_commands, dtype=np.float64),
@@ -438,7 +466,6 @@ class CalibrationRun:
         )
         self.laser = joint
         fit, lens = joint.laser, joint.fisheye
-        total = len(self.spot_commands())
         result = StepResult(
             "laser_frame",
             {
@@ -461,10 +488,16 @@ class CalibrationRun:
                 f"with the nominal lens the residuals were {joint.nominal_rms_deg:.4f} deg rms",
                 *(
                     ()
-                    if len(found_commands) >= COVERAGE_WARNING * total
+                    if len(found_commands) == total
                     else (
-                        f"only {len(found_commands)} of {total} spots were seen: if something in the sphere "
-                        "hides part of the wall, remove it and run this step again",
+                        f"{total - len(found_commands)} of {total} spots not seen (blocked or off the wall), "
+                        f"{len(found_commands) - fit.n_used} found but left out of the fit"
+                        + (
+                            ""
+                            if len(found_commands) >= COVERAGE_WARNING * total
+                            else ": if something in the sphere hides part of the wall, remove it and run "
+                            "this step again"
+                        ),
                     )
                 ),
             ),

@@ -1,12 +1,15 @@
 """What the calibration's steps are to an operator and what each returns (``CalibrationRun`` runs them).
 
 ``STEPS`` lists every step in the order they run, with its title and what to do to the rig first;
-``StepResult`` is what a step measured, for the file, the summary and the wizard's pictures and plots.
+``StepResult`` is what a step measured, for the file, the summary and the wizard's pictures and plots;
+``TOLERANCES`` are the figures each step is judged by (``judge``: pass, warn or fail).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
@@ -101,3 +104,105 @@ STEPS = (
         "The laser power may be lowered.",
     ),
 )
+
+
+class Verdict(StrEnum):
+    """How a step's figures compare with its tolerances: ``fail`` is not kept (the step is run again)."""
+
+    PASS = "pass"
+    WARN = "warn"
+    FAIL = "fail"
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """One figure of a step (``StepResult.figures[figure]``) and its bounds, in ``unit``: a pass up to
+    ``good``, a warning up to ``usable``, a failure beyond (``at_least``: the bounds are lower bounds)."""
+
+    figure: str
+    what: str
+    unit: str
+    good: float
+    usable: float
+    at_least: bool = False
+
+    def verdict(self, value: float) -> Verdict:
+        if math.isnan(value):  # the figure could not be measured
+            return Verdict.FAIL
+        sign = -1.0 if self.at_least else 1.0  # compare lower bounds as upper bounds of -value
+        if sign * value <= sign * self.good:
+            return Verdict.PASS
+        return Verdict.WARN if sign * value <= sign * self.usable else Verdict.FAIL
+
+    def bounds_text(self) -> str:
+        sign = ">=" if self.at_least else "<="
+        return f"pass {sign} {_number(self.good)}, warn {sign} {_number(self.usable)} {self.unit}".rstrip()
+
+
+#: The tolerances of each step. Where they come from: the virtual stage's default camera and the floors
+#: the calibration recovers its truth to (issue 6: image centre 0.2 px, laser rays 0.05 deg rms), with
+#: margins of 3-10x between pass and usable; measured on the default stage (empty sphere): black level
+#: +-0.0005 DN, edge residual 0.053 px, roll spread 0 (one port), spot residuals 0.0032 deg rms, 225/225
+#: spots, flat-field residual 1.2 %, albedo +-0.0005.
+TOLERANCES: dict[str, tuple[Tolerance, ...]] = {
+    "dark": (Tolerance("uncertainty_dn", "black level uncertainty", "DN", 0.05, 0.5),),
+    "response": (
+        Tolerance("linearity_rms_rel", "linearised sweep, rms per code", "", 0.02, 0.10),
+        Tolerance("codes_seen", "share of the codes 10-245 seen", "", 0.9, 0.5, at_least=True),
+    ),
+    "fisheye": (
+        Tolerance("edge_residual_px", "image circle edge residual", "px", 0.5, 2.0),
+        Tolerance("roll_spread_deg", "roll spread over the ports", "deg", 0.3, 2.0),
+    ),
+    "laser_frame": (
+        Tolerance("rms_deg", "laser spot residual, rms", "deg", 0.05, 0.25),
+        Tolerance("coverage", "share of the grid's spots found", "", 0.95, 0.5, at_least=True),
+    ),
+    "sphere": (
+        Tolerance("flat_residual_rel", "flat field residual", "", 0.03, 0.10),
+        Tolerance("albedo_uncertainty", "albedo uncertainty", "", 0.01, 0.05),
+    ),
+}
+
+
+@dataclass(frozen=True)
+class Check:
+    """One figure against its tolerance."""
+
+    tolerance: Tolerance
+    value: float
+    verdict: Verdict
+
+    def text(self) -> str:
+        t = self.tolerance
+        return f"{self.verdict.value}: {t.what} {_number(self.value)} {t.unit} ({t.bounds_text()})".replace(
+            "  ", " "
+        )
+
+
+@dataclass(frozen=True)
+class StepVerdict:
+    """A step's verdict: the worst of its checks (``pass`` for a step without tolerances)."""
+
+    verdict: Verdict
+    checks: tuple[Check, ...]
+
+    def failures(self) -> str:
+        """The failed checks in one sentence ("" when none failed)."""
+        return "; ".join(c.text() for c in self.checks if c.verdict is Verdict.FAIL)
+
+
+def judge(result: StepResult) -> StepVerdict:
+    """``result``'s figures against ``TOLERANCES[result.name]``; a missing figure is left out."""
+    checks = tuple(
+        Check(t, float(result.figures[t.figure]), t.verdict(float(result.figures[t.figure])))
+        for t in TOLERANCES.get(result.name, ())
+        if t.figure in result.figures
+    )
+    order = (Verdict.PASS, Verdict.WARN, Verdict.FAIL)
+    worst = max((c.verdict for c in checks), key=order.index, default=Verdict.PASS)
+    return StepVerdict(worst, checks)
+
+
+def _number(value: float) -> str:
+    return f"{value:.3g}"

@@ -7,6 +7,7 @@ from types import TracebackType
 from typing import Any
 
 from .devices import DEFAULT_TIMEOUT, Camera, Galvo, Laser
+from .sphere_contents import SphereContents
 
 
 @dataclass
@@ -15,13 +16,15 @@ class Instrument:
 
     ``description`` holds what the plugins that built it know (plugin names and versions, configuration,
     for the virtual stage its whole configuration and scene); ``describe()`` adds each device's own
-    ``describe()``.
+    ``describe()`` and, where the software can move the object (``contents``: the virtual stage), what
+    the sphere holds now.
     """
 
     galvo: Galvo
     camera: Camera
     laser: Laser
     description: dict[str, Any] = field(default_factory=dict)
+    contents: SphereContents | None = None
 
     def devices(self) -> tuple[Galvo, Camera, Laser]:
         return (self.galvo, self.camera, self.laser)
@@ -46,6 +49,7 @@ class Instrument:
     def describe(self) -> dict[str, Any]:
         return {
             **self.description,
+            **(self.contents.describe() if self.contents is not None else {}),
             "galvo": self.galvo.describe(),
             "camera": self.camera.describe(),
             "laser": self.laser.describe(),

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from .durations import format_duration
 from .limits import COMMAND_MAX, COMMAND_MIN, CameraLimits, GalvoLimits, LaserLimits
 from .validation import read_settings, validated
 
@@ -183,21 +184,12 @@ class Estimate:
     problems: tuple[str, ...] = ()  # what a dry run found the devices' limits would refuse
 
     def describe(self) -> str:
-        dark = f" ({self.darks} dark)" if self.darks else ""
+        # the words of the scan's progress (app/models/scan_status.py): scan frames, dark frames beside
+        dark = f" (+ {self.darks} dark)" if self.darks else ""
         return (
-            f"{self.points} points, {self.frames} frames{dark}, at least {_duration(self.seconds)} of "
+            f"{self.points} points, {self.frames - self.darks} scan frames{dark}, at least {format_duration(self.seconds)} of "
             f"exposures, {self.raw_bytes / 1e9:.2f} GB raw"
         )
-
-
-def _duration(seconds: float) -> str:
-    if seconds < 10:
-        return f"{seconds:.2g} s"
-    if seconds < 120:
-        return f"{seconds:.0f} s"
-    if seconds < 7200:
-        return f"{seconds / 60:.0f} min"
-    return f"{seconds / 3600:.1f} h"
 
 
 def _line(n: int, reverse: bool) -> Iterator[int]:

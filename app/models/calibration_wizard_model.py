@@ -6,6 +6,13 @@ may be run again (redo) at any time while nothing else runs. The steps feed each
 earlier ones measured), so running a step again puts every later step that has a result or an error *out
 of date*: it has to be run again before the calibration can be saved. The calibration is complete when
 every step is done. Listeners (``subscribe``) are called after every change; the view redraws from here.
+
+A result is judged against its step's tolerances (``calibration_steps.judge``): pass and warn are done
+(a warning says which figure is off), a fail is a failed step with the figure named. Every step needs the
+sphere empty: none runs until the operator has taken the object out (``sphere``, confirmed on the
+wizard's first page, which on an instrument with ``SphereContents`` does it), and the calibration is saved
+once the object is back. The time left is the planned frames of the steps not done at
+the seconds per frame this wizard has measured (``seconds_left``).
 """
 
 from __future__ import annotations
@@ -20,7 +27,13 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from dualstage.instrument.calibration_steps import CalibrationStep, StepResult
+from dualstage.instrument.calibration_steps import (
+    CalibrationStep,
+    StepResult,
+    StepVerdict,
+    Verdict,
+    judge,
+)
 from dualstage.instrument.errors import DeviceError
 from dualstage.instrument.instrument import Instrument
 
@@ -31,6 +44,15 @@ class StepStatus(StrEnum):
     DONE = "done"
     FAILED = "failed"
     STALE = "out of date"
+
+
+class SphereState(StrEnum):
+    """Where the object is, as far as the wizard knows: in the sphere at the start, out for the steps,
+    back for the scans."""
+
+    OBJECT_IN = "the object is in the sphere"
+    EMPTY = "the sphere is empty"
+    OBJECT_BACK = "the object is back in the sphere"
 
 
 @dataclass
@@ -46,6 +68,7 @@ class StepState:
     todo: str = ""
     stale_because: str = ""
     runs: int = 0
+    verdict: StepVerdict | None = None  # the newest result's, also of a result that failed its tolerances
 
 
 def failure_text(exc: BaseException) -> tuple[str, str]:
@@ -75,6 +98,10 @@ class CalibrationWizardModel:
         self.instrument = instrument
         self._states = {step.name: StepState(step) for step in self.steps}
         self._listeners: list[Callable[[], None]] = []
+        self.sphere = SphereState.OBJECT_IN
+        self.has_object = True  # False: there is nothing to put back (an empty scene)
+        self.frames_taken = 0  # by the steps that finished, for the seconds per frame
+        self.seconds_taken = 0.0
 
     # --- reading ----------------------------------------------------------------------------------
     def state(self, name: str) -> StepState:
@@ -102,6 +129,10 @@ class CalibrationWizardModel:
         running = self.running
         if running is not None:
             return f"the {self.state(running).step.title} step is running"
+        if self.sphere is SphereState.OBJECT_IN:
+            return "take the object out of the sphere and close it first (the page before the steps)"
+        if self.sphere is SphereState.OBJECT_BACK:
+            return "the object is back in the sphere: take it out again first (the page before the steps)"
         for step in self.steps[: self.index(name)]:
             if self._states[step.name].status is not StepStatus.DONE:
                 return f"the {step.title} step must succeed first"
@@ -112,10 +143,48 @@ class CalibrationWizardModel:
         lines = []
         for k, step in enumerate(self.steps, start=1):
             state = self._states[step.name]
-            lines.append(f"{k}. {step.title}: {state.status.value}")
+            judged = state.verdict is not None and state.verdict.checks and state.status is StepStatus.DONE
+            verdict = f" ({state.verdict.verdict.value})" if judged and state.verdict else ""
+            lines.append(f"{k}. {step.title}: {state.status.value}{verdict}")
             if state.result is not None and state.status is StepStatus.DONE:
                 lines.extend(f"    {line}" for line in state.result.lines)
+                if state.verdict is not None:
+                    lines.extend(f"    {check.text()}" for check in state.verdict.checks)
         return lines
+
+    @property
+    def can_save(self) -> bool:
+        """Complete, and the object back in the sphere (if there is one): the scans that follow need it."""
+        return self.complete and (self.sphere is SphereState.OBJECT_BACK or not self.has_object)
+
+    def seconds_left(
+        self, planned: Callable[[str], int], *, frames_now: int = 0, seconds_now: float = 0.0
+    ) -> float | None:
+        """About how long the steps not done yet take, s: ``planned(name)`` frames each (less the running
+        step's ``frames_now``) at the seconds per frame measured so far (finished steps and the running
+        one's ``seconds_now``); None before any frame was timed."""
+        frames, seconds = self.frames_taken + frames_now, self.seconds_taken + seconds_now
+        if frames == 0 or seconds <= 0.0:
+            return None
+        left = 0
+        for step in self.steps:
+            state = self._states[step.name]
+            if state.status is StepStatus.RUNNING:
+                left += max(planned(step.name) - frames_now, 0)
+            elif state.status is not StepStatus.DONE:
+                left += planned(step.name)
+        return left * seconds / frames
+
+    def sphere_emptied(self, *, had_object: bool = True) -> None:
+        """The object is out of the sphere (the operator said so, or the instrument did it); with
+        ``had_object`` False there was none (nothing to put back afterwards)."""
+        self.sphere, self.has_object = SphereState.EMPTY, had_object
+        self._changed()
+
+    def object_returned(self) -> None:
+        """The object is back in the sphere after the steps."""
+        self.sphere = SphereState.OBJECT_BACK
+        self._changed()
 
     def source(self) -> str:
         """What the saved file's ``source`` field says about where it came from."""
@@ -144,9 +213,23 @@ class CalibrationWizardModel:
                 later.stale_because = state.step.title
         self._changed()
 
-    def succeeded(self, name: str, result: StepResult) -> None:
+    def succeeded(self, name: str, result: StepResult, *, frames: int = 0, seconds: float = 0.0) -> None:
+        """The step ``name`` measured ``result`` from ``frames`` frames in ``seconds`` s; it is done unless
+        a figure fails its tolerance (then it failed, the figure named, and its result is kept to show)."""
         state = self._running_state(name)
-        state.status, state.result = StepStatus.DONE, result
+        self.frames_taken += frames
+        self.seconds_taken += seconds
+        state.verdict = judge(result)
+        state.result = result
+        if state.verdict.verdict is Verdict.FAIL:
+            state.status = StepStatus.FAILED
+            state.error = f"a figure is outside its tolerance: {state.verdict.failures()}"
+            state.todo = (
+                "Check the rig as the step's instructions say (the sphere empty and closed, the laser "
+                "on the wall), then press Redo."
+            )
+        else:
+            state.status = StepStatus.DONE
         self._changed()
 
     def failed(self, name: str, exc: BaseException) -> None:

@@ -27,7 +27,8 @@ from PySide6.QtWidgets import (
     QWizardPage,
 )
 
-from dualstage.instrument.calibration_steps import CalibrationStep, StepResult
+from dualstage.instrument.calibration_steps import CalibrationStep, StepResult, Verdict
+from dualstage.instrument.durations import format_duration
 
 from ..models.calibration_wizard_model import (
     CalibrationWizardModel,
@@ -42,6 +43,7 @@ from .steady_label import steady_label
 MAX_LABELS = 40  # feature labels drawn on a result picture; more would hide the picture
 FEATURE_PEN = (0, 230, 255)
 ERROR_STYLE = "color: #c62828"
+VERDICT_COLOURS = {Verdict.PASS: "#2e7d32", Verdict.WARN: "#b26a00", Verdict.FAIL: "#c62828"}
 FEW_FEATURES = 20  # up to this many features get large circles; a grid of spots gets small ones
 #: The monitor's own hints speak of the main window (connect, the progress image); here they would mislead.
 HINTS = {
@@ -167,7 +169,10 @@ class QtCalibrationStepPage(QWizardPage):
         )
         self.error_label.setText(error)
         self.error_label.setVisible(bool(error))
-        if status is StepStatus.FAILED:
+        if status is StepStatus.FAILED and state.verdict is not None and state.result is not None:
+            if state.result is not self.shown_result:  # it measured, but a figure is out of tolerance
+                self.show_result(state.result)
+        elif status is StepStatus.FAILED:
             self._show_failure()
         elif (
             state.result is not None
@@ -188,8 +193,16 @@ class QtCalibrationStepPage(QWizardPage):
         self.no_residuals.show()
         self.view_label.setText("Live: waiting for the camera's first frame\u2026")
 
-    def show_live(self, image: NDArray[Any], exposure_s: float, frames: int, elapsed_s: float) -> None:
-        """A raw camera frame (DN, (H, W, 3)) the running step took, its ``frames``-th."""
+    def show_live(
+        self,
+        image: NDArray[Any],
+        exposure_s: float,
+        frames: int,
+        elapsed_s: float,
+        seconds_left: float | None = None,
+    ) -> None:
+        """A raw camera frame (DN, (H, W, 3)) the running step took, its ``frames``-th; ``seconds_left``:
+        about how long the calibration's steps not done yet take."""
         self.live_shown += 1
         self.view_label.setText(f"Live: the camera's frames as the step takes them (frame {frames})")
         self.monitor.show_frame(
@@ -202,7 +215,12 @@ class QtCalibrationStepPage(QWizardPage):
         if self._first_frame:
             self._first_frame = False
             self.monitor.auto_levels()
-        self.status_label.setText(f"Running: {frames} frames in {elapsed_s:.1f} s\u2026")
+        left = (
+            f"; about {format_duration(seconds_left)} left in the calibration"
+            if seconds_left is not None
+            else ""
+        )
+        self.status_label.setText(f"Running: {frames} frames in {elapsed_s:.1f} s{left}\u2026")
 
     def _show_failure(self) -> None:
         """A failed run has no result: the view keeps the last frame it took, which often shows why."""
@@ -244,10 +262,7 @@ class QtCalibrationStepPage(QWizardPage):
             row, col, radius = circle
             angle = np.linspace(0.0, 2.0 * np.pi, 361)
             self.circle.setData(col + radius * np.cos(angle), row + radius * np.sin(angle))
-        figures = ", ".join(f"{key} {value:.4g}" for key, value in result.figures.items())
-        self.lines_label.setText(
-            "<br>".join([*map(escape, result.lines), f"<small>{escape(figures)}</small>"])
-        )
+        self.lines_label.setText("<br>".join([*map(escape, result.lines), *self._verdict_lines()]))
         summary = residual_summary(result.residuals)
         self.plot.setVisible(summary is not None)
         self.no_residuals.setText("no residuals for this step")
@@ -260,6 +275,22 @@ class QtCalibrationStepPage(QWizardPage):
             self.plot.setLabel("left", result.residual_unit)
             self.plot.setLabel("bottom", result.residual_axis)
             self.plot.enableAutoRange()
+
+    def _verdict_lines(self) -> list[str]:
+        """The step's verdict and each figure against its tolerance, coloured by verdict (HTML)."""
+        model = self.wizard_.model
+        verdict = model.state(self.step.name).verdict if model is not None else None
+        if verdict is None or not verdict.checks:
+            return []
+        lines = [
+            f"<b style='color:{VERDICT_COLOURS[verdict.verdict]}'>Verdict: {verdict.verdict.value}</b>"
+            f" (against the step's tolerances)"
+        ]
+        for check in verdict.checks:
+            lines.append(
+                f"<span style='color:{VERDICT_COLOURS[check.verdict]}'>{escape(check.text())}</span>"
+            )
+        return lines
 
     def _replace_hint(self, *_: object) -> None:
         label = self.monitor.readout_label
@@ -281,6 +312,6 @@ def _status_text(state: StepState, why_not: str) -> str:
         return f"Out of date: the {state.stale_because} step was run again after this one. Press Redo."
     return {
         StepStatus.RUNNING: "Running\u2026",
-        StepStatus.DONE: "Done. Check the result: Next accepts it, Redo measures again.",
+        StepStatus.DONE: "Done. Check the result and its verdict: Next accepts it, Redo measures again.",
         StepStatus.FAILED: "Failed: see the message. Fix the cause, then press Redo.",
     }[state.status]

@@ -1,7 +1,10 @@
 """The calibration wizard: the calibration's steps, one page each, on the connected instrument.
 
 Pages: an introduction (what the rig needs, which instrument, the starting guess, that Cancel keeps the
-active calibration); one page per step of ``CalibrationRun.steps()``; a summary that saves the file.
+active calibration); the sphere emptied (``sphere_contents_page``: the virtual stage takes its object out,
+an operator says they did); one page per step of ``CalibrationRun.steps()``, each judged against its
+tolerances (pass, warn, fail), with the time the calibration has left; a summary that asks for the
+object back and saves the file.
 A step page runs its step in the window's device queue, so the GUI never waits on the rig. While it runs
 the page shows a busy bar and the camera's frames (``on_frame`` -> ``LatestValue`` -> the wizard's display
 timer); then the picture the step fitted with its features circled, what it measured, and a plot of its
@@ -44,22 +47,25 @@ from dualstage.instrument.calibration import Calibration, save_calibration
 from dualstage.instrument.calibration_procedure import CalibrationRun
 from dualstage.instrument.calibration_steps import CalibrationStep, StepResult
 from dualstage.instrument.instrument import Instrument
+from dualstage.instrument.sphere_contents import PUT_BACK
 
 from ..models.calibration_wizard_model import (
     CalibrationWizardModel,
     DeviceSettings,
+    SphereState,
     default_calibration_file,
 )
 from ..models.latest_value import LatestValue
 from .calibration_step_page import QtCalibrationStepPage
 from .messages import confirm, show_error
+from .sphere_contents_page import QtSphereContentsBox
 from .steady_label import steady_label
 from .tasks import QtTaskQueue
 
 log = logging.getLogger(__name__)
 
 DISPLAY_INTERVAL_MS = 50  # the live view's rate, as the main window's fisheye monitor
-INTRO_ID, SUMMARY_ID = 0, 10_000  # page ids; step k (from 1) is INTRO_ID + k
+INTRO_ID, EMPTY_ID, SUMMARY_ID = 0, 1, 10_000  # page ids; step k (from 1) is EMPTY_ID + k
 
 
 class _IntroPage(QWizardPage):
@@ -85,8 +91,8 @@ class _IntroPage(QWizardPage):
             "the result; <b>Next</b> accepts it, <b>Redo</b> measures again.</p>"
             f"<p><b>Steps:</b></p><ol>{items}</ol>"
             "<p><b>Before you start:</b></p><ul>"
-            "<li>Remove the object from the sphere and close the sphere: every step needs it empty and "
-            "closed.</li>"
+            "<li>Every step needs the sphere empty and closed: the next page takes the object out (or asks "
+            "you to), and the last one puts it back.</li>"
             f"<li>The laser interlock must be closed: the steps switch the laser on. Now: {interlock}</li>"
             f"<li>Instrument: <b>{escape(self.instrument_name)}</b>{camera}</li>"
             f"<li>Starting guess: <b>{escape(self.nominal_source)}</b>. It gives what is entered, not "
@@ -100,6 +106,22 @@ class _IntroPage(QWizardPage):
 
     def isComplete(self) -> bool:
         return self.ready
+
+
+class _EmptySpherePage(QWizardPage):
+    def __init__(self, wizard: QtCalibrationWizard) -> None:
+        super().__init__()
+        self.wizard_ = wizard
+        self.setObjectName("calibration-empty-sphere")
+        self.setTitle("Empty the sphere")
+        self.box = QtSphereContentsBox(wizard.instrument.contents, take_out=True, act=wizard.take_object_out)
+        layout = QVBoxLayout(self)
+        layout.addWidget(self.box)
+        layout.addStretch(1)
+
+    def isComplete(self) -> bool:
+        model = self.wizard_.model
+        return model is not None and model.sphere is SphereState.EMPTY
 
 
 class _SummaryPage(QWizardPage):
@@ -123,6 +145,9 @@ class _SummaryPage(QWizardPage):
         )
         self.note.setWordWrap(True)
         self.save_status = steady_label()
+        self.put_back = QtSphereContentsBox(
+            wizard.instrument.contents, take_out=False, act=wizard.put_object_back
+        )
         row = QHBoxLayout()
         row.addWidget(QLabel("File:"))
         row.addWidget(self.file_edit, 1)
@@ -131,6 +156,7 @@ class _SummaryPage(QWizardPage):
         layout.addWidget(QLabel("<b>What was measured</b>"))
         layout.addWidget(self.lines_label)
         layout.addStretch(1)
+        layout.addWidget(self.put_back)
         layout.addLayout(row)
         layout.addWidget(self.note)
         layout.addWidget(self.save_status)
@@ -145,7 +171,7 @@ class _SummaryPage(QWizardPage):
 
     def isComplete(self) -> bool:
         model = self.wizard_.model
-        return model is not None and model.complete and self.path() is not None and not self.wizard_.saving
+        return model is not None and model.can_save and self.path() is not None and not self.wizard_.saving
 
     def _browse(self) -> None:
         path = self.path()
@@ -200,10 +226,15 @@ class QtCalibrationWizard(QWizard):
         self._settings: DeviceSettings | None = None
         self._run_started = (0.0, 0)  # monotonic seconds, live.put_count at the start of the running step
         self._dialogs: list[QMessageBox] = []
+        self._moving = False  # the instrument is taking the object out or putting it back
+        self._took_out = False  # ... and took it out: a cancel puts it back
+        self._sphere_error = ""
         # the step pages get the ids between the intro's and the summary's once the steps are known: the
         # intro is never the last page, so it shows Next (disabled until then), not the summary's button
         self.intro = _IntroPage(instrument_name, nominal_source)
         self.setPage(INTRO_ID, self.intro)
+        self.empty_page = _EmptySpherePage(self)
+        self.setPage(EMPTY_ID, self.empty_page)
         self.summary = _SummaryPage(self, default_calibration_file(folder))
         self.setPage(SUMMARY_ID, self.summary)
         self.timer = QTimer(self, interval=DISPLAY_INTERVAL_MS)
@@ -211,21 +242,30 @@ class QtCalibrationWizard(QWizard):
         self.device_tasks.submit(self._prepare, self._prepared, self._prepare_failed)
 
     # --- preparing: the steps and the devices' state are read in the device thread ---------------
-    def _prepare(self) -> tuple[tuple[CalibrationStep, ...], bool, tuple[int, int, int], int]:
-        camera = self.instrument.camera
+    def _prepare(self) -> tuple[tuple[CalibrationStep, ...], bool, tuple[int, int, int], int, bool]:
+        camera, contents = self.instrument.camera, self.instrument.contents
         # set here, in the device thread, so that the restore (queued after this) always sees it
         self._settings = DeviceSettings.read(self.instrument)
-        return self.run.steps(), self.instrument.laser.interlock_closed(), camera.shape, camera.bit_depth
+        holds = contents.holds_object if contents is not None else True
+        return (
+            self.run.steps(),
+            self.instrument.laser.interlock_closed(),
+            camera.shape,
+            camera.bit_depth,
+            holds,
+        )
 
     def _prepared(self, prepared: tuple[Any, ...]) -> None:
-        steps, interlock, shape, bits = prepared
+        steps, interlock, shape, bits, holds = prepared
         if self.closed:
             return
         self.model = CalibrationWizardModel(steps, instrument=self.intro.instrument_name)
+        if not holds:  # the instrument says its sphere is empty: nothing to take out, nothing to put back
+            self.model.sphere_emptied(had_object=False)
         for k, step in enumerate(steps, start=1):
             page = QtCalibrationStepPage(self, step, k, len(steps))
             self.pages[step.name] = page
-            self.setPage(INTRO_ID + k, page)
+            self.setPage(EMPTY_ID + k, page)
         self.model.subscribe(self._refresh)
         state = "closed" if interlock else "<b style='color:#c62828'>OPEN: close the sphere first</b>"
         camera = f" (camera {shape[1]} x {shape[0]}, {bits} bit)"
@@ -241,6 +281,45 @@ class QtCalibrationWizard(QWizard):
             f"<b style='color:#c62828'>the instrument did not answer: {escape(str(exc))}</b>", []
         )
         self._dialogs.append(show_error(self, "The calibration wizard could not read the instrument", exc))
+
+    # --- the object ---------------------------------------------------------------------------------
+    def take_object_out(self) -> None:
+        """The empty-sphere page's button: the instrument takes the object out, or the operator says so."""
+        self._move_object(out=True)
+
+    def put_object_back(self) -> None:
+        """The summary page's button: the instrument puts the object back, or the operator says so."""
+        self._move_object(out=False)
+
+    def _move_object(self, *, out: bool) -> None:
+        model, contents = self.model, self.instrument.contents
+        if model is None or self._moving or model.running is not None:
+            return
+        if contents is None:  # a rig the software cannot see into: the operator's word
+            model.sphere_emptied() if out else model.object_returned()
+            log.info(
+                "calibration: the operator says %s", "the sphere is empty" if out else "the object is back"
+            )
+            return
+        self._moving, self._sphere_error = True, ""
+        self._refresh()
+
+        def moved(_: object) -> None:
+            self._moving = False
+            if self.closed or self.model is None:
+                return
+            self._took_out = out
+            log.info("calibration: %s", "the object is out of the sphere" if out else "the object is back")
+            self.model.sphere_emptied() if out else self.model.object_returned()
+
+        def failed(exc: BaseException) -> None:
+            self._moving = False
+            self._sphere_error = f"the object was not moved: {exc}"
+            log.error("calibration: %s", self._sphere_error)
+            self._refresh()
+
+        if self.device_tasks.submit(contents.take_out if out else contents.put_back, moved, failed) is None:
+            self._moving = False
 
     # --- steps ------------------------------------------------------------------------------------
     def black_dn(self) -> float:
@@ -267,13 +346,35 @@ class QtCalibrationWizard(QWizard):
         if future is None:  # the window is closing
             self._step_failed(name, RuntimeError("the application is closing"))
 
+    def seconds_left(self) -> float | None:
+        """About how long the calibration's steps not done yet take, s (None before a frame was timed)."""
+        if self.model is None:
+            return None
+        started, count = self._run_started
+        running = self.model.running is not None
+        return self.model.seconds_left(
+            self.run.planned_frames,
+            frames_now=self.live.put_count - count if running else 0,
+            seconds_now=time.monotonic() - started if running else 0.0,
+        )
+
     def _step_done(self, name: str, result: StepResult) -> None:
         if self.closed or self.model is None:
             return
         self.timer.stop()
         self.live.take()
+        started, count = self._run_started
         log.info("calibration: %s: %s", name, "; ".join(result.lines))
-        self.model.succeeded(name, result)
+        frames, seconds = self.live.put_count - count, time.monotonic() - started
+        self.model.succeeded(name, result, frames=frames, seconds=seconds)
+        verdict = self.model.state(name).verdict
+        for check in verdict.checks if verdict else ():
+            log.log(
+                logging.WARNING if check.verdict.value != "pass" else logging.INFO,
+                "calibration: %s: %s",
+                name,
+                check.text(),
+            )
 
     def _step_failed(self, name: str, exc: BaseException) -> None:
         if self.closed or self.model is None:
@@ -293,12 +394,26 @@ class QtCalibrationWizard(QWizard):
         started, count = self._run_started
         image, exposure = value
         self.pages[running].show_live(
-            image, exposure, self.live.put_count - count, time.monotonic() - started
+            image, exposure, self.live.put_count - count, time.monotonic() - started, self.seconds_left()
         )
 
     def _refresh(self) -> None:
         for page in self.pages.values():
             page.refresh()
+        model = self.model
+        if model is not None:
+            self.empty_page.box.show_state(
+                model.sphere is not SphereState.OBJECT_IN, busy=self._moving, error=self._sphere_error
+            )
+            self.summary.put_back.show_state(
+                model.sphere is SphereState.OBJECT_BACK or not model.has_object,
+                busy=self._moving,
+                error=self._sphere_error,
+            )
+            self.summary.put_back.button.setEnabled(
+                self.summary.put_back.button.isEnabled() and model.complete
+            )
+        self.empty_page.completeChanged.emit()
         self.summary.completeChanged.emit()
         # one thing at a time: while a step runs the operator waits for it (or cancels)
         running = self.model is not None and self.model.running is not None
@@ -379,6 +494,15 @@ class QtCalibrationWizard(QWizard):
     def _restore(self) -> None:
         if self._settings is not None:  # runs after the step that may still be running
             self._settings.restore(self.instrument)
+        contents = self.instrument.contents
+        model = self.model
+        if contents is not None and self._took_out and not contents.holds_object:
+            contents.put_back()  # cancelled with the object out: the instrument is left as it was found
+            log.info("calibration: the object is back in the sphere")
+        elif (
+            contents is None and model is not None and model.sphere is SphereState.EMPTY and model.has_object
+        ):
+            log.warning("calibration closed with the sphere empty: %s", PUT_BACK)
 
     def _restore_failed(self, exc: BaseException) -> None:
         log.warning("the device settings from before the calibration were not restored: %s", exc)

@@ -174,7 +174,11 @@ def sphere_frames(  # noqa: PLR0917 - the step's settings, each named at the cal
         raise ValueError("sphere: the laser spot clips at the shortest exposure even at 1/256 of the power")
     spot = find_laser_spot(probe, valid=wall)
     if spot is None:
-        raise ValueError("sphere: no laser spot on the wall: check that the sphere is empty and closed")
+        raise ValueError(
+            f"sphere: no laser spot on the wall with the beam resting at command {settings.lit_command}: "
+            "something in the sphere is in the beam, or the beam does not reach the wall; take the object "
+            "out, close the sphere, check that the laser is on, and run the step again"
+        )
     t_short = max(shortest, shortest * 0.5 * clip / float(probe.max()))
     floor = float(np.median(((yield from take.mean(1e-4, 1)) - black)[wall], axis=0).max())
     t_long = min(longest, 1e-4 * 0.45 * clip / max(floor, 1e-9))

@@ -15,6 +15,7 @@ from dualstage.instrument.plugin import PluginKind, PluginSpec, check_options, p
 
 from .config import StageConfig, load_stage_config
 from .devices import VirtualCamera, VirtualGalvo, VirtualLaser
+from .object_holder import VirtualObjectHolder
 from .simulated_rig import SimulatedRig
 from .true_calibration import calibration_for
 from .truth_service import truth
@@ -56,6 +57,7 @@ def build_virtual_stage(config: StageConfig) -> Instrument:
             "scene": rig.optics.scene.describe(),
             "true_calibration": rig.optics.calib.to_dict(),
         },
+        contents=VirtualObjectHolder(rig),
     )
 
 

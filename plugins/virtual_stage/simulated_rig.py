@@ -137,7 +137,9 @@ class SimulatedRig:
 
     def __init__(self, config: StageConfig) -> None:
         self.config = config
-        self.optics = Optics(config)
+        self.object_optics = Optics(config)  # the configured scene, with its object in the sphere
+        self.optics = self.object_optics  # what the camera sees now (``take_out_object`` swaps it)
+        self._empty_optics: Optics | None = None
         self.lock = threading.RLock()
         self.clock = 0.0
         self._wall_origin = time.monotonic()
@@ -199,6 +201,24 @@ class SimulatedRig:
             self.interlock_closed = closed
             if not closed:
                 self.laser_enabled = False
+
+    @property
+    def holds_object(self) -> bool:
+        """Whether the configured scene's object is in the sphere now (never for the ``empty`` scene)."""
+        return self.optics.config.scene != "empty"
+
+    def take_out_object(self) -> None:
+        """Simulation control: take the object out, as an operator does for a calibration; the camera
+        then sees the empty sphere (the ``empty`` scene, built once, about 0.5 s)."""
+        with self.lock:
+            if self._empty_optics is None:
+                self._empty_optics = Optics(self.config.model_copy(update={"scene": "empty"}))
+            self.optics = self._empty_optics
+
+    def put_back_object(self) -> None:
+        """Simulation control: put the configured scene's object back in the sphere."""
+        with self.lock:
+            self.optics = self.object_optics
 
     def emitted_power(self) -> float:
         with self.lock:

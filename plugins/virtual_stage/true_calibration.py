@@ -85,4 +85,4 @@ def calibration_for(instrument: Instrument) -> dict[str, Any]:
     rig = getattr(instrument.camera, "rig", None)
     if not isinstance(rig, SimulatedRig):
         raise ValueError("this instrument is not a virtual stage: it has no true calibration")
-    return true_calibration_dict(rig.optics)
+    return true_calibration_dict(rig.object_optics)  # the scans' object region, also while it is out

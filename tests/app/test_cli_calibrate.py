@@ -1,5 +1,5 @@
-"""``dualstage calibrate`` on a perturbed virtual stage: the file it writes recovers the truth and a scan
-uses it."""
+"""``dualstage calibrate`` on a perturbed virtual stage with its default scene (the glossy sphere, which
+calibrate takes out and puts back): the file it writes recovers the truth and a scan uses it."""
 
 from __future__ import annotations
 
@@ -35,14 +35,18 @@ def _dualstage(*args):
 
 def test_calibrate_writes_a_file_that_recovers_the_stage_and_scans_use_it(tmp_path):
     out = tmp_path / "rig.json"
-    options = ["--scene", "empty", "--option", f"overrides={json.dumps(OVERRIDES)}"]
+    options = ["--option", f"overrides={json.dumps(OVERRIDES)}"]
     done = _dualstage("calibrate", *options, "--out", str(out))
     assert done.returncode == 0, done.stderr
+    assert "holds the object (the glossy-sphere scene's object): taking it out" in done.stderr
+    assert done.stderr.index("taking it out") < done.stderr.index("[1/4] dark ...")
+    assert "the object is back in the sphere" in done.stderr
+    assert "fail:" not in done.stderr and done.stderr.count("pass:") == 7, done.stderr
     assert re.search(r"\[3/4\] laser_frame: 2[0-9]{2} of 225 spots fitted", done.stderr), done.stderr
     assert "[4/4] sphere: albedo" in done.stderr
     measured = load_calibration(out)
     truth = calibration_from_dict(
-        calibration_for(build_virtual_stage(stage_config({"scene": "empty", **OVERRIDES})))
+        calibration_for(build_virtual_stage(stage_config(OVERRIDES)))
     )
     assert np.hypot(measured.fisheye.cx - truth.fisheye.cx, measured.fisheye.cy - truth.fisheye.cy) < 0.2
     assert abs(measured.fisheye.roll_deg - truth.fisheye.roll_deg) < 0.1

@@ -1,6 +1,6 @@
 """The calibration wizard: its Qt-free model, then the real wizard in the real window on the virtual stage,
 driven through every step (with a redo, a redo that puts a later step out of date, a failed save), cancelled
-while a step runs, and failing on a sphere that is not empty."""
+while a step runs, and on the default stage taking its object out and putting it back."""
 
 from __future__ import annotations
 
@@ -17,19 +17,23 @@ from PySide6.QtWidgets import QWizard
 from dualstage.app.models.calibration_wizard_model import (
     CalibrationWizardModel,
     DeviceSettings,
+    SphereState,
     StepStatus,
     default_calibration_file,
     failure_text,
     fitted_circle,
     residual_summary,
 )
-from dualstage.instrument.calibration import load_calibration
-from dualstage.instrument.calibration_steps import CalibrationStep, StepResult
+from dualstage.instrument.calibration import calibration_from_dict, load_calibration
+from dualstage.instrument.calibration_steps import CalibrationStep, StepResult, Tolerance, Verdict, judge
 from dualstage.instrument.errors import DeviceTimeout
 from dualstage.instrument.registry import PluginRegistry
+from dualstage.plugins.virtual_stage.true_calibration import calibration_for
+from dualstage.processing.laser_frame_fit import ray_errors_deg
 
 from .gui_helpers import connect, dialog, set_plan, wait_finished
 
+SCAN = np.array([(x, y) for y in np.linspace(-12000, 12000, 9) for x in np.linspace(-12000, 12000, 9)])
 STEPS = tuple(CalibrationStep(name, name.title(), f"do {name}") for name in ("a", "b", "c"))
 
 
@@ -41,6 +45,8 @@ def _result(name, **fields):
 def test_steps_run_in_order_one_at_a_time_and_the_calibration_is_complete_when_all_succeeded():
     model = CalibrationWizardModel(STEPS, instrument="virtual-stage")
     calls = []
+    assert "take the object out of the sphere" in model.why_not_run("a")  # nothing runs with it in
+    model.sphere_emptied()
     model.subscribe(lambda: calls.append(model.running))
     assert model.why_not_run("a") == ""
     assert model.why_not_run("b") == "the A step must succeed first"
@@ -53,8 +59,10 @@ def test_steps_run_in_order_one_at_a_time_and_the_calibration_is_complete_when_a
         assert not model.complete
         model.start(name)
         model.succeeded(name, _result(name))
-    assert model.complete
-    assert calls == ["a", None, "b", None, "c", None]  # the view hears of every change
+    assert model.complete and not model.can_save  # the object is not back yet
+    model.object_returned()
+    assert model.can_save and "take it out again" in model.why_not_run("a")
+    assert calls == ["a", None, "b", None, "c", None, None]  # the view hears of every change
     assert model.summary_lines() == [
         "1. A: done",
         "    a measured",
@@ -72,6 +80,7 @@ def test_steps_run_in_order_one_at_a_time_and_the_calibration_is_complete_when_a
 
 def test_running_a_step_again_puts_every_later_step_that_ran_out_of_date():
     model = CalibrationWizardModel(STEPS, instrument="rig")
+    model.sphere_emptied()
     model.start("a")
     model.succeeded("a", _result("a"))
     model.start("b")
@@ -93,6 +102,7 @@ def test_running_a_step_again_puts_every_later_step_that_ran_out_of_date():
 
 def test_a_failure_says_why_and_what_to_do_by_the_kind_of_error():
     model = CalibrationWizardModel(STEPS, instrument="rig")
+    model.sphere_emptied()
     model.start("a")
     model.failed("a", ValueError("a: only 3 laser spots found: check that the sphere is empty"))
     state = model.state("a")
@@ -103,6 +113,39 @@ def test_a_failure_says_why_and_what_to_do_by_the_kind_of_error():
     assert reason == "virtual camera: grab: no frame in 2 s" and "cable" in todo
     reason, todo = failure_text(ZeroDivisionError("float division by zero"))
     assert reason.startswith("ZeroDivisionError") and "software" in todo
+
+
+def test_a_result_outside_its_tolerances_fails_the_step_with_the_figure_named():
+    steps = (CalibrationStep("fisheye", "Fisheye", "do it"), CalibrationStep("sphere", "Sphere", "do it"))
+    model = CalibrationWizardModel(steps, instrument="rig")
+    model.sphere_emptied(had_object=False)  # an empty scene: nothing to put back
+    model.start("fisheye")
+    good = StepResult("fisheye", {}, {"edge_residual_px": 0.05, "roll_spread_deg": 0.5}, ())
+    model.succeeded("fisheye", good, frames=4, seconds=2.0)
+    state = model.state("fisheye")
+    assert state.status is StepStatus.DONE and state.verdict.verdict is Verdict.WARN  # the roll spread
+    assert [c.verdict for c in state.verdict.checks] == [Verdict.PASS, Verdict.WARN]
+    assert state.verdict.checks[1].text() == (
+        "warn: roll spread over the ports 0.5 deg (pass <= 0.3, warn <= 2 deg)"
+    )
+    assert model.summary_lines()[0] == "1. Fisheye: done (warn)"
+    # 4 frames in 2 s: the sphere step's planned 14 frames take about 7 s
+    assert model.seconds_left(lambda name: 14) == pytest.approx(7.0)
+    model.start("sphere")
+    assert model.seconds_left(lambda name: 14, frames_now=4, seconds_now=2.0) == pytest.approx(5.0)
+    bad = StepResult("sphere", {}, {"flat_residual_rel": 0.2, "albedo_uncertainty": 0.001}, ())
+    model.succeeded("sphere", bad)
+    state = model.state("sphere")
+    assert state.status is StepStatus.FAILED and state.result is bad and not model.complete
+    assert "flat field residual 0.2 (pass <= 0.03, warn <= 0.1)" in state.error and "Redo" in state.todo
+    laser = Tolerance("coverage", "spots found", "", 0.95, 0.5, at_least=True)
+    assert [laser.verdict(v) for v in (1.0, 0.6, 0.2, float("nan"))] == [
+        Verdict.PASS,
+        Verdict.WARN,
+        Verdict.FAIL,
+        Verdict.FAIL,
+    ]
+    assert judge(StepResult("dark", {}, {}, ())).verdict is Verdict.PASS  # no figures: nothing to judge
 
 
 def test_residuals_leave_out_nan_and_a_fitted_circle_is_found_in_the_values():
@@ -165,6 +208,15 @@ def _click(qtbot, wizard, which):
     qtbot.mouseClick(button, Qt.MouseButton.LeftButton)
 
 
+def _to_first_step(qtbot, wizard):
+    """From the introduction past the empty-sphere page (already done: the scene is empty)."""
+    _click(qtbot, wizard, QWizard.WizardButton.NextButton)
+    assert wizard.currentPage() is wizard.empty_page
+    assert "Done: the sphere is empty" in wizard.empty_page.box.state_label.text()
+    assert not wizard.empty_page.box.button.isEnabled()
+    _click(qtbot, wizard, QWizard.WizardButton.NextButton)
+
+
 def _run(qtbot, wizard, name):
     """Press Run (or Redo) on the page of step ``name`` and wait until it succeeded or failed."""
     page = wizard.pages[name]
@@ -224,7 +276,7 @@ def test_the_wizard_runs_every_step_with_redo_and_saves_the_calibration_it_makes
 
     names = [step.name for step in wizard.model.steps]
     first, second = names[0], names[1]
-    _click(qtbot, wizard, QWizard.WizardButton.NextButton)
+    _to_first_step(qtbot, wizard)
     assert not wizard.button(QWizard.WizardButton.NextButton).isEnabled()  # not run yet
     assert _run(qtbot, wizard, first).status is StepStatus.DONE
     _check_result_shown(wizard, first)
@@ -304,7 +356,7 @@ def test_cancelling_while_a_step_runs_keeps_the_active_calibration_and_writes_no
     before = DeviceSettings.read(connected.instrument)
     wizard = _open(qtbot, window)
     names = [step.name for step in wizard.model.steps]
-    _click(qtbot, wizard, QWizard.WizardButton.NextButton)
+    _to_first_step(qtbot, wizard)
     assert _run(qtbot, wizard, names[0]).status is StepStatus.DONE
     _click(qtbot, wizard, QWizard.WizardButton.NextButton)
     gate, started, run_step = threading.Event(), threading.Event(), wizard.run.run_step
@@ -331,27 +383,57 @@ def test_cancelling_while_a_step_runs_keeps_the_active_calibration_and_writes_no
 
 
 @pytest.mark.gui
-def test_a_sphere_with_an_object_in_it_fails_a_step_with_what_to_do_and_no_way_on(qtbot, window):
-    connect(qtbot, window)  # the default scene: a glossy ball in the sphere
-    calibration = window.calibration
+def test_on_the_default_stage_the_wizard_takes_the_object_out_and_back_and_recovers_the_truth(
+    qtbot, window, tmp_path
+):
+    connected = connect(qtbot, window)  # the default scene: a glossy ball in the sphere
+    contents = connected.instrument.contents
+    truth = calibration_from_dict(calibration_for(connected.instrument))
+    set_plan(window, tmp_path / "scan-1")
     wizard = _open(qtbot, window)
-    failed = None
+    _click(qtbot, wizard, QWizard.WizardButton.NextButton)
+    page = wizard.empty_page
+    assert wizard.currentPage() is page and "holds the object" in page.box.state_label.text()
+    assert not wizard.button(QWizard.WizardButton.NextButton).isEnabled()  # not with the object in
+    qtbot.mouseClick(page.box.button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: wizard.model.sphere is SphereState.EMPTY, timeout=10_000)
+    assert not contents.holds_object and "Done" in page.box.state_label.text()
     for step in wizard.model.steps:
         _click(qtbot, wizard, QWizard.WizardButton.NextButton)
-        if _run(qtbot, wizard, step.name).status is StepStatus.FAILED:
-            failed = step.name
-            break
-    assert failed is not None, "every step passed with an object in the sphere"
-    page = wizard.pages[failed]
-    assert page.error_label.isVisible()
-    assert "check that the sphere is empty" in page.error_label.text()
-    assert "What to do" in page.error_label.text() and "Redo" in page.status_label.text()
-    assert page.run_button.isEnabled() and page.run_button.text() == "Redo step"
-    assert not wizard.button(QWizard.WizardButton.NextButton).isEnabled()
-    assert page.plot.isHidden() and page.features.getData()[0].size == 0  # nothing of a result
-    wizard.close()  # closing is cancelling
-    assert window.calibration_wizard is None
-    assert window.calibration is calibration
+        state = _run(qtbot, wizard, step.name)
+        assert state.status is StepStatus.DONE, state.error
+        assert state.verdict.verdict is Verdict.PASS, [c.text() for c in state.verdict.checks]
+        assert "Verdict: pass" in wizard.pages[step.name].lines_label.text()
+    assert wizard.pages["laser_frame"].status_label.text().startswith("Done")
+    assert wizard.seconds_left() == 0.0
+    _click(qtbot, wizard, QWizard.WizardButton.NextButton)
+    assert wizard.currentPage() is wizard.summary
+    assert not wizard.button(QWizard.WizardButton.FinishButton).isEnabled()  # the object is still out
+    qtbot.mouseClick(wizard.summary.put_back.button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: wizard.model.sphere is SphereState.OBJECT_BACK, timeout=10_000)
+    assert contents.holds_object
+    target = tmp_path / "rig.json"
+    wizard.summary.file_edit.setText(str(target))
+    _click(qtbot, wizard, QWizard.WizardButton.FinishButton)
+    qtbot.waitUntil(lambda: window.calibration_file == target, timeout=10_000)
+    measured = load_calibration(target)
+    f, t = measured.fisheye, truth.fisheye
+    assert np.hypot(f.cx - t.cx, f.cy - t.cy) < 0.2  # issue 6's floors
+    rays = ray_errors_deg(measured.scanner(), truth.scanner(), SCAN)
+    assert np.sqrt(np.mean(rays.direction_deg**2)) < 0.05
+
+
+@pytest.mark.gui
+def test_cancelling_with_the_object_out_puts_it_back(qtbot, window):
+    connected = connect(qtbot, window)
+    wizard = _open(qtbot, window)
+    _click(qtbot, wizard, QWizard.WizardButton.NextButton)
+    qtbot.mouseClick(wizard.empty_page.box.button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: wizard.model.sphere is SphereState.EMPTY, timeout=10_000)
+    assert not connected.instrument.contents.holds_object
+    _click(qtbot, wizard, QWizard.WizardButton.CancelButton)
+    qtbot.waitUntil(lambda: not window.device_tasks.busy, timeout=10_000)
+    assert connected.instrument.contents.holds_object
 
 
 @pytest.mark.gui

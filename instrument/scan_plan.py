@@ -187,8 +187,8 @@ class Estimate:
         # the words of the scan's progress (app/models/scan_status.py): scan frames, dark frames beside
         dark = f" (+ {self.darks} dark)" if self.darks else ""
         return (
-            f"{self.points} points, {self.frames - self.darks} scan frames{dark}, at least {format_duration(self.seconds)} of "
-            f"exposures, {self.raw_bytes / 1e9:.2f} GB raw"
+            f"{self.points} points, {self.frames - self.darks} scan frames{dark}, "
+            f"at least {format_duration(self.seconds)} of exposures, {self.raw_bytes / 1e9:.2f} GB raw"
         )
 
 

@@ -19,10 +19,15 @@ from dualstage.instrument.scan_setup import ScanSetup
 
 from .latest_value import LatestValue
 from .scan_record import ScanRecord
+from .scan_status import FrameCounts
 
 
 class ScanSession:
-    """The scan of ``setup`` (its instrument already connected); see the module docstring."""
+    """The scan of ``setup`` (its instrument already connected); see the module docstring.
+
+    Made in a worker thread: ``start_counts`` (what the dataset held when the session was made) reads the
+    dataset's journal.
+    """
 
     def __init__(
         self, setup: ScanSetup, *, saturation_dn: float, on_state: Callable[[RunEvent], None]
@@ -38,6 +43,7 @@ class ScanSession:
             exposures=len(plan.exposures),
             bracket=plan.bracket,
         )
+        self.start_counts = FrameCounts.of(plan, setup.dataset)
         self.latest = LatestValue[RunEvent]()
         self._on_state = on_state
         self.runner = ScanRunner(

@@ -404,6 +404,7 @@ class QtMainWindow(QMainWindow):
         self.monitors.attach(session)
         self.instrument_panel.set_locked(True)
         self.scan_panel.set_state(RunState.RUNNING)
+        self.scan_panel.begin_progress(session.start_counts)
         self.scan_status.setText(f"scanning into {session.setup.dataset.path}")
         if session.setup.calibration is not self.calibration:  # a resumed dataset brings its own
             self._set_calibration(session.setup.calibration, f"recorded in {session.setup.dataset.path}")

@@ -108,13 +108,8 @@ class QtScanController(QObject):
     def _begin(self, session: ScanSession) -> None:
         self.preparing = False
         self.session = session
-        done = session.setup.dataset.frames_done()
-        log.info(
-            "scanning into %s (%d of %d frames already written)",
-            session.setup.dataset.path,
-            done,
-            session.setup.dataset.frames_total(),
-        )
+        written = session.start_counts.written_text()
+        log.info("scanning into %s (%s already written)", session.setup.dataset.path, written)
         self.started.emit(session)
         session.start()
 

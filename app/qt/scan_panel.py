@@ -23,6 +23,7 @@ from PySide6.QtWidgets import (
 from dualstage.instrument.engine.events import RunEvent
 from dualstage.instrument.engine.states import RunState
 
+from ..models.scan_status import FrameCounts, ScanProgress
 from .plan_editor import QtPlanEditor
 from .steady_label import steady_label
 
@@ -30,17 +31,6 @@ from .steady_label import steady_label
 def default_dataset_path(parent: Path) -> Path:
     """A new, unused dataset name under ``parent``: ``scan-YYYYmmdd-HHMMSS``."""
     return parent / time.strftime("scan-%Y%m%d-%H%M%S")
-
-
-def format_eta(seconds: float | None) -> str:
-    if seconds is None:
-        return "ETA -"
-    seconds = max(0.0, seconds)
-    if seconds < 90:
-        return f"ETA {seconds:.0f} s"
-    if seconds < 5400:
-        return f"ETA {seconds / 60:.0f} min"
-    return f"ETA {seconds / 3600:.1f} h"
 
 
 class QtScanPanel(QWidget):
@@ -78,11 +68,12 @@ class QtScanPanel(QWidget):
         self.pause_button.clicked.connect(self._pause_clicked)
         self.abort_button.clicked.connect(self.abort_requested)
         self.resume_dataset_button.clicked.connect(self.ask_resume_dataset)
+        self.scan_progress = ScanProgress()
         self.progress = QProgressBar()
-        self.progress.setFormat("%v / %m scan frames")  # dark frames are not counted here
         self.progress.setRange(0, 1)
         self.progress.setValue(0)
         self.progress_label = steady_label("idle")
+        self._show_scan_progress()
         self.state_label = steady_label("")
 
         out_row = QHBoxLayout()
@@ -204,8 +195,19 @@ class QtScanPanel(QWidget):
         self.start_button.setEnabled(not self._running and self._instrument_ready and self.editor.is_valid())
         self.start_button.setToolTip(why)
 
+    def begin_progress(self, counts: FrameCounts) -> None:
+        """A scan starts with ``counts`` already written (a resumed one part-way)."""
+        self.scan_progress.begin(counts)
+        self._show_scan_progress()
+
     def show_progress(self, event: RunEvent) -> None:
-        self.progress.setMaximum(max(1, event.points_total))
-        self.progress.setValue(event.points_done)
-        rate = f"{event.frames_per_second:.0f} frames/s" if event.frames_per_second else "- frames/s"
-        self.progress_label.setText(f"{rate} \u00b7 {format_eta(event.eta_s)}")
+        """The counts, rate and ETA of ``event`` (``models/scan_status.py``: no ETA once the run ended)."""
+        self.scan_progress.update(event)
+        self._show_scan_progress()
+
+    def _show_scan_progress(self) -> None:
+        progress = self.scan_progress
+        self.progress.setMaximum(progress.maximum)
+        self.progress.setValue(min(progress.done, progress.maximum))
+        self.progress.setFormat(progress.bar_text().replace("%", "%%"))
+        self.progress_label.setText(progress.rate_text())

@@ -108,7 +108,7 @@ def test_bad_plan_and_calibration_are_refused_before_anything_moves(tmp_path) ->
     )
     assert result.returncode == 2 and "plan: region:" in result.stderr and "galvo limits" in result.stderr
     dry = _scan("--grid", "4x4", "--dry-run")
-    assert "16 points, 72 frames (8 dark)" in dry.stderr and "nothing moved" in dry.stderr
+    assert "16 points, 64 scan frames (+ 8 dark)" in dry.stderr and "nothing moved" in dry.stderr
     (tmp_path / "used").mkdir()
     (tmp_path / "used" / "journal.jsonl").write_text("")
     result = _scan("--grid", "4x4", "--dry-run", "--out", tmp_path / "used", check=False)

@@ -152,7 +152,7 @@ def test_estimate_follows_the_grid(editor, qtbot):
     assert editor.estimate_label.text() == described.describe()
     assert editor.estimate_label.text().startswith("1024 points")
     type_into(qtbot, editor.inputs["rows"], "64")
-    assert editor.estimate_label.text().startswith("2048 points, 8200 frames")
+    assert editor.estimate_label.text().startswith("2048 points, 8192 scan frames (+ 8 dark)")
 
 
 def test_a_target_without_room_is_flagged(editor, monkeypatch, tmp_path):

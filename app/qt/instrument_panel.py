@@ -21,7 +21,6 @@ from PySide6.QtWidgets import (
     QHBoxLayout,
     QLabel,
     QPushButton,
-    QSpinBox,
     QVBoxLayout,
     QWidget,
 )
@@ -32,10 +31,12 @@ from dualstage.instrument.limits import COMMAND_MAX, COMMAND_MIN
 
 from ..models.device_session import ConnectedInstrument, DeviceSession, DeviceState, InstrumentChoice
 from ..models.latest_value import LatestValue
+from ..models.units import format_watts
 from .messages import show_error
 from .plugin_chooser import QtPluginChooser
 from .steady_label import steady_label
 from .tasks import QtTaskQueue
+from .unit_boxes import INVALID_STYLE, QtCommandBox, QtSecondsBox
 
 log = logging.getLogger(__name__)
 
@@ -85,21 +86,27 @@ class QtInstrumentPanel(QWidget):
         self.connect_button.clicked.connect(self.toggle_connection)
         self.indicators = {name: QtDeviceIndicator(name) for name in ("galvo", "camera", "laser")}
 
-        self.exposure_ms = QDoubleSpinBox(decimals=4, minimum=0.0001, maximum=60000.0, suffix=" ms")
-        self.exposure_ms.setValue(4.0)
-        self.exposure_ms.setToolTip("Camera exposure for the live view (a scan uses its plan's exposures)")
+        self.exposure = QtSecondsBox(1e-7, 60.0, 4e-3)
+        self.exposure.setToolTip(
+            "Camera exposure for the live view (a scan uses its plan's exposures): 200u, 0.5 ms, 4m, 1 s; "
+            "the arrows double and halve it"
+        )
         self.gain = QDoubleSpinBox(decimals=2, minimum=1.0, maximum=64.0)
         self.laser_mw = QDoubleSpinBox(decimals=3, minimum=0.0, maximum=1000.0, suffix=" mW")
         self.laser_mw.setValue(1.0)
         self.laser_on = QCheckBox("laser on")
         self.interlock_label = steady_label("interlock: ? (read when the laser is switched)")
-        self.galvo_x = QSpinBox(minimum=COMMAND_MIN, maximum=COMMAND_MAX)
-        self.galvo_y = QSpinBox(minimum=COMMAND_MIN, maximum=COMMAND_MAX)
-        for box, axis in ((self.galvo_x, "x"), (self.galvo_y, "y")):
+        self.galvo_x = QtCommandBox("x", COMMAND_MIN, COMMAND_MAX)
+        self.galvo_y = QtCommandBox("y", COMMAND_MIN, COMMAND_MAX)
+        for box in (self.galvo_x, self.galvo_y):
             box.setToolTip(
-                f"Galvo {axis} target in command units ({COMMAND_MIN} to {COMMAND_MAX}; the plan's region "
-                "uses the same units); Go moves there"
+                f"Galvo {box.axis} target in command units ({COMMAND_MIN} to {COMMAND_MAX}, or the galvo's "
+                "soft limits once connected; the plan's region uses the same units); Go moves there"
             )
+            box.problem_changed.connect(self._show_position_problem)
+        self.position_problem = steady_label("")
+        self.position_problem.setObjectName("galvo-position-problem")
+        self.position_problem.setStyleSheet(INVALID_STYLE)
         self.jog_step = QComboBox()
         self.jog_step.addItems(["10", "100", "1000", "4000"])
         self.jog_step.setCurrentIndex(2)
@@ -107,7 +114,7 @@ class QtInstrumentPanel(QWidget):
         self.live_box = QCheckBox("live view")
         self.live_box.setToolTip("Grab frames continuously into the fisheye monitor")
 
-        self.exposure_ms.editingFinished.connect(self._apply_exposure)
+        self.exposure.editingFinished.connect(self._apply_exposure)
         self.gain.editingFinished.connect(self._apply_gain)
         self.laser_mw.editingFinished.connect(self._apply_laser)
         self.laser_on.toggled.connect(self._apply_laser)
@@ -115,7 +122,7 @@ class QtInstrumentPanel(QWidget):
 
         self.devices_box = QGroupBox("Devices")
         form = QFormLayout(self.devices_box)
-        form.addRow("exposure", self.exposure_ms)
+        form.addRow("exposure", self.exposure)
         form.addRow("gain", self.gain)
         laser_row = QHBoxLayout()
         laser_row.addWidget(self.laser_mw)
@@ -124,6 +131,7 @@ class QtInstrumentPanel(QWidget):
         form.addRow("", self.interlock_label)
         form.addRow("galvo x", self.galvo_x)
         form.addRow("galvo y", self.galvo_y)
+        form.addRow("", self.position_problem)
         form.addRow("jog step", self._jog_pad())
         form.addRow("", self.readback_label)
         form.addRow(self.live_box)
@@ -209,7 +217,10 @@ class QtInstrumentPanel(QWidget):
         self.connected = connected
         self._set_states(DeviceState.CONNECTED)
         limits = connected.instrument.camera.limits
-        self.exposure_ms.setRange(limits.exposure_min * 1e3, limits.exposure_max * 1e3)
+        self.exposure.setRange(limits.exposure_min, limits.exposure_max)
+        galvo = connected.instrument.galvo.limits
+        self.galvo_x.set_allowed(galvo.x_min, galvo.x_max)
+        self.galvo_y.set_allowed(galvo.y_min, galvo.y_max)
         self.gain.setRange(limits.gain_min, limits.gain_max)
         self.laser_mw.setMaximum(connected.instrument.laser.limits.max_power * 1e3)
         log.info(
@@ -298,7 +309,7 @@ class QtInstrumentPanel(QWidget):
             log.debug("device status predates %d command(s): not shown", self._commands - issued)
             return
         shown = (
-            (self.exposure_ms, status["exposure"] * 1e3),
+            (self.exposure, status["exposure"]),
             (self.gain, status["gain"]),
             (self.laser_mw, status["laser_power"] * 1e3),
         )
@@ -314,6 +325,7 @@ class QtInstrumentPanel(QWidget):
             box.blockSignals(True)
             box.setValue(int(value))
             box.blockSignals(False)
+            box.check()
         self.readback_label.setText(f"position: ({x}, {y}) read back")
 
     def _show_position(self, position: tuple[int, int]) -> None:
@@ -326,7 +338,7 @@ class QtInstrumentPanel(QWidget):
         show_error(self, "A device command failed", exc)
 
     def _apply_exposure(self) -> None:
-        seconds = self.exposure_ms.value() / 1e3
+        seconds = self.exposure.value()
         self._command(lambda: self.session.set_exposure(seconds), None, self._device_failed)
 
     def _apply_gain(self) -> None:
@@ -340,7 +352,7 @@ class QtInstrumentPanel(QWidget):
 
     def _laser_done(self, result: tuple[bool, float, bool]) -> None:
         enabled, watts, interlock = result
-        log.info("laser %s at %.3g mW", "on" if enabled else "off", watts * 1e3)
+        log.info("laser %s at %s", "on" if enabled else "off", format_watts(watts))
         self.interlock_label.setText("interlock: closed" if interlock else "interlock: OPEN (laser blocked)")
         if enabled != self.laser_on.isChecked():
             self.laser_on.blockSignals(True)
@@ -360,7 +372,17 @@ class QtInstrumentPanel(QWidget):
         self.galvo_y.setValue(self.galvo_y.value() + dy * step)
         self._apply_position()
 
+    def _show_position_problem(self) -> None:
+        problems = [box.problem() for box in (self.galvo_x, self.galvo_y) if box.problem()]
+        self.position_problem.setText("; ".join(problems))
+        self.go_button.setEnabled(not problems)
+
     def _apply_position(self) -> None:
+        """Move to the boxes' target; a target outside the galvo's range is not sent (the panel says why)."""
+        if not (self.galvo_x.allowed() and self.galvo_y.allowed()):
+            self._show_position_problem()
+            log.warning("%s", self.position_problem.text())
+            return
         x, y = self.galvo_x.value(), self.galvo_y.value()
         self._command(lambda: self.session.move_galvo(x, y), self._show_position, self._device_failed)
 

@@ -86,8 +86,8 @@ def test_the_device_panel_moves_the_galvo_switches_the_laser_and_shows_live_fram
     qtbot.waitUntil(lambda: panel.interlock_label.text() == "interlock: closed", timeout=10_000)
     assert connected.instrument.laser.enabled and connected.instrument.laser.power == pytest.approx(2.5e-3)
 
-    panel.exposure_ms.setValue(2.0)
-    panel.exposure_ms.editingFinished.emit()
+    panel.exposure.setValue(2e-3)
+    panel.exposure.editingFinished.emit()
     qtbot.waitUntil(lambda: connected.instrument.camera.exposure == pytest.approx(2e-3), timeout=10_000)
     panel.live_box.setChecked(True)
     qtbot.waitUntil(lambda: window.fisheye.image_item.image is not None, timeout=10_000)

@@ -12,6 +12,8 @@ from dualstage.instrument.engine.states import RunState
 from dualstage.instrument.scan_plan import ScanPlan
 from dualstage.instrument.scan_setup import frames_done
 
+from .units import format_duration
+
 #: The dialog a fault pause opens: its title and what the operator should do.
 FAULT_TITLE = "The scan paused: a device or the disk failed"
 FAULT_TODO = "Fix the cause, then press Resume (F6); or Abort (Shift+F5). Finished blocks are kept."
@@ -119,9 +121,4 @@ def format_eta(seconds: float | None) -> str:
     """``"ETA 40 s"``, ``"ETA 12 min"``, ``"ETA 1.5 h"``; ``"ETA -"`` when unknown."""
     if seconds is None:
         return "ETA -"
-    seconds = max(0.0, seconds)
-    if seconds < 90:
-        return f"ETA {seconds:.0f} s"
-    if seconds < 5400:
-        return f"ETA {seconds / 60:.0f} min"
-    return f"ETA {seconds / 3600:.1f} h"
+    return f"ETA {format_duration(max(0.0, seconds))}"

@@ -12,6 +12,7 @@ from PySide6.QtCore import Qt
 from PySide6.QtGui import QFont
 from PySide6.QtWidgets import QGridLayout, QLabel, QVBoxLayout, QWidget
 
+from ..models.units import format_seconds
 from .steady_label import make_steady, steady_label
 
 pg.setConfigOptions(imageAxisOrder="row-major")
@@ -50,12 +51,8 @@ def percent_text(value: float) -> str:
 
 
 def exposure_text(seconds: float) -> str:
-    """``2 µs``, ``500 µs``, ``4 ms``, ``1.5 s``."""
-    if seconds >= 1.0:
-        return f"{seconds:.3g} s"
-    if seconds >= 1e-3:
-        return f"{seconds * 1e3:.3g} ms"
-    return f"{seconds * 1e6:.3g} \N{MICRO SIGN}s"
+    """``2 µs``, ``500 µs``, ``4 ms``, ``1.5 s`` (``units.format_seconds``)."""
+    return format_seconds(seconds)
 
 
 def three_significant(value: float) -> str:

@@ -17,6 +17,7 @@ from dualstage.processing.fisheye import FisheyeCalibration
 
 from ..models.exposure_levels import ExposureLevels, same_exposure
 from ..models.fisheye_overlay import direction_grid, overlay_rgba, pixel_direction_readout, port_markers
+from ..models.units import format_seconds
 from .steady_label import steady_label
 
 pg.setConfigOptions(imageAxisOrder="row-major")
@@ -207,7 +208,7 @@ class QtFisheyeMonitor(QWidget):
             self.readout_label.setText(READOUT_HINT)
         self._raw, self._black, self._saturation = image, float(black_dn), float(saturation_dn)
         self._follow_exposure(float(exposure_s))
-        self.exposure_label.setText(f"exposure {exposure_s * 1e3:.3g} ms")
+        self.exposure_label.setText(f"exposure {format_seconds(exposure_s)}")
         self._render(auto_levels=self._want_auto_levels)
         if new_shape and self._calibration is None:
             self.view.setRange(xRange=(0, image.shape[1]), yRange=(0, image.shape[0]), padding=0.02)

@@ -46,6 +46,7 @@ from dualstage.processing.tonemap import auto_exposure_ev
 from ..models.arcball import ViewFrame
 from ..models.preview_data import PreviewData, load_preview_data
 from ..models.preview_view import TONEMAPS, PreviewView
+from ..models.units import format_seconds
 from ..preview.gl_preview import GlPreviewRenderer
 from ..turntable import write_turntable
 from .messages import show_error
@@ -291,7 +292,9 @@ class QtPreviewWindow(QMainWindow):
     def _show_rate(self) -> None:
         if self.gl is not None and self.gl.frames:
             ms = self.gl.last_frame_ms
-            self.rate_label.setText(f"GPU preview: {frames_per_second(ms):.0f} frames/s ({ms:.1f} ms)")
+            self.rate_label.setText(
+                f"GPU preview: {frames_per_second(ms):.0f} frames/s ({format_seconds(ms / 1e3)})"
+            )
         self._show_mode()
 
     def _show_mode(self) -> None:

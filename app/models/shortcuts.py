@@ -27,7 +27,7 @@ SHORTCUTS: dict[str, tuple[str, str, str]] = {
         "Ctrl+Shift+K",
         "Measure a new calibration of the connected instrument, step by step",
     ),
-    "connect": ("&Connect / disconnect", "Ctrl+K", "Connect the instrument chosen in the Instrument panel"),
+    "connect": ("C&onnect / disconnect", "Ctrl+K", "Connect the instrument chosen in the Instrument panel"),
     "start": ("S&tart scan", "F5", "Start the plan into the output directory"),
     "pause": ("&Pause / resume scan", "F6", "Pause after the current point, or resume"),
     "abort": ("&Abort scan\u2026", "Shift+F5", "Stop after the current point; finished blocks are kept"),

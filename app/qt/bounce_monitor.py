@@ -20,7 +20,10 @@ pg.setConfigOptions(imageAxisOrder="row-major")
 CHANNEL_PENS = ((230, 60, 60), (60, 200, 60), (70, 120, 255))
 #: Large enough to read from a step away from the screen.
 VALUE_POINT_SIZE = 16
-AXIS_WIDTH = 56  # pixels: room for five-digit tick labels
+AXIS_WIDTH = 72  # pixels: room for the axis's label and five-digit tick labels
+#: Each plot's least size, pixels: a curve, its ticks and its title stay readable in a small dock.
+PLOT_MIN_HEIGHT = 95
+PLOT_MIN_WIDTH = 320
 NO_VALUE = "—"
 RHO = "\N{GREEK SMALL LETTER RHO}"  # spelt out: ruff flags a literal rho as a look-alike of p
 
@@ -75,18 +78,20 @@ class QtBounceMonitor(QWidget):
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.graphics = pg.GraphicsLayoutWidget()
-        titles = (
-            # units in the titles: a vertical axis label takes room these short plots do not have
-            ("bounce", f"L_avg (solid), {RHO}·L_avg (dashed), DN/s"),
-            ("saturated", "saturated pixels, %"),
-            ("fps", "frame rate, frames/s"),
-            ("dropped", "dropped frames (cumulative)"),
+        titles = (  # (key, title, the vertical axis's label and units)
+            ("bounce", f"L_avg (solid), {RHO}·L_avg (dashed)", ("L_avg", "DN/s")),
+            ("saturated", "saturated pixels", ("saturated", "%")),
+            ("fps", "frame rate", ("rate", "frames/s")),
+            ("dropped", "dropped frames (cumulative)", ("dropped", "frames")),
         )
         self.plots: dict[str, pg.PlotItem] = {}
-        for row, (key, title) in enumerate(titles):
+        for row, (key, title, (name, units)) in enumerate(titles):
             plot = self.graphics.addPlot(row=row, col=0, title=title)
-            plot.getAxis("left").enableAutoSIPrefix(False)  # "m%" and "kframes" read badly
-            plot.getAxis("left").setWidth(AXIS_WIDTH)  # new tick labels must not re-lay out the plots
+            left = plot.getAxis("left")
+            left.setLabel(name, units=units)
+            left.enableAutoSIPrefix(key == "bounce")  # "100 k" DN/s reads well; "m%" and "kframes" do not
+            left.setWidth(AXIS_WIDTH)  # new tick labels must not re-lay out the plots
+            plot.setMinimumHeight(PLOT_MIN_HEIGHT)
             plot.showGrid(x=True, y=True, alpha=0.25)
             plot.setDownsampling(auto=True, mode="peak")
             plot.setClipToView(True)
@@ -94,7 +99,8 @@ class QtBounceMonitor(QWidget):
                 plot.setXLink(self.plots["bounce"])
             plot.enableAutoRange(axis="x", enable=False)  # the frame axis is set in steps (_frame_range)
             self.plots[key] = plot
-        self.plots["dropped"].setLabel("bottom", "frame")
+        self.graphics.setMinimumSize(PLOT_MIN_WIDTH, len(titles) * PLOT_MIN_HEIGHT + 40)
+        self.plots["dropped"].setLabel("bottom", "frame (this session)")
         for key in ("bounce", "saturated", "fps"):  # x is linked: one frame axis, at the bottom, is enough
             self.plots[key].hideAxis("bottom")
         bounce = self.plots["bounce"]

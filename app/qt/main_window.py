@@ -42,6 +42,7 @@ from ..models.shortcuts import SHORTCUTS
 from ..models.window_settings import MonitorSettings, WindowSettings
 from .bounce_monitor import QtBounceMonitor
 from .calibration_wizard import QtCalibrationWizard
+from .elided_label import QtElidedLabel
 from .fisheye_monitor import QtFisheyeMonitor
 from .instrument_panel import QtInstrumentPanel
 from .log_panel import QtLogPanel
@@ -51,7 +52,6 @@ from .progress_image import QtProgressImage
 from .scan_controller import QtScanController
 from .scan_monitors import QtScanMonitors
 from .scan_panel import QtScanPanel, default_dataset_path
-from .steady_label import steady_label
 from .tasks import QtTaskQueue
 from .wheel_guard import guard_wheel
 
@@ -140,8 +140,8 @@ class QtMainWindow(QMainWindow):
     def _status_widgets(self) -> None:
         self.instrument_status = QLabel("no instrument")
         self.device_status = QLabel(self.instrument_panel.state_summary())
-        self.scan_status = steady_label("no scan")
-        self.disk_status = QLabel("disk: -")
+        self.scan_status = QtElidedLabel("no scan")  # paths: shortened in the middle, whole in the tooltip
+        self.disk_status = QtElidedLabel("disk: -", minimum_width=240)
         bar = self.statusBar()
         bar.addWidget(self.instrument_status)
         bar.addWidget(self.device_status)
@@ -171,8 +171,8 @@ class QtMainWindow(QMainWindow):
             "resume_dataset": action("&File", "resume_dataset", self.scan_panel.ask_resume_dataset),
             "relight": action("&File", "relight", self.choose_dataset_to_relight),
             "quit": action("&File", "quit", self.close),
+            "connect": action("&Instrument", "connect", self.instrument_panel.toggle_connection),
             "calibrate": action("&Instrument", "calibrate", self.open_calibration_wizard),
-            "connect": action("&Scan", "connect", self.instrument_panel.toggle_connection),
             "start": action("&Scan", "start", self.start_scan),
             "pause": action("&Scan", "pause", self.toggle_pause),
             "abort": action("&Scan", "abort", self.request_abort),

@@ -6,7 +6,8 @@ of a block: no rechunk tasks, and on a cluster no frames travel between workers)
 :func:`.field_kernel.process_block` over the blocks with ``blockwise``; the mean dark frame of each
 exposure, where the dataset has dark frames, is one more (small) input every block task shares. Each task
 stores its own block of ``field/`` and returns the per-pixel summary, so the result is small. ``Scheduler``
-computes it, here or on a cluster, and reports finished blocks.
+computes the blocks asked for (a continued ``process`` asks only for those not done), here or on a
+cluster, reports each finished block, and stops when cancelled.
 
 Dask's array and distributed functions carry no type annotations; this module calls them through ``Any``
 so that mypy stays strict for the rest of the package.
@@ -19,6 +20,7 @@ import os
 from collections.abc import Callable
 from typing import Any
 
+import dask
 import dask.array
 import numpy as np
 from dask.base import tokenize
@@ -31,6 +33,8 @@ from .field_kernel import SUMMARY, FieldRecipe, FieldTarget, process_block
 
 Progress = Callable[[int, int], None]
 Summary = np.ndarray[Any, np.dtype[np.float64]]
+#: ``on_block(i, j, summary)``: block (i, j) is stored; ``summary`` is its (br, bc, S) per-pixel summary.
+BlockDone = Callable[[int, int, Summary], None]
 
 da: Any = dask.array
 
@@ -78,17 +82,18 @@ def block_graph(dataset: Dataset, recipe: FieldRecipe, target: FieldTarget) -> A
     )
 
 
-class _BlockCounter(Callback):
-    """Reports the finished block tasks of a local scheduler."""
+class _BlockReporter(Callback):
+    """Reports each finished block task of a local scheduler, and stops it when cancelled."""
 
-    def __init__(self, name: str, total: int, progress: Progress) -> None:
+    def __init__(self, name: str, on_block: BlockDone, cancelled: Callable[[], bool] | None) -> None:
         super().__init__()  # type: ignore[no-untyped-call]
-        self._name, self._total, self._progress, self._done = name, total, progress, 0
+        self._name, self._on_block, self._cancelled = name, on_block, cancelled
 
     def _posttask(self, key: Any, result: Any, dsk: Any, state: Any, worker_id: Any) -> None:
-        if isinstance(key, tuple) and key and key[0] == self._name:
-            self._done += 1
-            self._progress(self._done, self._total)
+        if isinstance(key, tuple) and len(key) >= 3 and key[0] == self._name:
+            self._on_block(int(key[1]), int(key[2]), np.asarray(result))
+            if self._cancelled is not None and self._cancelled():
+                raise ProcessingStopped("cancelled")
 
 
 class Scheduler:
@@ -130,32 +135,47 @@ class Scheduler:
             self._client.close()
             self._client = None
 
-    def compute(self, graph: Any, progress: Progress | None) -> Summary:
-        """``block_graph``'s array, reporting ``progress(done, total)`` in blocks as they finish."""
+    def compute_blocks(
+        self,
+        graph: Any,
+        blocks: list[tuple[int, int]],
+        on_block: BlockDone,
+        cancelled: Callable[[], bool] | None = None,
+    ) -> None:
+        """Run ``block_graph``'s tasks of ``blocks`` ((i, j) block indices); ``on_block(i, j, summary)``
+        is called in this thread as each returns (its chunk of the field is stored by then). When
+        ``cancelled()`` turns true, no more blocks are reported and ``ProcessingStopped`` is raised (tasks
+        already running on threads finish in the background; on a cluster they are cancelled)."""
+        if not blocks:
+            return
+        delayed = graph.to_delayed()
+        selected = [delayed[i, j, 0] for i, j in blocks]
         if self.local:
-            if progress is None:
-                return np.asarray(graph.compute(scheduler=self.name))
-            total = int(np.prod(graph.numblocks))
-            progress(0, total)  # the bar shows its total from the start, not after the first block
-            with _BlockCounter(graph.name, total, progress):
-                return np.asarray(graph.compute(scheduler=self.name))
+            with _BlockReporter(graph.name, on_block, cancelled):
+                dask.compute(*selected, scheduler=self.name)
+            return
         if self._client is None:
-            raise RuntimeError("Scheduler.compute: enter the scheduler (with Scheduler(...)) first")
-        return _on_cluster(self._client, graph, progress)
+            raise RuntimeError("Scheduler.compute_blocks: enter the scheduler (with Scheduler(...)) first")
+        _on_cluster(self._client, selected, blocks, on_block, cancelled)
 
 
-def _on_cluster(client: Any, graph: Any, progress: Progress | None) -> Summary:
+class ProcessingStopped(Exception):
+    """``cancelled()`` turned true: the blocks reported so far are stored, the others are not."""
+
+
+def _on_cluster(
+    client: Any,
+    selected: list[Any],
+    blocks: list[tuple[int, int]],
+    on_block: BlockDone,
+    cancelled: Callable[[], bool] | None,
+) -> None:
     cluster: Any = importlib.import_module("distributed")
-    blocks = graph.to_delayed().ravel().tolist()
-    futures = client.compute(blocks)
-    if progress is not None:
-        progress(0, len(futures))
-    position = {future.key: k for k, future in enumerate(futures)}
-    results: list[Any] = [None] * len(futures)
-    for done, future in enumerate(cluster.as_completed(futures, loop=client.loop), start=1):
-        results[position[future.key]] = future.result()
-        if progress is not None:
-            progress(done, len(futures))
-    nbi, nbj = graph.numblocks[:2]
-    rows = [np.concatenate(results[i * nbj : (i + 1) * nbj], axis=1) for i in range(nbi)]
-    return np.concatenate(rows, axis=0)
+    futures = client.compute(selected)
+    where = {future.key: blocks[k] for k, future in enumerate(futures)}
+    for future in cluster.as_completed(futures, loop=client.loop):
+        i, j = where[future.key]
+        on_block(i, j, np.asarray(future.result()))
+        if cancelled is not None and cancelled():
+            client.cancel(futures)
+            raise ProcessingStopped("cancelled")

@@ -13,6 +13,11 @@ field is processed again as float32 and the attributes say why.
 
 After the field is written, every function in :data:`PREVIEW_WRITERS` is called with the dataset: the
 preview cache (``preview_cache.write_preview``, docs/preview.md).
+
+A ``process`` stopped part way (``cancelled()``, a kill, an error) keeps the blocks it finished, and the
+next ``process`` of the same dataset with the same calibration continues with the others
+(``field_resume``); ``fresh=True`` starts over. The field counts as processed only once its attributes
+are written, last.
 """
 
 from __future__ import annotations
@@ -31,8 +36,9 @@ import zarr
 from dualstage.processing.errors import InputError
 
 from .dataset import Dataset
-from .field_graph import Progress, Scheduler, block_graph
+from .field_graph import ProcessingStopped, Progress, Scheduler, Summary, block_graph
 from .field_kernel import FieldKernel, FieldRecipe, FieldTarget, kernel_for
+from .field_resume import create_record, fingerprint, record_of, resumable
 from .preview_cache import write_preview
 
 #: Called in order with the (reopened) dataset after its field is written: the extension point for
@@ -44,8 +50,24 @@ PREVIEW_WRITERS: list[Callable[[Dataset], None]] = [write_preview]
 FLOAT16_MAX = float(np.finfo(np.float16).max)
 
 
+class ProcessingCancelled(Exception):
+    """``process_dataset`` stopped at ``cancelled()``: ``done`` of ``total`` blocks are stored, and the
+    next ``process_dataset`` of the dataset continues from them."""
+
+    def __init__(self, path: Path, done: int, total: int) -> None:
+        super().__init__(
+            f"{path}: processing cancelled after {done} of {total} blocks; run it again to continue"
+        )
+        self.done, self.total = done, total
+
+
 def process_dataset(
-    path: str | os.PathLike[str], *, scheduler: str | None = None, progress: Progress | None = None
+    path: str | os.PathLike[str],
+    *,
+    scheduler: str | None = None,
+    progress: Progress | None = None,
+    cancelled: Callable[[], bool] | None = None,
+    fresh: bool = False,
 ) -> dict[str, Any]:
     """Process the dataset at ``path`` into its reflectance field; returns a summary (plain types).
 
@@ -58,12 +80,19 @@ def process_dataset(
         None (or ``"threads"``): Dask's threaded scheduler; ``"sync"``: one thread. A ``dask.distributed``
         scheduler address (``"tcp://host:8786"``): run on that cluster.
     progress : callable, optional
-        ``progress(done, total)`` in blocks, called as blocks finish.
+        ``progress(done, total)`` in blocks, called as blocks finish (first with the blocks an earlier,
+        stopped run finished).
+    cancelled : callable, optional
+        Asked after each block; once it returns True, ``ProcessingCancelled`` is raised (the blocks done
+        are kept for the next run).
+    fresh : bool
+        Start over even where a stopped run left blocks to continue from.
 
     Returns
     -------
     dict
-        Blocks, scan pixels, texels, raw bytes, seconds, raw MB/s, the reflectance dtype, the largest
+        Blocks, blocks continued from a stopped run (``resumed_blocks``), scan pixels, texels, raw
+        bytes, seconds, raw MB/s (of the blocks this run processed), the reflectance dtype, the largest
         value, clipped texels, and L_avg statistics.
 
     Raises
@@ -79,22 +108,30 @@ def process_dataset(
     kernel = kernel_for(recipe)
     _check_geometry(kernel, layout.height, layout.width)
     store = os.fspath(Path(dataset.path).resolve())
+    mark = fingerprint(dataset, recipe)
+    run = _Run(dataset, recipe, mark, progress, cancelled)
 
     # Connected before the old field is removed: an unreachable cluster leaves the dataset as it was.
     with Scheduler(scheduler) as runner:
         started = time.perf_counter()
-        dtype = "float16"
-        summary = _run(dataset, recipe, FieldTarget(store, dtype), runner, progress)
+        # a stopped float32 run (float16 had overflowed) continues as float32
+        dtype = "float32" if not fresh and resumable(dataset, mark, "float32") is not None else "float16"
+        summary = run(FieldTarget(store, dtype), runner, fresh=fresh)
+        resumed = run.resumed
         peak = float(summary[..., 0].max(initial=0.0))
-        reason = "largest |R| fits float16"
-        if not peak <= FLOAT16_MAX:
+        reason = "largest |R| fits float16" if dtype == "float16" else "float16 overflowed (a stopped run)"
+        if not peak <= FLOAT16_MAX and dtype == "float16":
             dtype = "float32"
             reason = f"largest |R| {peak:.4g} 1/sr overflows float16 (max {FLOAT16_MAX:g})"
-            summary = _run(dataset, recipe, FieldTarget(store, dtype), runner, progress)
+            summary = run(FieldTarget(store, dtype), runner, fresh=True)
+            resumed = 0
         seconds = time.perf_counter() - started
 
+    blocks = math.prod(dataset.layout.blocks)
     raw_bytes = int(dataset.frames.nbytes) + (int(dataset.dark.nbytes) if dataset.dark is not None else 0)
+    raw_bytes = raw_bytes * (blocks - resumed) // blocks
     result = _summary(dataset, kernel, summary, dtype=dtype, seconds=seconds, raw_bytes=raw_bytes)
+    result["resumed_blocks"] = resumed
     result["notes"] = list(runner.notes)
     attrs = _field_attrs(dataset, kernel, scheduler=runner.name, dtype=dtype, reason=reason, result=result)
     zarr.open_group(store, mode="r+")["field"].attrs.update(attrs)
@@ -150,8 +187,9 @@ def _check_geometry(kernel: FieldKernel, height: int, width: int) -> None:
         )
 
 
-def _prepare_field(dataset: Dataset, kernel: FieldKernel, dtype: str) -> None:
-    """(Re)create ``field/`` with empty arrays chunked by block, and its texel tables."""
+def _prepare_field(dataset: Dataset, kernel: FieldKernel, dtype: str, mark: str) -> None:
+    """(Re)create ``field/`` with empty arrays chunked by block, its texel tables and the empty record of
+    the blocks done (``field_resume``)."""
     layout = dataset.layout
     root = zarr.open_group(os.fspath(dataset.path), mode="r+")
     if "field" in root:
@@ -181,18 +219,52 @@ def _prepare_field(dataset: Dataset, kernel: FieldKernel, dtype: str) -> None:
     group.create_array("texels", data=texels, chunks=texels.shape)
     omega = kernel.solid_angle[kernel.valid].astype(np.float64)
     group.create_array("solid_angle", data=omega, chunks=omega.shape)
+    create_record(group, dataset, mark, dtype)
 
 
-def _run(
-    dataset: Dataset,
-    recipe: FieldRecipe,
-    target: FieldTarget,
-    runner: Scheduler,
-    progress: Progress | None,
-) -> np.ndarray[Any, np.dtype[np.float64]]:
-    """Lay out ``field/`` and process every block into it; the per-pixel summary ``(R, C, S)``."""
-    _prepare_field(dataset, kernel_for(recipe), target.dtype)
-    return runner.compute(block_graph(dataset, recipe, target), progress)
+class _Run:
+    """Processes the blocks a field still needs into it, recording each as it is stored."""
+
+    def __init__(
+        self,
+        dataset: Dataset,
+        recipe: FieldRecipe,
+        mark: str,
+        progress: Progress | None,
+        cancelled: Callable[[], bool] | None,
+    ) -> None:
+        self.dataset, self.recipe, self.mark = dataset, recipe, mark
+        self.progress, self.cancelled = progress, cancelled
+        self.resumed = 0  # blocks an earlier, stopped run had stored
+
+    def __call__(self, target: FieldTarget, runner: Scheduler, *, fresh: bool) -> Summary:
+        """The per-pixel summary ``(R, C, S)`` of every block, once all are stored."""
+        dataset = self.dataset
+        record = None if fresh else resumable(dataset, self.mark, target.dtype)
+        if record is None:
+            _prepare_field(dataset, kernel_for(self.recipe), target.dtype, self.mark)
+            record = record_of(dataset)
+        done = record.done
+        todo = [(int(i), int(j)) for i, j in zip(*np.nonzero(~done), strict=True)]
+        total = int(done.size)
+        self.resumed = count = total - len(todo)
+        if self.progress is not None:
+            self.progress(count, total)  # the bar shows its total (and what was done) from the start
+
+        def stored(i: int, j: int, summary: Summary) -> None:
+            nonlocal count
+            record.mark(i, j, summary)
+            count += 1
+            if self.progress is not None:
+                self.progress(count, total)
+
+        if self.cancelled is not None and self.cancelled():
+            raise ProcessingCancelled(dataset.path, count, total)
+        try:
+            runner.compute_blocks(block_graph(dataset, self.recipe, target), todo, stored, self.cancelled)
+        except ProcessingStopped:
+            raise ProcessingCancelled(dataset.path, count, total) from None
+        return record.summary()
 
 
 def _summary(

@@ -3,6 +3,8 @@
 Reads the dataset's raw frames block by block with Dask (the threaded scheduler, or the ``dask.distributed``
 scheduler at ADDRESS, whose workers must see DATASET at the same path), writes ``field/`` (docs/dataset.md,
 docs/processing.md) and then the representations derived from it. Progress on stderr; a summary on stdout.
+A run that was stopped (Ctrl-C, a kill, Cancel in the window) kept the blocks it finished: the next run
+continues with the others, unless ``--fresh`` is given.
 """
 
 from __future__ import annotations
@@ -28,6 +30,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         metavar="ADDRESS",
         help="dask.distributed scheduler, e.g. tcp://10.0.0.5:8786 (default: threads on this machine)",
     )
+    parser.add_argument(
+        "--fresh", action="store_true", help="start over instead of continuing a stopped processing"
+    )
     parser.set_defaults(func=run)
 
 
@@ -35,7 +40,13 @@ def run(args: argparse.Namespace) -> int:
     from dualstage.instrument.process_dataset import process_dataset  # noqa: PLC0415 (dask: 1 s to load)
 
     with progress_bar("processing", "block") as progress:
-        summary = process_dataset(args.dataset, scheduler=args.scheduler, progress=progress)
+        summary = process_dataset(args.dataset, scheduler=args.scheduler, progress=progress, fresh=args.fresh)
+    if summary["resumed_blocks"]:
+        print(
+            f"dualstage process: continued a stopped processing: {summary['resumed_blocks']} of "
+            f"{summary['blocks']} blocks were done already",
+            file=sys.stderr,
+        )
     for line in summary["notes"]:
         print(f"dualstage process: note: {line}", file=sys.stderr)
     note = ""

@@ -19,7 +19,8 @@ from distributed import LocalCluster
 from dualstage.instrument import process_dataset as process_module
 from dualstage.instrument.dataset import Dataset
 from dualstage.instrument.field_kernel import FieldKernel, FieldRecipe
-from dualstage.instrument.process_dataset import process_dataset
+from dualstage.instrument.dataset_info import field_state
+from dualstage.instrument.process_dataset import ProcessingCancelled, process_dataset
 from dualstage.processing import fisheye
 from dualstage.processing.errors import InputError
 
@@ -243,3 +244,41 @@ def test_a_bad_scheduler_is_a_clear_error(noiseless) -> None:
     with pytest.raises(InputError, match=r"scheduler: expected threads, sync or a dask\.distributed address"):
         process_dataset(dataset.path, scheduler="cluster-please")
     assert "units" in zarr.open_group(dataset.path, mode="r")["field"].attrs  # the field is untouched
+
+
+def test_a_cancelled_processing_keeps_its_blocks_and_the_next_run_continues_to_the_same_field(
+    noiseless,
+) -> None:
+    dataset, _ = noiseless
+    process_dataset(dataset.path, fresh=True)
+    reference, reference_clipped = _field(dataset)
+    asked = []
+
+    def after_two() -> bool:  # asked after each stored block
+        asked.append(1)
+        return len(asked) > 2
+
+    with pytest.raises(ProcessingCancelled, match=r"cancelled after 2 of 4 blocks; run it again") as stop:
+        process_dataset(dataset.path, cancelled=after_two, fresh=True)
+    assert (stop.value.done, stop.value.total) == (2, 4)
+    assert field_state(dataset.path) == "interrupted"
+    calls = []
+    summary = process_dataset(dataset.path, progress=lambda done, total: calls.append((done, total)))
+    assert summary["resumed_blocks"] == 2 and calls == [(2, 4), (3, 4), (4, 4)]  # only the other two ran
+    assert field_state(dataset.path) == "processed"
+    field, clipped = _field(dataset)
+    np.testing.assert_array_equal(field, reference)
+    np.testing.assert_array_equal(clipped, reference_clipped)
+    assert summary["clipped_texels"] == int(reference_clipped.sum())
+    # a finished field is not continued: the next run makes it again
+    assert process_dataset(dataset.path)["resumed_blocks"] == 0
+
+
+def test_a_stopped_field_of_another_calibration_is_not_continued(noiseless) -> None:
+    dataset, _ = noiseless
+    with pytest.raises(ProcessingCancelled):
+        process_dataset(dataset.path, cancelled=lambda: True, fresh=True)
+    root = zarr.open_group(dataset.path, mode="r+")
+    partial = dict(root["field"].attrs["partial"])
+    root["field"].attrs["partial"] = {**partial, "fingerprint": "made with another calibration"}
+    assert process_dataset(dataset.path)["resumed_blocks"] == 0

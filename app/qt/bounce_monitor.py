@@ -144,7 +144,7 @@ class QtBounceMonitor(QWidget):
         # but the shortest exposure, so the quick L_avg of that pass is higher there than of the others.
         self.exposure_label = steady_label("")
         self._pass_lines: list[pg.InfiniteLine] = []
-        self._frame_end = 0.0  # the frame axis's end (_frame_range); clear() resets it
+        self._frame_end = (0.0, 0.0)  # the frame axis's start and span (_frame_range); clear() resets it
         layout = QVBoxLayout(self)
         layout.addLayout(values)
         layout.addWidget(self.exposure_label)
@@ -249,12 +249,14 @@ class QtBounceMonitor(QWidget):
             line.setValue(float(x[start]))
 
     def _frame_range(self, x: NDArray[np.float64]) -> None:
-        end = float(x[-1]) + 1.0 if x.size else 1.0
-        step = 10.0 ** math.floor(math.log10(end))
-        nice = next(m * step for m in (1.0, 2.0, 5.0, 10.0) if m * step >= end)
-        if nice != self._frame_end:
-            self._frame_end = nice
-            self.plots["bounce"].setXRange(0.0, nice, padding=0.0)  # linked: every plot follows
+        """From the first frame kept (0 in a scan; the live view keeps the newest) over 1, 2, 5 x 10^k."""
+        start = float(x[0]) if x.size else 0.0
+        span = float(x[-1]) + 1.0 - start if x.size else 1.0
+        step = 10.0 ** math.floor(math.log10(span))
+        nice = next(m * step for m in (1.0, 2.0, 5.0, 10.0) if m * step >= span)
+        if (start, nice) != self._frame_end:
+            self._frame_end = (start, nice)
+            self.plots["bounce"].setXRange(start, start + nice, padding=0.0)  # linked: every plot follows
 
     def clear(self) -> None:
         """Empty every plot and show no values (a new scan)."""
@@ -269,7 +271,7 @@ class QtBounceMonitor(QWidget):
         for label in self._value_labels():
             label.setText(NO_VALUE)
         self.exposure_label.setText("")
-        self._frame_end = 0.0
+        self._frame_end = (0.0, 0.0)
         for line in self._pass_lines:
             self.plots["bounce"].removeItem(line)
         self._pass_lines = []

@@ -87,7 +87,7 @@ class QtMainWindow(QMainWindow):
         self.editor = self.scan_panel.editor
         self.bounce = QtBounceMonitor()
         self.progress_image = QtProgressImage()
-        self.monitors = QtScanMonitors(self.bounce, self.progress_image)
+        self.monitors = QtScanMonitors(self.bounce, self.progress_image, self.disk_tasks)
         self.log_panel = QtLogPanel()
         self.controller = QtScanController(self.devices, self.device_tasks, self)
         self.setCentralWidget(self.fisheye)
@@ -552,6 +552,8 @@ class QtMainWindow(QMainWindow):
             self.scan_panel.show_progress(event)
         elif not self.controller.active:
             frame = self.instrument_panel.take_live_frame()
+            if frame is not None:  # the bounce-light monitor follows the live view too
+                self.monitors.show_live(frame, self.calibration)
         if frame is None:
             return
         connected = self.instrument_panel.connected

@@ -1,9 +1,13 @@
-"""The main window's menus, status bar and the bounce-light plots' room (issue 20, item 7)."""
+"""The main window's menus, status bar, the bounce-light plots' room, and the bounce-light monitor on the
+live view (issue 20, item 7)."""
 
+import numpy as np
 import pytest
 
-from dualstage.app.qt.bounce_monitor import PLOT_MIN_HEIGHT, QtBounceMonitor
+from dualstage.app.qt.bounce_monitor import NO_VALUE, PLOT_MIN_HEIGHT, QtBounceMonitor
 from dualstage.app.qt.elided_label import QtElidedLabel
+
+from .gui_helpers import connect
 
 pytestmark = pytest.mark.gui
 
@@ -51,3 +55,22 @@ def test_the_bounce_plots_have_room_and_units(qtbot):
         assert plot.minimumHeight() >= PLOT_MIN_HEIGHT >= 90
         assert plot.getAxis("left").labelUnits == units
     assert widget.graphics.minimumHeight() >= 4 * PLOT_MIN_HEIGHT
+
+
+def test_the_bounce_monitor_follows_the_live_view_outside_scans(qtbot, window):
+    connect(qtbot, window)
+    panel = window.instrument_panel
+    panel.laser_on.setChecked(True)
+    panel.live_box.setChecked(True)
+    qtbot.waitUntil(
+        lambda: window.monitors.live is not None and window.monitors.live.frames >= 5, timeout=10_000
+    )
+    qtbot.waitUntil(
+        lambda: np.isfinite(window.monitors.live.series().l_avg).all(axis=1).any(), timeout=10_000
+    )
+    qtbot.waitUntil(lambda: window.bounce.l_avg_label.text() not in ("", NO_VALUE), timeout=10_000)
+    curve = window.bounce.fps_curve
+    qtbot.waitUntil(lambda: curve.getData()[0] is not None and len(curve.getData()[0]) > 0, timeout=10_000)
+    assert window.bounce.exposure_label.text().startswith("newest frame: exposure")
+    panel.live_box.setChecked(False)
+    panel.laser_on.setChecked(False)

@@ -83,7 +83,7 @@ class QtMainWindow(QMainWindow):
 
         self.fisheye = QtFisheyeMonitor()
         self.instrument_panel = QtInstrumentPanel(self.devices, self.device_tasks)
-        self.scan_panel = QtScanPanel()
+        self.scan_panel = QtScanPanel(disk_tasks=self.disk_tasks)
         self.editor = self.scan_panel.editor
         self.bounce = QtBounceMonitor()
         self.progress_image = QtProgressImage()

@@ -25,7 +25,9 @@ from dualstage.instrument.engine.states import RunState
 
 from ..models.scan_status import FrameCounts, ScanProgress
 from .plan_editor import QtPlanEditor
+from .resume_dialog import QtResumeDialog
 from .steady_label import steady_label
+from .tasks import QtTaskQueue
 
 
 def default_dataset_path(parent: Path) -> Path:
@@ -43,8 +45,10 @@ class QtScanPanel(QWidget):
     resume_dataset_requested = Signal(object)  # Path
     calibration_file_requested = Signal(object)  # Path, or None for the instrument's built-in one
 
-    def __init__(self, parent: QWidget | None = None) -> None:
+    def __init__(self, parent: QWidget | None = None, *, disk_tasks: QtTaskQueue | None = None) -> None:
         super().__init__(parent)
+        self.disk_tasks = disk_tasks  # the resume dialog reads the datasets through it
+        self.resume_dialog: QtResumeDialog | None = None
         self.editor = QtPlanEditor()
         self.out_edit = QLineEdit()
         self.out_edit.setPlaceholderText("new dataset directory")
@@ -146,10 +150,23 @@ class QtScanPanel(QWidget):
             self.calibration_file_requested.emit(Path(name))
 
     def ask_resume_dataset(self) -> None:
-        """Ask for an interrupted dataset to finish (File > Resume interrupted scan)."""
-        folder = QFileDialog.getExistingDirectory(self, "Interrupted dataset to finish", self._start_folder())
-        if folder:
-            self.resume_dataset_requested.emit(Path(folder))
+        """Ask for an interrupted dataset to finish (File > Resume interrupted scan): the datasets of the
+        scan folder, marked complete or incomplete, with a summary of the chosen one."""
+        if self.resume_dialog is not None and self.resume_dialog.isVisible():
+            self.resume_dialog.raise_()
+            return
+        out = self.output_path()
+        folder = out.parent if out is not None and out.parent.is_dir() else Path.home()
+        dialog = QtResumeDialog(folder, self.disk_tasks, self)
+        dialog.chosen.connect(self.resume_dataset_requested.emit)
+        dialog.finished.connect(lambda _result: self._resume_dialog_closed(dialog))
+        self.resume_dialog = dialog
+        dialog.open()
+
+    def _resume_dialog_closed(self, dialog: QtResumeDialog) -> None:
+        if self.resume_dialog is dialog:
+            self.resume_dialog = None
+        dialog.deleteLater()
 
     def _pause_clicked(self) -> None:
         if self.pause_button.text() == "Resume":

@@ -220,7 +220,8 @@ class ScanRecord:
             in_pass = self.bracket == "pass" and self.exposures > 1 and not complete
             values = layers[current].copy() if in_pass and current is not None else None
         if values is None or current is None:
-            return ProgressPicture(best, earlier.any(axis=0), None, "best exposure of the bracket")
+            done_before = np.asarray(earlier.any(axis=0), dtype=np.bool_)
+            return ProgressPicture(best, done_before, None, "best exposure of the bracket")
         which = f"pass {current + 1} of {self.exposures}"
         return ProgressPicture(values, earlier[current], current, which)
 

@@ -31,7 +31,7 @@ def running_status(state: RunState, path: Path | str) -> str | None:
 def finished_status(state: RunState, path: Path | str | None) -> str:
     """The status line once the scan into ``path`` has ended in the final ``state``."""
     if state is RunState.DONE:
-        return f"complete: {path} (next: dualstage process {path})"
+        return f"complete: {path} (next: File > Process the finished scan, Ctrl+P)"
     if state is RunState.FAILED:
         return f"failed: {path}"
     return f"aborted: {path} (File > Resume interrupted scan finishes it)"

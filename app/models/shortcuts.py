@@ -21,6 +21,16 @@ SHORTCUTS: dict[str, tuple[str, str, str]] = {
         "Ctrl+R",
         "Open a processed dataset in the real-time relighting window",
     ),
+    "process_scan": (
+        "&Process the finished scan\u2026",
+        "Ctrl+P",
+        "Turn the scan that just finished into its reflectance field, then relight it",
+    ),
+    "process": (
+        "Process a &dataset\u2026",
+        "Ctrl+Shift+P",
+        "Turn a complete dataset's raw frames into its reflectance field (continues a stopped processing)",
+    ),
     "quit": ("&Quit", "Ctrl+Q", "Close the application (asks first while a scan runs)"),
     "calibrate": (
         "&Calibrate\u2026",

@@ -26,6 +26,7 @@ from PySide6.QtWidgets import (
 )
 
 from dualstage.instrument.calibration import Calibration, load_calibration
+from dualstage.instrument.dataset_info import field_state
 from dualstage.instrument.engine.events import RunEvent
 from dualstage.instrument.engine.states import Reason, RunState
 from dualstage.instrument.registry import PluginRegistry
@@ -35,6 +36,7 @@ from dualstage.instrument.scan_setup import free_bytes
 from ..models.device_session import ConnectedInstrument, DeviceSession, InstrumentChoice
 from ..models.display_schedule import DISPLAY_INTERVAL_MS, DisplaySchedule
 from ..models.fisheye_overlay import overlay_rgba
+from ..models.processing_job import DatasetReadiness
 from ..models.scan_session import ScanSession
 from ..models.scan_start import why_not_start
 from ..models.scan_status import FAULT_TITLE, FAULT_TODO, fault_detail, finished_status, running_status
@@ -48,6 +50,7 @@ from .instrument_panel import QtInstrumentPanel
 from .log_panel import QtLogPanel
 from .messages import confirm, show_error
 from .preview_window import QtPreviewWindow
+from .process_dialog import QtProcessDialog
 from .progress_image import QtProgressImage
 from .scan_controller import QtScanController
 from .scan_monitors import QtScanMonitors
@@ -75,6 +78,8 @@ class QtMainWindow(QMainWindow):
         self.calibration_source = ""  # what the scan panel says the active calibration is
         self.calibration_wizard: QtCalibrationWizard | None = None  # while it is open
         self.relight_windows: list[QtPreviewWindow] = []
+        self.process_dialogs: dict[Path, QtProcessDialog] = {}
+        self.finished_dataset: Path | None = None  # the last scan's, once it finished complete
         self.session: ScanSession | None = None
         self.finished_event: RunEvent | None = None  # the last scan's end, once the window has shown it
         self.schedule = DisplaySchedule()
@@ -169,6 +174,8 @@ class QtMainWindow(QMainWindow):
             "save_plan": action("&File", "save_plan", self.editor.ask_save),
             "load_calibration": action("&File", "load_calibration", self.scan_panel.ask_calibration_file),
             "resume_dataset": action("&File", "resume_dataset", self.scan_panel.ask_resume_dataset),
+            "process_scan": action("&File", "process_scan", self.process_finished_scan),
+            "process": action("&File", "process", self.choose_dataset_to_process),
             "relight": action("&File", "relight", self.choose_dataset_to_relight),
             "quit": action("&File", "quit", self.close),
             "connect": action("&Instrument", "connect", self.instrument_panel.toggle_connection),
@@ -181,6 +188,7 @@ class QtMainWindow(QMainWindow):
         }
         for dock in self.docks.values():
             menus["&View"].addAction(dock.toggleViewAction())
+        self.actions_by_key["process_scan"].setEnabled(False)  # until a scan has finished complete
 
     def _wire(self) -> None:
         self.instrument_panel.instrument_changed.connect(self._instrument_changed)
@@ -439,6 +447,8 @@ class QtMainWindow(QMainWindow):
         if out is not None and path is not None and out == path:  # that name is taken now: propose the next
             self.scan_panel.set_output_path(default_dataset_path(out.parent))
         self.scan_status.setText(finished_status(event.state, path))
+        self.finished_dataset = path if event.state is RunState.DONE else None
+        self.actions_by_key["process_scan"].setEnabled(self.finished_dataset is not None)
         if event.state is RunState.FAILED:
             self._error(
                 "The scan failed",
@@ -455,6 +465,33 @@ class QtMainWindow(QMainWindow):
         self.actions_by_key["start"].setEnabled(state is None or state.final)
         self._update_calibrate_action()
 
+    # --- processing -------------------------------------------------------------------------------
+    def process_finished_scan(self) -> None:
+        """The Process dialog on the dataset of the scan that finished last (complete)."""
+        if self.finished_dataset is not None:
+            self.open_process_dialog(self.finished_dataset)
+
+    def choose_dataset_to_process(self) -> None:
+        folder = self.scan_panel.output_path()
+        start = str(folder.parent) if folder is not None else str(Path.home())
+        chosen = QFileDialog.getExistingDirectory(self, "A complete dataset to process", start)
+        if chosen:
+            self.open_process_dialog(Path(chosen))
+
+    def open_process_dialog(self, dataset: Path) -> QtProcessDialog:
+        """The Process dialog on ``dataset`` (one per dataset: asked again, the open one comes forward);
+        its Relight opens the relight window on the result."""
+        key = dataset.resolve()
+        dialog = self.process_dialogs.get(key)
+        if dialog is None:
+            dialog = QtProcessDialog(dataset, relight=self.open_relight_window, parent=self)
+            dialog.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
+            self.process_dialogs[key] = dialog
+            dialog.destroyed.connect(lambda: self.process_dialogs.pop(key, None))
+        dialog.show()
+        dialog.raise_()
+        return dialog
+
     # --- relighting -------------------------------------------------------------------------------
     def choose_dataset_to_relight(self) -> None:
         folder = self.scan_panel.output_path()
@@ -463,8 +500,22 @@ class QtMainWindow(QMainWindow):
         if chosen:
             self.open_relight_window(Path(chosen))
 
-    def open_relight_window(self, dataset: Path) -> QtPreviewWindow:
-        """A relighting window on ``dataset`` (it says what is wrong if the dataset has no preview)."""
+    def open_relight_window(self, dataset: Path) -> QtPreviewWindow | None:
+        """A relighting window on ``dataset`` (it says what is wrong if the dataset has no preview); a
+        complete dataset without a field is offered for processing first (None: nothing opened)."""
+        if field_state(dataset) != "processed" and DatasetReadiness.read(dataset).problem == "":
+            self._dialogs.append(
+                confirm(
+                    self,
+                    "Process the dataset first?",
+                    f"{dataset} has no reflectance field yet: it must be processed before it can be relit.",
+                    "Processing reads its raw frames once (it can be cancelled and continued); Relight "
+                    "opens when it is done.",
+                    yes="Process",
+                    on_yes=lambda: self.open_process_dialog(dataset),
+                )
+            )
+            return None
         window = QtPreviewWindow(dataset)
         window.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
         self.relight_windows.append(window)

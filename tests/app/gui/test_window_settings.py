@@ -53,7 +53,9 @@ def test_an_invalid_plan_leaves_the_saved_one_in_the_store() -> None:
 def test_the_status_line_follows_the_state() -> None:
     assert running_status(RunState.PAUSED, "D") == "paused: D (F6 resumes)"
     assert running_status(RunState.PAUSING, "D") is None  # the line stays as it was
-    assert finished_status(RunState.DONE, "D") == "complete: D (next: dualstage process D)"
+    assert (
+        finished_status(RunState.DONE, "D") == "complete: D (next: File > Process the finished scan, Ctrl+P)"
+    )
     assert finished_status(RunState.IDLE, "D").startswith("aborted: D")
     assert finished_status(RunState.FAILED, "D") == "failed: D"
 

@@ -3,7 +3,8 @@
 ``dualstage plugins [--json] [--verbose]``
 
 Every entry point of the group ``dualstage.plugins`` is listed, ours and third parties' alike, with its kind,
-version, the distribution that provides it, and for one that did not load the one-line reason. A listing is
+version, the distribution that provides it, and for one that did not load the one-line reason; ``--verbose``
+adds each option with its default and the values it allows, where the plugin declares them. A listing is
 not an error: the exit status is 0 even when some plugin failed to load.
 """
 
@@ -14,14 +15,35 @@ import json
 import textwrap
 from typing import Any
 
-from dualstage.instrument.plugin import ENTRY_POINT_GROUP
+from dualstage.instrument.plugin import ENTRY_POINT_GROUP, OptionSpec, option_specs
 from dualstage.instrument.registry import PluginInfo, discover
 
 COLUMNS = ("NAME", "KIND", "VERSION", "STATUS", "DISTRIBUTION", "SUMMARY / REASON")
 
 
+def option_record(spec: OptionSpec) -> dict[str, Any]:
+    """One option as JSON-compatible data: its description, default (null: none) and choices."""
+    return {"description": spec.description, "default": spec.default, "choices": list(spec.choices)}
+
+
+def option_text(spec: OptionSpec) -> str:
+    """An option's line in the listing: ``"line speed, baud (default 115200)"``,
+    ``"the object in the sphere (default glossy-sphere; one of empty, ...)"``."""
+    said = [f"default {json_text(spec.default)}"] if spec.default is not None else []
+    if spec.choices:
+        said.append("one of " + ", ".join(map(json_text, spec.choices)))
+    return spec.description + (f" ({'; '.join(said)})" if said else "")
+
+
+def json_text(value: Any) -> str:
+    """A value as ``--option key=value`` takes it: text as it is, anything else as JSON (``true``, ``0``)."""
+    return value if isinstance(value, str) else json.dumps(value)
+
+
 def plugin_record(info: PluginInfo) -> dict[str, Any]:
-    """One plugin as JSON-compatible data: what ``--json`` prints for each."""
+    """One plugin as JSON-compatible data: what ``--json`` prints for each (``options``: the description of
+    each option; ``option_specs``: also its default and choices)."""
+    specs = option_specs(info.spec.options) if info.spec is not None else {}
     return {
         "name": info.name,
         "kind": info.kind.value if info.kind is not None else None,
@@ -31,7 +53,8 @@ def plugin_record(info: PluginInfo) -> dict[str, Any]:
         "distribution": info.distribution,
         "target": info.target,
         "summary": info.summary,
-        "options": dict(info.spec.options) if info.spec is not None else {},
+        "options": {name: spec.description for name, spec in specs.items()},
+        "option_specs": {name: option_record(spec) for name, spec in specs.items()},
         "traceback": info.details,
     }
 
@@ -53,7 +76,10 @@ def _details(record: dict[str, Any]) -> list[str]:
     if record["options"]:
         width = max(map(len, record["options"]))
         lines.append("    options:")
-        lines += [f"      {key:<{width}}  {text}" for key, text in record["options"].items()]
+        lines += [
+            f"      {key:<{width}}  {option_text(OptionSpec(**spec))}"
+            for key, spec in record["option_specs"].items()
+        ]
     elif record["loaded"]:
         lines.append("    options: none")
     if record["traceback"]:
@@ -102,12 +128,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--json",
         action="store_true",
         help="print a JSON list, one object per plugin (name, kind, version, loaded, error, distribution, "
-        "target, summary, options, traceback)",
+        "target, summary, options, option_specs, traceback)",
     )
     parser.add_argument(
         "--verbose",
         "-v",
         action="store_true",
-        help="show each plugin's entry point and options, and the traceback of failed ones",
+        help="show each plugin's entry point and options (with their defaults and choices), and the "
+        "traceback of failed ones",
     )
     parser.set_defaults(func=run)

@@ -198,7 +198,18 @@ class QtInstrumentPanel(QWidget):
             self.connect_instrument()
 
     def connect_instrument(self, choice: InstrumentChoice | None = None) -> None:
-        """Build and connect the chosen instrument in the device thread."""
+        """Build and connect the chosen instrument in the device thread; with options the plugins do not
+        allow (the chooser marks them), say so and connect nothing."""
+        if choice is None:
+            problems = self.chooser.problems()
+            if problems:
+                show_error(
+                    self,
+                    "The plugin options are not valid: nothing was connected",
+                    "\n".join(problems),
+                    "Correct the options marked red in the Instrument panel, then Connect again.",
+                )
+                return
         choice = choice or self.chooser.choice()
         self._set_states(DeviceState.CONNECTING)
         self.connect_button.setEnabled(False)

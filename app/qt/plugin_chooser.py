@@ -1,5 +1,11 @@
 """Choosing the plugins of the instrument: one instrument plugin, or a galvo, a camera and a laser plugin,
-each with its documented options; plugins that failed to load are listed with their error."""
+each with its documented options; plugins that failed to load are listed with their error.
+
+An option the plugin declares with a default shows it greyed in its empty cell (``OptionSpec.default``); one
+with a list of choices is a drop-down of them, led by "default (...)"; a value the option does not allow (a
+seed of 1.5, a scene the plugin does not have) is marked red and said under the table, and ``problems()``
+lists them, so the instrument panel refuses to connect with a message instead of failing in the plugin.
+"""
 
 from __future__ import annotations
 
@@ -14,6 +20,7 @@ from PySide6.QtWidgets import (
     QFormLayout,
     QHeaderView,
     QLabel,
+    QLineEdit,
     QRadioButton,
     QTableWidget,
     QTableWidgetItem,
@@ -21,12 +28,13 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from dualstage.instrument.plugin import PluginKind
+from dualstage.instrument.plugin import OptionSpec, PluginKind
 from dualstage.instrument.registry import PluginRegistry
 
 from ..models.device_session import InstrumentChoice
 
 DEVICE_KINDS = (PluginKind.GALVO, PluginKind.CAMERA, PluginKind.LASER)
+INVALID_STYLE = "color: #c62828;"
 
 
 def parse_option(text: str) -> Any:
@@ -61,6 +69,11 @@ class QtPluginChooser(QWidget):
         self.options_table.horizontalHeader().setSectionResizeMode(1, QHeaderView.ResizeMode.Stretch)
         self.options_table.verticalHeader().hide()
         self.options_table.setMaximumHeight(190)  # the virtual stage's five options without a scroll bar
+        self.problem_label = QLabel()
+        self.problem_label.setObjectName("option-problems")
+        self.problem_label.setWordWrap(True)
+        self.problem_label.setStyleSheet(INVALID_STYLE)
+        self.problem_label.setVisible(False)
         self.broken_label = QLabel()
         self.broken_label.setObjectName("broken-plugins")
         self.broken_label.setWordWrap(True)
@@ -81,13 +94,14 @@ class QtPluginChooser(QWidget):
         note.setWordWrap(True)
         layout.addWidget(note)
         layout.addWidget(self.options_table)
+        layout.addWidget(self.problem_label)
         layout.addWidget(self.broken_label)
 
         self._values: dict[str, dict[str, Any]] = {}
+        self._editors: dict[tuple[str, str], QLineEdit | QComboBox] = {}
         self.whole.toggled.connect(self._mode_changed)
         for combo in (self.instrument_combo, *self.device_combos.values()):
             combo.currentIndexChanged.connect(self._rebuild_options)
-        self.options_table.itemChanged.connect(self._option_edited)
         self.set_choice(InstrumentChoice())
 
     def _combo(self, kind: PluginKind) -> QComboBox:
@@ -148,48 +162,98 @@ class QtPluginChooser(QWidget):
 
     def _rebuild_options(self) -> None:
         table = self.options_table
-        table.blockSignals(True)
         table.setRowCount(0)
+        self._editors = {}
         names = list(dict.fromkeys(self._selected()))
         for name in names:
             spec = self.registry.info(name).spec
-            for option, description in (spec.options if spec else {}).items():
+            for option, option_spec in (spec.option_specs if spec else {}).items():
                 row = table.rowCount()
                 table.insertRow(row)
                 key = QTableWidgetItem(option if len(names) == 1 else f"{name}: {option}")
                 key.setFlags(Qt.ItemFlag.ItemIsEnabled)
-                key.setToolTip(f"{name}: {description}")
+                key.setToolTip(f"{name}: {option_spec.description}")
                 key.setData(Qt.ItemDataRole.UserRole, (name, option))
-                value = self._values.get(name, {}).get(option)
-                cell = QTableWidgetItem("" if value is None else format_option(value))
-                cell.setToolTip(description)
                 table.setItem(row, 0, key)
-                table.setItem(row, 1, cell)
-        table.blockSignals(False)
+                editor = self._editor(name, option, option_spec, self._values.get(name, {}).get(option))
+                table.setCellWidget(row, 1, editor)
+                self._editors[(name, option)] = editor
+        self._show_problems()
         self.changed.emit()
 
-    def _option_edited(self, item: QTableWidgetItem) -> None:
-        if item.column() != 1:
-            return
-        name, option = self._option_item(item.row(), 0).data(Qt.ItemDataRole.UserRole)
-        text = item.text().strip()
-        values = self._values.setdefault(name, {})
-        if text:
-            values[option] = parse_option(text)
+    def _editor(self, name: str, option: str, spec: OptionSpec, value: Any) -> QLineEdit | QComboBox:
+        """The value cell of one option: a drop-down of its choices, or a line with its default greyed."""
+        default = "" if spec.default is None else format_option(spec.default)
+        editor: QLineEdit | QComboBox
+        if spec.choices:
+            editor = QComboBox()
+            editor.addItem(f"default ({default})" if default else "not set", None)
+            for choice in spec.choices:
+                editor.addItem(format_option(choice), choice)
+            if value is not None:
+                index = editor.findData(value)
+                if index < 0:  # a remembered value the plugin no longer offers: shown, and marked
+                    editor.addItem(format_option(value), value)
+                    index = editor.count() - 1
+                editor.setCurrentIndex(index)
+            editor.currentIndexChanged.connect(
+                lambda _, e=editor: self._option_edited(name, option, e.currentData())
+            )
         else:
+            editor = QLineEdit("" if value is None else format_option(value))
+            editor.setPlaceholderText(default)
+            editor.textChanged.connect(
+                lambda text: self._option_edited(
+                    name, option, parse_option(text.strip()) if text.strip() else None
+                )
+            )
+        editor.setFrame(False)
+        editor.setToolTip(spec.description + (f" (default {default})" if default else ""))
+        return editor
+
+    def _option_edited(self, name: str, option: str, value: Any) -> None:
+        values = self._values.setdefault(name, {})
+        if value is None:
             values.pop(option, None)
+        else:
+            values[option] = value
+        self._show_problems()
         self.changed.emit()
+
+    def problems(self) -> list[str]:
+        """What is wrong with the options given (``"virtual-stage: seed must be an integer, not 1.5"``)."""
+        out = []
+        for name in dict.fromkeys(self._selected()):
+            spec = self.registry.info(name).spec
+            specs = spec.option_specs if spec else {}
+            for option, value in self._values.get(name, {}).items():
+                problem = specs[option].problem(value) if option in specs else None
+                if problem is not None:
+                    out.append(f"{name}: option {option} {problem}")
+        return out
+
+    def _show_problems(self) -> None:
+        problems = self.problems()
+        for (name, option), editor in self._editors.items():
+            bad = any(p.startswith(f"{name}: option {option} ") for p in problems)
+            editor.setStyleSheet(INVALID_STYLE if bad else "")
+        self.problem_label.setText("\n".join(problems))
+        self.problem_label.setVisible(bool(problems))
 
     def set_option(self, plugin: str, option: str, value: Any) -> None:
-        """Set one option as if typed (tests, and the settings)."""
-        for row in range(self.options_table.rowCount()):
-            if self._option_item(row, 0).data(Qt.ItemDataRole.UserRole) == (plugin, option):
-                self._option_item(row, 1).setText(format_option(value))
-                return
-        raise KeyError(f"{plugin} has no option {option!r} shown")
+        """Set one option as if typed or chosen (tests, and the settings)."""
+        editor = self._editors.get((plugin, option))
+        if editor is None:
+            raise KeyError(f"{plugin} has no option {option!r} shown")
+        if isinstance(editor, QLineEdit):
+            editor.setText(format_option(value))
+            return
+        index = editor.findData(value)
+        if index < 0:
+            editor.addItem(format_option(value), value)
+            index = editor.count() - 1
+        editor.setCurrentIndex(index)
 
-    def _option_item(self, row: int, column: int) -> QTableWidgetItem:
-        """A cell of the options table: ``_rebuild_options`` fills both columns of every row."""
-        item = self.options_table.item(row, column)
-        assert item is not None, f"options table: no item at row {row}, column {column}"
-        return item
+    def option_editor(self, plugin: str, option: str) -> QLineEdit | QComboBox:
+        """The value cell of ``plugin``'s ``option`` (a drop-down where the option has choices)."""
+        return self._editors[(plugin, option)]

@@ -39,14 +39,14 @@ class QtSecondsBox(QDoubleSpinBox):
         except ValueError:
             return self.value()
 
-    def validate(self, text: str, pos: int) -> QValidator.State:
+    def validate(self, text: str, pos: int) -> tuple[QValidator.State, str, int]:
         try:
             seconds = parse_seconds(text)
         except ValueError:
-            return QValidator.State.Intermediate  # typing on: "2", "2e", "2e-"
+            return QValidator.State.Intermediate, text, pos  # typing on: "2", "2e", "2e-"
         if self.minimum() <= seconds <= self.maximum():
-            return QValidator.State.Acceptable
-        return QValidator.State.Intermediate
+            return QValidator.State.Acceptable, text, pos
+        return QValidator.State.Intermediate, text, pos
 
     def stepBy(self, steps: int) -> None:
         self.setValue(self.value() * 2.0**steps)

@@ -11,14 +11,15 @@ import os
 from collections.abc import Mapping
 from typing import Any
 
-from dualstage.instrument.plugin import PluginKind, PluginSpec, check_options, package_version
+from dualstage.instrument.plugin import OptionSpec, PluginKind, PluginSpec, check_options, package_version
 
 from .driver import OpenCVCamera
 
 NAME = "opencv-camera"
 
-OPTIONS: Mapping[str, str] = {
-    "source": "camera index (0 = the first camera), stream URL, or video file (default 0)",
+OPTIONS: Mapping[str, str | OptionSpec] = {
+    # the default as text: a source may be a number or a URL, so the type is not checked before connecting
+    "source": OptionSpec("camera index (0 = the first camera), stream URL, or video file", default="0"),
     "exposure": "seconds: set on a camera at connect; for a video file, the exposure it was recorded with "
     "(default: the camera's setting, or the file's frame period)",
     "gain": "set on a camera at connect, in the backend's CAP_PROP_GAIN units; for a video file, the gain it "

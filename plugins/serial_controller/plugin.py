@@ -13,27 +13,33 @@ from typing import Any
 
 from dualstage.instrument.devices import DEFAULT_TIMEOUT, Galvo, Laser
 from dualstage.instrument.limits import COMMAND_MAX, COMMAND_MIN, GalvoLimits
-from dualstage.instrument.plugin import PluginKind, PluginSpec, check_options, package_version
+from dualstage.instrument.plugin import OptionSpec, PluginKind, PluginSpec, check_options, package_version
 
 from .connection import DEFAULT_BAUDRATE
 from .galvo import SerialGalvo
 from .laser import SerialLaser
 
-_COMMON = {
+_COMMON: dict[str, str | OptionSpec] = {
     "port": "serial device of the controller (/dev/ttyUSB0, /dev/serial/by-id/..., COM3) or a pyserial URL; "
     "required",
-    "baudrate": f"line speed, baud (default {DEFAULT_BAUDRATE}); the same for the galvo and the laser",
-    "timeout": f"seconds a call waits for the controller when given none (default {DEFAULT_TIMEOUT:g})",
+    "baudrate": OptionSpec(
+        "line speed, baud; the same for the galvo and the laser", default=DEFAULT_BAUDRATE
+    ),
+    "timeout": OptionSpec(
+        "seconds a call waits for the controller when given none", default=float(DEFAULT_TIMEOUT)
+    ),
 }
-GALVO_OPTIONS = {
+GALVO_OPTIONS: dict[str, str | OptionSpec] = {
     **_COMMON,
     **{
-        f"{axis}_{end}": f"soft limit, command units (default {COMMAND_MIN if end == 'min' else COMMAND_MAX})"
+        f"{axis}_{end}": OptionSpec(
+            "soft limit, command units", default=COMMAND_MIN if end == "min" else COMMAND_MAX
+        )
         for axis in ("x", "y")
         for end in ("min", "max")
     },
 }
-LASER_OPTIONS = {
+LASER_OPTIONS: dict[str, str | OptionSpec] = {
     **_COMMON,
     "max_power": "highest power allowed, W (default: the controller's maximum)",
 }
@@ -74,7 +80,7 @@ def _positive(plugin: str, options: Mapping[str, Any], name: str, default: float
     return number
 
 
-def _common(plugin: str, options: Mapping[str, Any], allowed: Mapping[str, str]) -> tuple[str, int, float]:
+def _common(plugin: str, options: Mapping[str, Any], allowed: Mapping[str, object]) -> tuple[str, int, float]:
     check_options(plugin, options, allowed)
     port = _text_port(plugin, options)
     baudrate = _integer(plugin, options, "baudrate", DEFAULT_BAUDRATE, low=50, high=20_000_000)

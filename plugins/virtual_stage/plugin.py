@@ -11,20 +11,25 @@ from collections.abc import Mapping
 from typing import Any
 
 from dualstage.instrument.instrument import Instrument
-from dualstage.instrument.plugin import PluginKind, PluginSpec, check_options, package_version
+from dualstage.instrument.plugin import OptionSpec, PluginKind, PluginSpec, check_options, package_version
 
-from .config import StageConfig, load_stage_config
+from .config import SCENES, StageConfig, default_dict, load_stage_config
 from .devices import VirtualCamera, VirtualGalvo, VirtualLaser
 from .object_holder import VirtualObjectHolder
 from .simulated_rig import SimulatedRig
 from .true_calibration import calibration_for
 from .truth_service import truth
 
-OPTIONS = {
+_SHIPPED = default_dict()  # resources/config/virtual_stage.toml: the defaults the options show
+OPTIONS: dict[str, str | OptionSpec] = {
     "config": "TOML file of virtual-stage keys to change (defaults: resources/config/virtual_stage.toml)",
-    "scene": "empty, diffuse-sphere, mirror-sphere, glossy-sphere, glass-sphere, sphere-on-plane, still-life",
-    "seed": "integer seed of all simulated noise",
-    "realtime": "true: wait in wall-clock time for moves and exposures",
+    "scene": OptionSpec("the object in the sphere", default=_SHIPPED["scene"], choices=SCENES),
+    "seed": OptionSpec("integer seed of all simulated noise", default=_SHIPPED["seed"]),
+    "realtime": OptionSpec(
+        "true: wait in wall-clock time for moves and exposures",
+        default=_SHIPPED["realtime"],
+        choices=(False, True),
+    ),
     "overrides": "nested mapping of keys to change, applied last",
 }
 

@@ -98,6 +98,10 @@ def test_json_is_a_list_of_every_plugin(site, capsys):
         "target": "ds_test_lamp:PLUGIN",
         "summary": "a lamp that pretends to be a laser",
         "options": {"colour": "the lamp's colour", "brightness": "how bright, 0 to 1"},
+        "option_specs": {  # plain descriptions: no default, any value
+            "colour": {"description": "the lamp's colour", "default": None, "choices": []},
+            "brightness": {"description": "how bright, 0 to 1", "default": None, "choices": []},
+        },
         "traceback": None,
     }
     sdk = records["test-sdk"]
@@ -105,7 +109,22 @@ def test_json_is_a_list_of_every_plugin(site, capsys):
     assert sdk["error"] == "import failed: ImportError: the vendor SDK is not installed"
     assert "Traceback" in sdk["traceback"]
     assert records["opencv-camera"]["loaded"]
-    assert {len(r) for r in records.values()} == {10}
+    assert {len(r) for r in records.values()} == {11}
+    scene = records["virtual-stage"]["option_specs"]["scene"]
+    assert scene["default"] == "glossy-sphere" and "still-life" in scene["choices"]
+    assert records["virtual-stage"]["option_specs"]["realtime"]["choices"] == [False, True]
+
+
+def test_verbose_shows_defaults_and_choices(capsys):
+    assert cli.main(["plugins", "--verbose"]) == 0
+    out = capsys.readouterr().out
+    lines = {
+        line.split()[0]: " ".join(line.split()[1:]) for line in out.splitlines() if line.startswith(" " * 6)
+    }
+    assert lines["scene"].startswith("the object in the sphere (default glossy-sphere; one of empty, diffuse")
+    assert lines["seed"] == "integer seed of all simulated noise (default 0)"
+    assert lines["realtime"].endswith("(default false; one of false, true)")
+    assert lines["baudrate"] == "line speed, baud; the same for the galvo and the laser (default 115200)"
 
 
 def test_the_installed_command_sees_plugins_on_pythonpath(site):

@@ -44,12 +44,13 @@ def test_a_broken_plugin_is_listed_with_its_error_and_the_rest_works(
 
 
 def test_a_bad_plugin_option_fails_to_connect_with_a_dialog_naming_it(qtbot, window):
-    window.instrument_panel.chooser.set_option("virtual-stage", "scene", "teapot")
+    # a key only the plugin itself can check (the chooser checks declared defaults and choices first)
+    window.instrument_panel.chooser.set_option("virtual-stage", "overrides", {"teapot": 1})
     qtbot.mouseClick(window.instrument_panel.connect_button, Qt.MouseButton.LeftButton)
     qtbot.waitUntil(lambda: dialog("error-dialog") is not None, timeout=20_000)
     box = dialog("error-dialog")
     assert "Connecting the instrument failed" in box.text()
-    assert "scene" in box.informativeText() and "teapot" in box.informativeText()
+    assert "teapot" in box.informativeText()
     assert window.instrument_panel.indicators["galvo"].state.value == "failed"
     assert window.instrument_panel.connected is None
     box.accept()

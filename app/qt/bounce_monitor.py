@@ -78,18 +78,22 @@ class QtBounceMonitor(QWidget):
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.graphics = pg.GraphicsLayoutWidget()
-        titles = (  # (key, title, the vertical axis's label and units)
-            ("bounce", f"L_avg (solid), {RHO}·L_avg (dashed)", ("L_avg", "DN/s")),
-            ("saturated", "saturated pixels", ("saturated", "%")),
-            ("fps", "frame rate", ("rate", "frames/s")),
-            ("dropped", "dropped frames (cumulative)", ("dropped", "frames")),
+        titles = (  # (key, title, the vertical axis's units)
+            ("bounce", f"L_avg (solid), {RHO}·L_avg (dashed)", "DN/s"),
+            ("saturated", "saturated pixels", "%"),
+            ("fps", "frame rate", "frames/s"),
+            ("dropped", "dropped frames (cumulative)", "frames"),
         )
         self.plots: dict[str, pg.PlotItem] = {}
-        for row, (key, title, (name, units)) in enumerate(titles):
+        for row, (key, title, units) in enumerate(titles):
             plot = self.graphics.addPlot(row=row, col=0, title=title)
             left = plot.getAxis("left")
-            left.setLabel(name, units=units)
-            left.enableAutoSIPrefix(key == "bounce")  # "100 k" DN/s reads well; "m%" and "kframes" do not
+            # the units alone: a name beside them is longer than these plots are high (it is the title)
+            if key == "bounce":
+                left.setLabel(units=units)  # "kDN/s": ticks of 100, 200 read better than 100000, 200000
+            else:
+                left.setLabel(units)  # no SI prefix: "m%" and "kframes" read badly
+                left.enableAutoSIPrefix(False)
             left.setWidth(AXIS_WIDTH)  # new tick labels must not re-lay out the plots
             plot.setMinimumHeight(PLOT_MIN_HEIGHT)
             plot.showGrid(x=True, y=True, alpha=0.25)

@@ -1,13 +1,13 @@
 """A one-line label that shortens its text in the middle to the width it has (status-bar paths).
 
 A dataset's path is long and its end (the dataset's name) and start (what happens) both matter: the label
-keeps both and drops the middle with an ellipsis; the whole text is its tooltip. Like a ``steady_label``
-its size does not follow its text, so a new path does not re-lay out the status bar.
+keeps both and drops the middle with an ellipsis; the whole text is its tooltip. It asks for the width of
+the whole text and takes less when the bar has less (down to its minimum width).
 """
 
 from __future__ import annotations
 
-from PySide6.QtCore import Qt
+from PySide6.QtCore import QSize, Qt
 from PySide6.QtGui import QResizeEvent
 from PySide6.QtWidgets import QLabel, QSizePolicy, QWidget
 
@@ -19,7 +19,7 @@ class QtElidedLabel(QLabel):
         super().__init__(parent)
         self._full = ""
         self.setWordWrap(False)
-        self.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Fixed)
+        self.setSizePolicy(QSizePolicy.Policy.Preferred, QSizePolicy.Policy.Fixed)
         self.setMinimumWidth(minimum_width)
         self.setMinimumHeight(self.fontMetrics().height() + 2)
         self.setText(text)
@@ -28,6 +28,16 @@ class QtElidedLabel(QLabel):
         self._full = text
         self.setToolTip(text)
         self._elide()
+        self.updateGeometry()
+
+    def sizeHint(self) -> QSize:
+        """The whole text's width (the label asks for it; the layout may give less)."""
+        margins = self.contentsMargins()
+        width = self.fontMetrics().horizontalAdvance(self._full) + margins.left() + margins.right() + 4
+        return QSize(max(width, self.minimumWidth()), self.minimumHeight())
+
+    def minimumSizeHint(self) -> QSize:
+        return QSize(self.minimumWidth(), self.minimumHeight())
 
     def text(self) -> str:
         """The whole text (what ``setText`` was given)."""

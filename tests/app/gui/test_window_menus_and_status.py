@@ -53,7 +53,8 @@ def test_the_bounce_plots_have_room_and_units(qtbot):
     for key, units in (("bounce", "DN/s"), ("saturated", "%"), ("fps", "frames/s"), ("dropped", "frames")):
         plot = widget.plots[key]
         assert plot.minimumHeight() >= PLOT_MIN_HEIGHT >= 90
-        assert plot.getAxis("left").labelUnits == units
+        axis = plot.getAxis("left")
+        assert units in (axis.labelUnits, axis.labelText)
     assert widget.graphics.minimumHeight() >= 4 * PLOT_MIN_HEIGHT
 
 

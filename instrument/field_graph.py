@@ -20,7 +20,6 @@ import os
 from collections.abc import Callable
 from typing import Any
 
-import dask
 import dask.array
 import numpy as np
 from dask.base import tokenize
@@ -37,6 +36,7 @@ Summary = np.ndarray[Any, np.dtype[np.float64]]
 BlockDone = Callable[[int, int, Summary], None]
 
 da: Any = dask.array
+compute: Any = dask.compute  # type: ignore[attr-defined]
 
 #: glibc tuning dask.distributed sets for its workers by default: it fixes the mmap threshold at 128 KiB,
 #: so every frame-sized temporary of the HDR merge is mapped and faulted in afresh (docs/processing.md).
@@ -152,7 +152,7 @@ class Scheduler:
         selected = [delayed[i, j, 0] for i, j in blocks]
         if self.local:
             with _BlockReporter(graph.name, on_block, cancelled):
-                dask.compute(*selected, scheduler=self.name)
+                compute(*selected, scheduler=self.name)
             return
         if self._client is None:
             raise RuntimeError("Scheduler.compute_blocks: enter the scheduler (with Scheduler(...)) first")

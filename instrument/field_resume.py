@@ -64,7 +64,7 @@ def resumable(dataset: Dataset, mark: str, dtype: str) -> BlockRecord | None:
     root = zarr.open_group(os.fspath(dataset.path), mode="r")
     if "field" not in root:
         return None
-    field = root["field"]
+    field: Any = root["field"]
     partial = field.attrs.get(PARTIAL)
     if "units" in field.attrs or not isinstance(partial, dict):
         return None  # finished (a new run starts over) or made by a version without a record

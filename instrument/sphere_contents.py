@@ -27,6 +27,10 @@ class SphereContents(Protocol):
     def object_name(self) -> str: ...
 
     @property
+    def has_object(self) -> bool:
+        """Whether there is an object at all (a simulator's empty scene has none)."""
+
+    @property
     def holds_object(self) -> bool: ...
 
     def take_out(self) -> None:

@@ -21,9 +21,11 @@ def why_not_start(
     has_output: bool,
     has_calibration: bool,
     wizard_open: bool,
+    object_out: bool = False,
 ) -> Refusal | None:
     """The first thing that stops a scan (None: it can start). ``plan_problems``: None for a valid plan,
-    else the editor's problems (the first is shown)."""
+    else the editor's problems (the first is shown); ``object_out``: the instrument took its object out
+    of the sphere (for a calibration) and has not put it back."""
     title = "The scan did not start"
     if not connected:
         return Refusal(
@@ -48,5 +50,11 @@ def why_not_start(
             title,
             "the calibration wizard is using the instrument",
             "Finish or cancel the calibration wizard first.",
+        )
+    if object_out:
+        return Refusal(
+            title,
+            "the object is out of the sphere: the scan would record the empty sphere",
+            "Put it back first: Instrument > Put the object back.",
         )
     return None

@@ -37,6 +37,11 @@ SHORTCUTS: dict[str, tuple[str, str, str]] = {
         "Ctrl+Shift+K",
         "Measure a new calibration of the connected instrument, step by step",
     ),
+    "sphere_object": (
+        "Take the object &out / put it back",
+        "",
+        "The instrument takes the object out of the sphere (a calibration needs it empty) or puts it back",
+    ),
     "connect": ("C&onnect / disconnect", "Ctrl+K", "Connect the instrument chosen in the Instrument panel"),
     "start": ("S&tart scan", "F5", "Start the plan into the output directory"),
     "pause": ("&Pause / resume scan", "F6", "Pause after the current point, or resume"),

@@ -32,6 +32,7 @@ from dualstage.instrument.engine.states import Reason, RunState
 from dualstage.instrument.registry import PluginRegistry
 from dualstage.instrument.scan_plan import plan_from_dict
 from dualstage.instrument.scan_setup import free_bytes
+from dualstage.instrument.sphere_contents import SphereContents, contents_text
 
 from ..models.device_session import ConnectedInstrument, DeviceSession, InstrumentChoice
 from ..models.display_schedule import DISPLAY_INTERVAL_MS, DisplaySchedule
@@ -180,6 +181,7 @@ class QtMainWindow(QMainWindow):
             "quit": action("&File", "quit", self.close),
             "connect": action("&Instrument", "connect", self.instrument_panel.toggle_connection),
             "calibrate": action("&Instrument", "calibrate", self.open_calibration_wizard),
+            "sphere_object": action("&Instrument", "sphere_object", self.move_sphere_object),
             "start": action("&Scan", "start", self.start_scan),
             "pause": action("&Scan", "pause", self.toggle_pause),
             "abort": action("&Scan", "abort", self.request_abort),
@@ -352,6 +354,7 @@ class QtMainWindow(QMainWindow):
             has_output=out is not None,
             has_calibration=self.calibration is not None,
             wizard_open=self.calibration_wizard is not None,
+            object_out=connected is not None and _object_out(connected.instrument.contents),
         )
         if refusal is not None:
             self._error(refusal.title, refusal.reason, refusal.todo or None)
@@ -504,6 +507,10 @@ class QtMainWindow(QMainWindow):
         """A relighting window on ``dataset`` (it says what is wrong if the dataset has no preview); a
         complete dataset without a field is offered for processing first (None: nothing opened)."""
         if field_state(dataset) != "processed" and DatasetReadiness.read(dataset).problem == "":
+
+            def process() -> None:
+                self.open_process_dialog(dataset)
+
             self._dialogs.append(
                 confirm(
                     self,
@@ -512,7 +519,7 @@ class QtMainWindow(QMainWindow):
                     "Processing reads its raw frames once (it can be cancelled and continued); Relight "
                     "opens when it is done.",
                     yes="Process",
-                    on_yes=lambda: self.open_process_dialog(dataset),
+                    on_yes=process,
                 )
             )
             return None
@@ -533,9 +540,35 @@ class QtMainWindow(QMainWindow):
             QTimer.singleShot(50, self, lambda: self._update_calibrate_when_idle(tries - 1))
 
     def _update_calibrate_action(self) -> None:
-        """Calibrate needs a connected instrument that no scan and no other wizard is using."""
-        free = self.instrument_panel.connected is not None and not self.controller.active
-        self.actions_by_key["calibrate"].setEnabled(free and self.calibration_wizard is None)
+        """Calibrate needs a connected instrument that no scan and no other wizard is using; so does
+        moving the object (on an instrument that can: ``Instrument.contents``)."""
+        connected = self.instrument_panel.connected
+        free = connected is not None and not self.controller.active and self.calibration_wizard is None
+        self.actions_by_key["calibrate"].setEnabled(free)
+        contents = connected.instrument.contents if connected is not None else None
+        move = self.actions_by_key["sphere_object"]
+        move.setEnabled(free and contents is not None and contents.has_object)
+        text = "Put the object &back" if _object_out(contents) else "Take the object &out"
+        move.setText(f"{text} (for a calibration)" if text.endswith("out") else text)
+
+    def move_sphere_object(self) -> None:
+        """Take the object out of the sphere, or put it back (an instrument that can: the virtual stage)."""
+        connected = self.instrument_panel.connected
+        contents = connected.instrument.contents if connected is not None else None
+        if contents is None or not self.actions_by_key["sphere_object"].isEnabled():
+            return
+        out = not _object_out(contents)
+        self.actions_by_key["sphere_object"].setEnabled(False)
+
+        def moved(_: object) -> None:
+            log.info("%s", contents_text(contents))
+            self._update_calibrate_action()
+
+        def failed(exc: BaseException) -> None:
+            self._update_calibrate_action()
+            self._error("The object was not moved", exc)
+
+        self.device_tasks.submit(contents.take_out if out else contents.put_back, moved, failed)
 
     def open_calibration_wizard(self) -> None:
         """Calibrate the connected instrument step by step, starting from the active calibration.
@@ -673,3 +706,8 @@ class QtMainWindow(QMainWindow):
         self.disk_tasks.shutdown(wait=True)
         self.log_panel.detach()
         super().closeEvent(event)
+
+
+def _object_out(contents: SphereContents | None) -> bool:
+    """Whether the instrument took its object out of the sphere and has not put it back."""
+    return contents is not None and contents.has_object and not contents.holds_object

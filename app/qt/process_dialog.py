@@ -46,7 +46,7 @@ class QtProcessDialog(QDialog):
         self,
         dataset: Path,
         *,
-        relight: Callable[[Path], None],
+        relight: Callable[[Path], object],
         job: ProcessingJob | None = None,
         parent: QWidget | None = None,
     ) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from html import escape
 
+from PySide6.QtCore import Qt
 from PySide6.QtWidgets import QHBoxLayout, QLabel, QPushButton, QVBoxLayout, QWidget
 
 from dualstage.instrument.sphere_contents import PUT_BACK, TAKE_OUT, SphereContents, contents_text
@@ -45,7 +46,7 @@ class QtSphereContentsBox(QWidget):
         self.button.setObjectName("sphere-button")
         self.button.clicked.connect(act)
         self.state_label = steady_label()
-        self.state_label.setWordWrap(True)
+        self.state_label.setTextFormat(Qt.TextFormat.RichText)  # escaped text, an error in colour
         row = QHBoxLayout()
         row.addWidget(self.button)
         row.addWidget(self.state_label, 1)

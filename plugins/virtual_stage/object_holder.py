@@ -26,6 +26,10 @@ class VirtualObjectHolder:
         return "nothing (the empty scene)" if scene == "empty" else f"the {scene} scene's object"
 
     @property
+    def has_object(self) -> bool:
+        return bool(self.rig.config.scene != "empty")
+
+    @property
     def holds_object(self) -> bool:
         return self.rig.holds_object
 

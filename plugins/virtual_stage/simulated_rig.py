@@ -205,7 +205,7 @@ class SimulatedRig:
     @property
     def holds_object(self) -> bool:
         """Whether the configured scene's object is in the sphere now (never for the ``empty`` scene)."""
-        return self.optics.config.scene != "empty"
+        return bool(self.optics.config.scene != "empty")
 
     def take_out_object(self) -> None:
         """Simulation control: take the object out, as an operator does for a calibration; the camera

@@ -18,8 +18,8 @@ from distributed import LocalCluster
 
 from dualstage.instrument import process_dataset as process_module
 from dualstage.instrument.dataset import Dataset
-from dualstage.instrument.field_kernel import FieldKernel, FieldRecipe
 from dualstage.instrument.dataset_info import field_state
+from dualstage.instrument.field_kernel import FieldKernel, FieldRecipe
 from dualstage.instrument.process_dataset import ProcessingCancelled, process_dataset
 from dualstage.processing import fisheye
 from dualstage.processing.errors import InputError

@@ -450,3 +450,25 @@ def test_calibrate_is_offered_only_while_no_scan_runs(qtbot, window, tmp_path):
     qtbot.mouseClick(window.instrument_panel.connect_button, Qt.MouseButton.LeftButton)  # disconnect
     qtbot.waitUntil(lambda: window.instrument_panel.connected is None, timeout=10_000)
     assert not action.isEnabled()
+
+
+@pytest.mark.gui
+def test_the_instrument_menu_moves_the_object_and_no_scan_starts_while_it_is_out(qtbot, window, tmp_path):
+    connected = connect(qtbot, window)
+    contents = connected.instrument.contents
+    move = window.actions_by_key["sphere_object"]
+    assert move.isEnabled() and move.text().startswith("Take the object &out")
+    move.trigger()
+    qtbot.waitUntil(lambda: not contents.holds_object, timeout=10_000)
+    qtbot.waitUntil(lambda: move.text() == "Put the object &back", timeout=5_000)
+    set_plan(window, tmp_path / "scan-1")
+    window.start_scan()
+    qtbot.waitUntil(lambda: dialog("error-dialog") is not None)
+    assert "the object is out of the sphere" in dialog("error-dialog").informativeText()
+    assert "Put the object back" in dialog("error-dialog").informativeText()
+    dialog("error-dialog").accept()
+    assert window.session is None
+    move.trigger()
+    qtbot.waitUntil(lambda: contents.holds_object, timeout=10_000)
+    window.start_scan()
+    wait_finished(qtbot, window)

@@ -60,7 +60,7 @@ def test_a_calibration_step_refuses_to_run_with_the_object_in_the_sphere():
     instrument.connect()
     try:
         run = CalibrationRun(instrument, calibration_from_dict(calibration_for(instrument)))
-        with pytest.raises(ValueError, match="holds the object.*take the object out"):
+        with pytest.raises(ValueError, match=r"holds the object.*take the object out"):
             run.run_step("dark")
         instrument.contents.take_out()
         assert run.run_step("dark").name == "dark"

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from PySide6.QtCore import Qt
+from PySide6.QtCore import QElapsedTimer, Qt, QTimer
 from PySide6.QtWidgets import QApplication, QMessageBox
 
 from dualstage.instrument.scan_plan import plan_from_dict
@@ -38,3 +38,28 @@ def dialog(name):
     boxes = [w for w in QApplication.topLevelWidgets() if isinstance(w, QMessageBox) and w.isVisible()]
     boxes = [b for b in boxes if b.objectName() == name]
     return boxes[-1] if boxes else None
+
+
+class StallMeter:
+    """The longest gap between ticks of a 5 ms timer: how long the event loop was kept from running."""
+
+    def __init__(self) -> None:
+        self.clock = QElapsedTimer()
+        self.timer = QTimer(interval=5, timeout=self._tick)
+        self.timer.setTimerType(Qt.TimerType.PreciseTimer)
+        self.gaps: list[float] = []
+        self._last: float | None = None
+
+    def start(self) -> None:
+        self.clock.start()
+        self.timer.start()
+
+    def _tick(self) -> None:
+        now = self.clock.nsecsElapsed() / 1e6
+        if self._last is not None:
+            self.gaps.append(now - self._last)
+        self._last = now
+
+    def stop(self) -> float:
+        self.timer.stop()
+        return max(self.gaps)

@@ -11,41 +11,16 @@ import json
 
 import numpy as np
 import pytest
-from PySide6.QtCore import QElapsedTimer, Qt, QTimer
+from PySide6.QtCore import Qt
 from PySide6.QtWidgets import QMessageBox
 
 from dualstage.app.models.scan_record import SATURATED_FRACTION
 from dualstage.instrument.dataset import Dataset
 from dualstage.instrument.engine.states import RunState
 
-from .gui_helpers import connect, dialog, set_plan, wait_finished
+from .gui_helpers import StallMeter, connect, dialog, set_plan, wait_finished
 
 pytestmark = pytest.mark.gui
-
-
-class StallMeter:
-    """The longest gap between ticks of a 5 ms timer: how long the event loop was kept from running."""
-
-    def __init__(self) -> None:
-        self.clock = QElapsedTimer()
-        self.timer = QTimer(interval=5, timeout=self._tick)
-        self.timer.setTimerType(Qt.TimerType.PreciseTimer)
-        self.gaps: list[float] = []
-        self._last: float | None = None
-
-    def start(self) -> None:
-        self.clock.start()
-        self.timer.start()
-
-    def _tick(self) -> None:
-        now = self.clock.nsecsElapsed() / 1e6
-        if self._last is not None:
-            self.gaps.append(now - self._last)
-        self._last = now
-
-    def stop(self) -> float:
-        self.timer.stop()
-        return max(self.gaps)
 
 
 def best_of_bracket(values, exposure, saturated):

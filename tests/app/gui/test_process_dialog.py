@@ -16,7 +16,7 @@ from dualstage.instrument.dataset_info import field_state
 from dualstage.instrument.process_dataset import process_dataset
 
 from ...virtual_datasets import record
-from .gui_helpers import dialog
+from .gui_helpers import StallMeter, dialog
 
 
 @pytest.fixture
@@ -127,3 +127,23 @@ def test_relighting_an_unprocessed_dataset_offers_to_process_it_first(qtbot, win
     qtbot.mouseClick(yes, Qt.MouseButton.LeftButton)
     qtbot.waitUntil(lambda: scan.resolve() in window.process_dialogs, timeout=5_000)
     window.process_dialogs[scan.resolve()].close()
+
+
+@pytest.mark.gui
+def test_the_window_stays_responsive_while_a_dataset_is_processed(qtbot, window, tmp_path):
+    dataset, _ = record(tmp_path / "big", rows=8, cols=8, scene="glossy-sphere")  # 16 blocks
+    process = window.open_process_dialog(dataset.path)
+    meter = StallMeter()
+    meter.start()
+    qtbot.mouseClick(process.process_button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: process.job.status().state is JobState.DONE, timeout=120_000)
+    stall_ms = meter.stop()
+    status = process.job.status()
+    print(
+        f"longest event-loop stall while processing: {stall_ms:.1f} ms over {len(meter.gaps)} ticks; "
+        f"processed in {status.elapsed_s:.1f} s"
+    )
+    # Not a speed test (as the scan's, docs/desktop-application.md): the window never waits for the
+    # processing, which runs for seconds; a stall past 250 ms would mean it did.
+    assert stall_ms < 250.0
+    process.close()

@@ -3,7 +3,9 @@
 ``--env FILE|builtin:NAME``, ``--rotate YAW,PITCH,ROLL`` (degrees, as ``envmap convert``), ``--exposure
 EV|auto``, ``--out FILE.exr|FILE.png``: EXR is linear radiance (float32) times 2**EV, PNG is
 8-bit sRGB of that (processing.tonemap). ``auto`` picks the EV from the image itself
-(``tonemap.auto_exposure_ev``, as the relighting window's *Auto*) and says which.
+(``tonemap.auto_exposure_ev``, as the relighting window's *Auto*) and says which. Without ``--exposure`` an
+8-bit image (PNG, and a turntable's MP4 or PNG frames) is exposed automatically, an EXR not at all (0 EV:
+the radiance as it is).
 """
 
 from __future__ import annotations
@@ -66,10 +68,11 @@ def add_relight_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--exposure",
         type=_exposure,
-        default=0.0,
+        default=None,
         metavar="EV|auto",
-        help="scale the image by 2**EV (default 0; e.g. -2 for a quarter); auto: the EV at "
-        "which 99 %% of the image's lit pixels stay within white (a still image only)",
+        help="scale the image by 2**EV (e.g. -2 for a quarter); auto: the EV at which 99 %% of the image's "
+        "lit pixels stay within white. Default: auto for 8-bit output (PNG, MP4), 0 for EXR (linear "
+        "radiance as it is)",
     )
     parser.add_argument(
         "--out",
@@ -78,6 +81,14 @@ def add_relight_options(parser: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="output image: .exr (linear radiance, float32) or .png (8-bit sRGB)",
     )
+
+
+def exposure_choice(args: argparse.Namespace) -> float | str:
+    """``--exposure`` as given (EV, or ``AUTO``); when not given, ``AUTO`` for an 8-bit ``--out`` and 0 EV
+    for an EXR (``.exr``, or a sequence ``NAME_%04d.exr``), which keeps the radiance unscaled."""
+    if args.exposure is not None:
+        return float(args.exposure) if args.exposure != AUTO else AUTO
+    return 0.0 if Path(args.out).suffix.lower() == ".exr" else AUTO
 
 
 def rotation_matrix(args: argparse.Namespace) -> NDArray[np.float64] | None:
@@ -104,20 +115,21 @@ def render_image(args: argparse.Namespace, render: Renderer, *, unit: str, desc:
     image to ``args.out``; shared by ``render`` and ``truth``."""
     out = check_output(args.out)
     rotation = rotation_matrix(args)
+    choice = exposure_choice(args)
+    auto = choice == AUTO
     with progress_bar(desc, unit) as progress:
-        auto = args.exposure == AUTO
         image = render(
             args.dataset,
             args.env,
             rotation=rotation,
-            exposure_ev=0.0 if auto else args.exposure,
+            exposure_ev=0.0 if auto else choice,
             progress=progress,
         )
     exposure = ""
     if auto:
         ev = tonemap.auto_exposure_ev(image)
         image = image * 2.0**ev
-        exposure = f" at {ev:+.2f} EV (auto)"
+        exposure = f" at {ev:+.2f} EV (auto{'' if args.exposure == AUTO else '; --exposure EV fixes it'})"
     note = write_image(out, image)
     print(f"{out}: {image.shape[1]} x {image.shape[0]} {what} under {args.env}{exposure}{note}")
     return 0

@@ -77,22 +77,39 @@ def test_exposure_auto_picks_the_ev_from_the_image_and_says_which(scan, tmp_path
     assert abs(ev) > 0.5  # not the default
     assert f"at {ev:+.2f} EV (auto)" in out
     np.testing.assert_allclose(read_envmap(auto), linear * 2.0**ev, rtol=1e-6)
-    _one_line_error(
-        capsys,
-        [
-            "render",
-            str(scan),
-            *env,
-            "--exposure",
-            "auto",
-            "--turntable",
-            "8",
-            "--out",
-            str(tmp_path / "t.mp4"),
-        ],
-        "same exposure",
+    # a turntable takes the first pose's EV for every frame
+    frames = tmp_path / "t_%02d.exr"
+    assert (
+        main(["render", str(scan), *env, "--exposure", "auto", "--turntable", "2", "--out", str(frames)]) == 0
     )
+    assert f"exposed at {ev:+.2f} EV (auto, from the first pose" in capsys.readouterr().out
+    np.testing.assert_allclose(read_envmap(tmp_path / "t_00.exr"), linear * 2.0**ev, rtol=1e-5)
     _one_line_error(capsys, ["render", str(scan), *env, "--exposure", "bright", "--out", "a.exr"], "'auto'")
+
+
+def test_an_8_bit_image_is_exposed_automatically_unless_an_ev_is_given(scan, tmp_path, capsys) -> None:
+    from dualstage.processing import tonemap  # noqa: PLC0415
+
+    if "field" not in zarr.open_group(scan, mode="r"):  # not yet processed by the test above
+        assert main(["process", str(scan)]) == 0
+    env = ["--env", "builtin:sun-sky", "--rotate", "40"]
+    exr, png, fixed = tmp_path / "plain.exr", tmp_path / "default.png", tmp_path / "fixed.png"
+    assert main(["render", str(scan), *env, "--out", str(exr)]) == 0  # EXR: linear, 0 EV
+    assert "EV" not in capsys.readouterr().out
+    linear = read_envmap(exr).astype(np.float64)
+    ev = tonemap.auto_exposure_ev(linear)
+    assert abs(ev) > 0.5
+    assert main(["render", str(scan), *env, "--out", str(png)]) == 0
+    assert f"at {ev:+.2f} EV (auto; --exposure EV fixes it)" in capsys.readouterr().out
+    expected = tonemap.to_display_8bit(np.maximum(linear, 0.0), exposure_ev=ev)
+    np.testing.assert_allclose(cv2.imread(str(png))[..., ::-1], expected, atol=1)  # float32 EXR vs float64
+    assert (
+        main(["render", str(scan), *env, "--exposure", "0", "--out", str(fixed)]) == 0
+    )  # a fixed EV on request
+    assert "EV" not in capsys.readouterr().out
+    at_zero = tonemap.to_display_8bit(np.maximum(linear, 0.0), exposure_ev=0.0)
+    np.testing.assert_allclose(cv2.imread(str(fixed))[..., ::-1], at_zero, atol=1)
+    assert np.abs(at_zero.astype(int) - expected.astype(int)).max() > 10
 
 
 def test_errors_are_one_line(scan, tmp_path, capsys) -> None:

@@ -43,6 +43,11 @@ class SphereContents(Protocol):
         """Keys of the instrument's description that depend on the contents (a dataset records them)."""
 
 
+def object_out(contents: SphereContents | None) -> bool:
+    """Whether the instrument took its object out of the sphere and has not put it back."""
+    return contents is not None and contents.has_object and not contents.holds_object
+
+
 def contents_text(contents: SphereContents | None) -> str:
     """One line for an operator: what the sphere holds now, or that the software cannot tell."""
     if contents is None:

@@ -28,6 +28,7 @@ from PySide6.QtWidgets import (
 from dualstage.instrument.devices import Frame
 from dualstage.instrument.instrument import Instrument
 from dualstage.instrument.limits import COMMAND_MAX, COMMAND_MIN
+from dualstage.instrument.sphere_contents import SphereContents, contents_text, object_out
 
 from ..models.device_session import ConnectedInstrument, DeviceSession, DeviceState, InstrumentChoice
 from ..models.latest_value import LatestValue
@@ -69,6 +70,7 @@ class QtInstrumentPanel(QWidget):
 
     instrument_changed = Signal(object)
     states_changed = Signal(str)  # state_summary()
+    contents_changed = Signal()  # the object was taken out of the sphere or put back
 
     def __init__(self, session: DeviceSession, tasks: QtTaskQueue, parent: QWidget | None = None) -> None:
         super().__init__(parent)
@@ -111,6 +113,14 @@ class QtInstrumentPanel(QWidget):
         self.jog_step.addItems(["10", "100", "1000", "4000"])
         self.jog_step.setCurrentIndex(2)
         self.readback_label = steady_label("position: -")
+        self.sphere_label = steady_label("")
+        self.sphere_button = QPushButton("Take the object out")
+        self.sphere_button.setObjectName("sphere-object-button")
+        self.sphere_button.setToolTip(
+            "The instrument takes the object out of the sphere (a calibration needs it empty) or puts it back"
+        )
+        self.sphere_button.clicked.connect(self.move_object)
+        self._moving_object = False
         self.live_box = QCheckBox("live view")
         self.live_box.setToolTip("Grab frames continuously into the fisheye monitor")
 
@@ -134,6 +144,12 @@ class QtInstrumentPanel(QWidget):
         form.addRow("", self.position_problem)
         form.addRow("jog step", self._jog_pad())
         form.addRow("", self.readback_label)
+        self.sphere_row = QWidget()
+        sphere = QHBoxLayout(self.sphere_row)
+        sphere.setContentsMargins(0, 0, 0, 0)
+        sphere.addWidget(self.sphere_button)
+        sphere.addWidget(self.sphere_label, 1)
+        form.addRow("sphere", self.sphere_row)
         form.addRow(self.live_box)
 
         plugins_box = QGroupBox("Instrument")
@@ -242,10 +258,53 @@ class QtInstrumentPanel(QWidget):
             connected.bit_depth,
         )
         self._update_enabled()
+        self.show_contents()
         self.refresh_status()
         self.instrument_changed.emit(connected)
         if self.live_box.isChecked():
             self._request_live_frame()
+
+    # --- the object in the sphere ----------------------------------------------------------------
+    def contents(self) -> SphereContents | None:
+        """The connected instrument's object holder (None: none, or the operator moves the object)."""
+        return self.connected.instrument.contents if self.connected is not None else None
+
+    def show_contents(self) -> None:
+        """The sphere row: what the sphere holds and the button that moves it (shown only for an
+        instrument that can move its object)."""
+        contents = self.contents()
+        can = contents is not None and contents.has_object
+        self.sphere_row.setVisible(can)
+        if contents is None or not can:
+            return
+        self.sphere_button.setText("Put the object back" if object_out(contents) else "Take the object out")
+        self.sphere_button.setEnabled(not self._moving_object and not self._locked)
+        self.sphere_label.setText(
+            "moving the object\u2026" if self._moving_object else contents_text(contents)
+        )
+
+    def move_object(self) -> None:
+        """Take the object out of the sphere or put it back, in the device thread."""
+        contents = self.contents()
+        if contents is None or self._moving_object or self._locked:
+            return
+        out = not object_out(contents)
+        self._moving_object = True
+        self.show_contents()
+
+        def moved(_: object) -> None:
+            self._moving_object = False
+            log.info("%s", contents_text(contents))
+            self.show_contents()
+            self.contents_changed.emit()
+
+        def failed(exc: BaseException) -> None:
+            self._moving_object = False
+            self.show_contents()
+            self.contents_changed.emit()
+            show_error(self, "The object was not moved", exc)
+
+        self.tasks.submit(contents.take_out if out else contents.put_back, moved, failed)
 
     def _connect_failed(self, exc: BaseException) -> None:
         self._set_states(DeviceState.FAILED)
@@ -295,6 +354,7 @@ class QtInstrumentPanel(QWidget):
         self.connect_button.setEnabled(not self._locked)
         self.connect_button.setText("Disconnect" if connected else "Connect")
         self.devices_box.setEnabled(connected and not self._locked)
+        self.show_contents()
 
     # --- device settings --------------------------------------------------------------------------
     def refresh_status(self) -> None:
@@ -314,6 +374,8 @@ class QtInstrumentPanel(QWidget):
         self.tasks.submit(work, done, failed)
 
     def _show_status(self, status: dict[str, Any], issued: int) -> None:
+        self.show_contents()  # read after the calibration wizard's restore, which may put the object back
+        self.contents_changed.emit()
         if issued != self._commands:
             # the operator sent a command after this status was asked for (say, Go right after connecting):
             # the controls hold the new targets, which this status predates

@@ -32,7 +32,7 @@ from dualstage.instrument.engine.states import Reason, RunState
 from dualstage.instrument.registry import PluginRegistry
 from dualstage.instrument.scan_plan import plan_from_dict
 from dualstage.instrument.scan_setup import free_bytes
-from dualstage.instrument.sphere_contents import SphereContents, contents_text
+from dualstage.instrument.sphere_contents import object_out
 
 from ..models.device_session import ConnectedInstrument, DeviceSession, InstrumentChoice
 from ..models.display_schedule import DISPLAY_INTERVAL_MS, DisplaySchedule
@@ -195,6 +195,7 @@ class QtMainWindow(QMainWindow):
     def _wire(self) -> None:
         self.instrument_panel.instrument_changed.connect(self._instrument_changed)
         self.instrument_panel.states_changed.connect(self.device_status.setText)
+        self.instrument_panel.contents_changed.connect(self._update_calibrate_action)
         self.scan_panel.start_requested.connect(self.start_scan)
         self.scan_panel.pause_requested.connect(self.controller.pause)
         self.scan_panel.resume_requested.connect(self.controller.resume)
@@ -354,7 +355,7 @@ class QtMainWindow(QMainWindow):
             has_output=out is not None,
             has_calibration=self.calibration is not None,
             wizard_open=self.calibration_wizard is not None,
-            object_out=connected is not None and _object_out(connected.instrument.contents),
+            object_out=connected is not None and object_out(connected.instrument.contents),
         )
         if refusal is not None:
             self._error(refusal.title, refusal.reason, refusal.todo or None)
@@ -548,27 +549,13 @@ class QtMainWindow(QMainWindow):
         contents = connected.instrument.contents if connected is not None else None
         move = self.actions_by_key["sphere_object"]
         move.setEnabled(free and contents is not None and contents.has_object)
-        text = "Put the object &back" if _object_out(contents) else "Take the object &out"
+        text = "Put the object &back" if object_out(contents) else "Take the object &out"
         move.setText(f"{text} (for a calibration)" if text.endswith("out") else text)
 
     def move_sphere_object(self) -> None:
         """Take the object out of the sphere, or put it back (an instrument that can: the virtual stage)."""
-        connected = self.instrument_panel.connected
-        contents = connected.instrument.contents if connected is not None else None
-        if contents is None or not self.actions_by_key["sphere_object"].isEnabled():
-            return
-        out = not _object_out(contents)
-        self.actions_by_key["sphere_object"].setEnabled(False)
-
-        def moved(_: object) -> None:
-            log.info("%s", contents_text(contents))
-            self._update_calibrate_action()
-
-        def failed(exc: BaseException) -> None:
-            self._update_calibrate_action()
-            self._error("The object was not moved", exc)
-
-        self.device_tasks.submit(contents.take_out if out else contents.put_back, moved, failed)
+        if self.actions_by_key["sphere_object"].isEnabled():
+            self.instrument_panel.move_object()
 
     def open_calibration_wizard(self) -> None:
         """Calibrate the connected instrument step by step, starting from the active calibration.
@@ -706,8 +693,3 @@ class QtMainWindow(QMainWindow):
         self.disk_tasks.shutdown(wait=True)
         self.log_panel.detach()
         super().closeEvent(event)
-
-
-def _object_out(contents: SphereContents | None) -> bool:
-    """Whether the instrument took its object out of the sphere and has not put it back."""
-    return contents is not None and contents.has_object and not contents.holds_object

@@ -472,3 +472,21 @@ def test_the_instrument_menu_moves_the_object_and_no_scan_starts_while_it_is_out
     qtbot.waitUntil(lambda: contents.holds_object, timeout=10_000)
     window.start_scan()
     wait_finished(qtbot, window)
+
+
+@pytest.mark.gui
+def test_the_instrument_panel_moves_the_object_and_shows_where_it_is(qtbot, window):
+    connected = connect(qtbot, window)
+    panel, contents = window.instrument_panel, connected.instrument.contents
+    assert panel.sphere_row.isVisibleTo(panel) and "holds the object" in panel.sphere_label.text()
+    qtbot.mouseClick(panel.sphere_button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: panel.sphere_button.text() == "Put the object back", timeout=10_000)
+    assert not contents.holds_object and "the sphere is empty" in panel.sphere_label.text()
+    assert window.actions_by_key["sphere_object"].text() == "Put the object &back"
+    qtbot.mouseClick(panel.sphere_button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: contents.holds_object, timeout=10_000)
+    qtbot.mouseClick(panel.connect_button, Qt.MouseButton.LeftButton)  # an empty scene: nothing to move
+    qtbot.waitUntil(lambda: panel.connected is None, timeout=10_000)
+    connect(qtbot, window, scene="empty")
+    assert not panel.sphere_row.isVisibleTo(panel)
+    assert not window.actions_by_key["sphere_object"].isEnabled()

@@ -3,9 +3,9 @@
     dualstage gui [--settings FILE] [--check] [--relight DATASET]
 
 It starts on the virtual stage unless the Instrument panel (remembered in the settings) names other
-plugins. ``--relight DATASET`` also opens the real-time relighting window on a processed dataset (File >
-Relight a dataset in the window). Qt is imported only here, so every other command runs where no display
-libraries exist.
+plugins. ``--relight DATASET`` opens only the real-time relighting window on a processed dataset, no
+instrument (File > Relight a dataset in the main window opens the same window beside it). Qt is imported
+only here, so every other command runs where no display libraries exist.
 """
 
 from __future__ import annotations
@@ -31,7 +31,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--check", action="store_true", help="check that the application can start here, then exit"
     )
     parser.add_argument(
-        "--relight", type=Path, metavar="DATASET", help="also open the relighting window on this dataset"
+        "--relight",
+        type=Path,
+        metavar="DATASET",
+        help="open only the relighting window on this processed dataset",
     )
     parser.set_defaults(func=run)
 

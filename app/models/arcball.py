@@ -1,4 +1,12 @@
-"""Turning the environment with the mouse: an arcball (Shoemake 1992) in the relit view's frame.
+"""Turning the environment with the mouse: a turntable, and an arcball (Shoemake 1992), in the relit
+view's frame.
+
+The turntable (``turntable_rotation``, a plain drag in the relighting window) turns about fixed axes: a
+horizontal drag about the world's up (+z: the yaw of ``rotation.euler_to_matrix``), a vertical drag about
+the view's right (the pitch the operator sees), ``TURNTABLE_DEG`` degrees for a drag across the widget's
+shorter side; the horizon never rolls.
+
+The arcball (``drag_rotation``, a drag with Shift) turns freely:
 
 A widget point ``(x, y)`` (pixels, y down) lies on a unit sphere centred in the widget, of radius
 ``min(width, height) / 2``: inside the circle ``p = (u, v, sqrt(1 - u^2 - v^2))``, outside on its rim.
@@ -62,6 +70,22 @@ def axis_angle_matrix(axis: ArrayLike, angle: float) -> FloatArray:
     k = k / np.linalg.norm(k)
     cross = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
     return np.asarray(np.eye(3) + math.sin(angle) * cross + (1.0 - math.cos(angle)) * (cross @ cross))
+
+
+TURNTABLE_DEG = 180.0  # the turn of a drag across the widget's shorter side
+WORLD_UP = np.array([0.0, 0.0, 1.0])
+
+
+def turntable_rotation(
+    start: tuple[float, float], end: tuple[float, float], size: tuple[float, float], frame: ViewFrame
+) -> FloatArray:
+    """The world rotation (3, 3) of a turntable drag from ``start`` to ``end`` (widget pixels, y down) in a
+    widget of ``size``: the horizontal movement turns about ``WORLD_UP`` (right: positive), then the
+    vertical about the view's right (down: positive, as the arcball turns for a drag down its middle)."""
+    per_pixel = math.radians(TURNTABLE_DEG) / min(size)
+    yaw = axis_angle_matrix(WORLD_UP, (end[0] - start[0]) * per_pixel)
+    pitch = axis_angle_matrix(frame.right, (end[1] - start[1]) * per_pixel)
+    return np.asarray(pitch @ yaw)
 
 
 def drag_rotation(

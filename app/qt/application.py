@@ -1,4 +1,5 @@
-"""Starting the desktop application: the QApplication, the settings file, the main window."""
+"""Starting the desktop application: the QApplication, the settings file, the main window (or, for
+``dualstage gui --relight DATASET``, the relighting window alone)."""
 
 from __future__ import annotations
 
@@ -8,9 +9,10 @@ from pathlib import Path
 
 import pyqtgraph as pg
 from PySide6.QtCore import QSettings, QStandardPaths
-from PySide6.QtWidgets import QApplication
+from PySide6.QtWidgets import QApplication, QMainWindow
 
 from .main_window import QtMainWindow
+from .preview_window import QtPreviewWindow
 
 #: Environment variable naming the settings file (tests and several rigs on one account use their own).
 SETTINGS_ENV = "DUALSTAGE_SETTINGS"
@@ -43,12 +45,23 @@ def main_window(settings_file: Path | None = None) -> QtMainWindow:
     return QtMainWindow(settings)
 
 
-def run(settings_file: Path | None = None, *, relight: Path | None = None) -> int:
-    """Open the main window (and a relighting window on ``relight``) and run until it closes; returns the
-    exit status."""
-    app = application()
-    window = main_window(settings_file)
-    window.show()
+def first_window(settings_file: Path | None = None, *, relight: Path | None = None) -> QMainWindow:
+    """The window the application opens with, shown: the relighting window alone on ``relight`` (no
+    instrument is needed to relight a dataset), else the main window."""
+    window: QMainWindow
     if relight is not None:
-        window.open_relight_window(relight)
-    return int(app.exec())
+        application()
+        window = QtPreviewWindow(relight)
+    else:
+        window = main_window(settings_file)
+    window.show()
+    return window
+
+
+def run(settings_file: Path | None = None, *, relight: Path | None = None) -> int:
+    """Open ``first_window`` and run until it closes; returns the exit status."""
+    app = application()
+    window = first_window(settings_file, relight=relight)
+    status = int(app.exec())
+    del window
+    return status

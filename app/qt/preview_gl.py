@@ -3,8 +3,10 @@ once it rests.
 
 A ``QOpenGLWidget`` (OpenGL 4.3 core, which the renderer needs) that hands its own context to
 ``app.preview.gl_preview.GlPreviewRenderer`` and draws the tone-mapped relit image letterboxed into
-itself. Drag with the left button to turn the environment (``arcball``); the arrow keys turn it about the
-view's up and right axes, Page Up/Down about the view axis (Shift: 1 degree instead of 5). When the pose has
+itself. Drag with the left button to turn the environment as a turntable (``arcball.turntable_rotation``:
+across about the world's up, up and down about the view's right), with Shift held when the drag starts
+freely (the arcball); the arrow keys turn it about the view's up and right axes, Page Up/Down about the
+view axis (Shift: 1 degree instead of 5). When the pose has
 rested for ``PreviewView.refine_after_s``, ``exact_requested`` asks the window for the exact relight of
 that pose; ``show_exact`` puts it in place of the preview, through the same tone curve, if the pose is
 still the same. With the background off, scan pixels whose rays miss the object's bounding sphere (the
@@ -27,7 +29,7 @@ from PySide6.QtWidgets import QWidget
 
 from dualstage.instrument.environment import EnvironmentMap
 
-from ..models.arcball import drag_rotation
+from ..models.arcball import drag_rotation, turntable_rotation
 from ..models.preview_view import PreviewView
 from ..preview.gl_context import wrap_current_context
 from ..preview.gl_preview import GlPreviewRenderer
@@ -96,6 +98,7 @@ class QtPreviewGl(QOpenGLWidget):
         self.gl_error = ""
         self.exact: tuple[int, NDArray[np.float64]] | None = None  # revision, linear image (R, C, 3)
         self._drag_from: QPoint | None = None
+        self._drag_free = False  # this drag turns by the arcball (Shift at the press), not as a turntable
         self.frames = 0
         self.last_frame_ms = 0.0
         self._timer = QTimer(self, interval=50)
@@ -196,13 +199,15 @@ class QtPreviewGl(QOpenGLWidget):
     def mousePressEvent(self, event: QMouseEvent) -> None:
         if event.button() == Qt.MouseButton.LeftButton:
             self._drag_from = event.position().toPoint()
+            self._drag_free = bool(event.modifiers() & Qt.KeyboardModifier.ShiftModifier)
             self.setFocus()
 
     def mouseMoveEvent(self, event: QMouseEvent) -> None:
         if self._drag_from is None:
             return
         here = event.position().toPoint()
-        turn = drag_rotation(
+        rotation = drag_rotation if self._drag_free else turntable_rotation
+        turn = rotation(
             (self._drag_from.x(), self._drag_from.y()),
             (here.x(), here.y()),
             (self.width(), self.height()),

@@ -2,10 +2,11 @@
 
 The view (``qt_preview_gl``) fills the window; the panel beside it holds the environment (the built-in maps,
 a file in any supported layout, or a file dropped on the window), the pose as yaw, pitch and roll in
-degrees (kept in step with drags and keys), exposure in EV, the tone curve, the background switch, the
-frame rate of the GPU preview and whether the exact relight is shown, and the exports: a still (exact,
-EXR or PNG) and a turntable (exact frames batched over the field, MP4 or an EXR/PNG sequence) with a
-progress bar. Disk and exact relights run in a worker (``QtTaskQueue``); the window never waits on them.
+degrees (kept in step with drags and keys), exposure in EV (set automatically from the preview data when the
+dataset opens and when the map changes: ``models/preview_exposure.py``), the tone curve, the background
+switch, the frame rate of the GPU preview and whether the exact relight is shown, and the exports: a still
+(exact, EXR or PNG) and a turntable (exact frames batched over the field, MP4 or an EXR/PNG sequence) with
+a progress bar. Disk and exact relights run in a worker (``QtTaskQueue``); the window never waits on them.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ from dualstage.processing.tonemap import auto_exposure_ev
 
 from ..models.arcball import ViewFrame
 from ..models.preview_data import PreviewData, load_preview_data
+from ..models.preview_exposure import preview_exposure_ev
 from ..models.preview_view import TONEMAPS, PreviewView
 from ..models.units import format_seconds
 from ..preview.gl_preview import GlPreviewRenderer
@@ -87,17 +89,22 @@ class QtPreviewWindow(QMainWindow):
         self.status = QLabel(f"loading {dataset} ...")
         self.status.setObjectName("preview-status")
         self.setCentralWidget(self.status)
-        self.disk.submit(lambda: self._load(dataset), self._loaded, self._load_failed)
+        background = self.background_box.isChecked()
+        self.disk.submit(lambda: self._load(dataset, background), self._loaded, self._load_failed)
         self._fps_timer = QTimer(self, interval=500)
         self._fps_timer.timeout.connect(self._show_rate)
         self.resize(1200, 820)
 
     # --- loading ------------------------------------------------------------------------------------
-    def _load(self, dataset: Path) -> tuple[PreviewData, EnvironmentMap]:
-        return load_preview_data(dataset), EnvironmentMap.load(self.environment_spec, size=ENVIRONMENT_SIZE)
+    def _load(self, dataset: Path, background: bool) -> tuple[PreviewData, EnvironmentMap, float]:
+        """(worker) The preview data, the first map, and the automatic EV of the first pose."""
+        data = load_preview_data(dataset)
+        env = EnvironmentMap.load(self.environment_spec, size=ENVIRONMENT_SIZE)
+        return data, env, preview_exposure_ev(data, env, np.eye(3), background=background)
 
-    def _loaded(self, loaded: tuple[PreviewData, EnvironmentMap]) -> None:
-        data, env = loaded
+    def _loaded(self, loaded: tuple[PreviewData, EnvironmentMap, float]) -> None:
+        data, env, ev = loaded
+        self._set_exposure(ev)
         self.data, self.environment = data, env
         view = PreviewView(ViewFrame.looking_along(data.view_direction))
         self.view = view
@@ -171,8 +178,9 @@ class QtPreviewWindow(QMainWindow):
             form.addRow(name, box)
             self.angle_boxes.append(box)
         hint = QLabel(
-            "Drag the image to turn the environment; arrow keys and Page Up/Down turn it 5 degrees "
-            "(Shift: 1)."
+            "Drag the image to turn the environment: across about the world's up (yaw), up and down "
+            "about the view's right (pitch); Shift-drag turns it freely. Arrow keys and Page Up/Down "
+            "turn it 5 degrees (Shift: 1)."
         )
         hint.setWordWrap(True)
         pose_layout.addWidget(hint)
@@ -184,6 +192,10 @@ class QtPreviewWindow(QMainWindow):
         self.exposure_box.setRange(-20.0, 20.0)
         self.exposure_box.setSingleStep(0.5)
         self.exposure_box.setSuffix(" EV")
+        self.exposure_box.setToolTip(
+            "Set automatically when the dataset opens and when the environment map changes (from the "
+            "preview); a value set by hand holds until the next map. Auto sets it from the exact relight."
+        )
         self.exposure_box.valueChanged.connect(self._display_from_panel)
         self.tonemap_combo = QComboBox()
         for name in TONEMAPS:
@@ -221,7 +233,10 @@ class QtPreviewWindow(QMainWindow):
         export_box = QGroupBox("Export (exact)")
         export = QVBoxLayout(export_box)
         self.still_button = QPushButton("Save still…")
-        self.still_button.setToolTip("the exact relight of the present pose: EXR (linear) or PNG (sRGB)")
+        self.still_button.setToolTip(
+            "the exact relight of the present pose: EXR (linear radiance, unscaled) or PNG (sRGB, at the "
+            "exposure shown)"
+        )
         self.still_button.clicked.connect(self._save_still_dialog)
         row = QHBoxLayout()
         self.turntable_frames = QSpinBox()
@@ -286,8 +301,12 @@ class QtPreviewWindow(QMainWindow):
         image = self.gl.exact[1]
         if not self.view.background:
             image = image * self.gl.foreground[..., None]
+        self._set_exposure(auto_exposure_ev(image))
+
+    def _set_exposure(self, ev: float) -> None:
+        """Show ``ev`` in the exposure box (within its range); the view follows the box."""
         low, high = self.exposure_box.minimum(), self.exposure_box.maximum()
-        self.exposure_box.setValue(float(np.clip(auto_exposure_ev(image), low, high)))
+        self.exposure_box.setValue(float(np.clip(ev, low, high)))
 
     def _show_rate(self) -> None:
         if self.gl is not None and self.gl.frames:
@@ -309,21 +328,32 @@ class QtPreviewWindow(QMainWindow):
 
     # --- environments -------------------------------------------------------------------------------
     def load_environment(self, spec: str) -> None:
-        """Use the map ``spec`` (a file or ``builtin:NAME``), loaded in the worker."""
+        """Use the map ``spec`` (a file or ``builtin:NAME``), loaded in the worker, and expose for it
+        (the automatic EV of the present pose, from the preview data)."""
         self.env_label.setText(f"loading {spec} ...")
+        data, background = self.data, self.background_box.isChecked()
+        rotation = self.view.rotation.copy() if self.gl is not None else np.eye(3)
 
-        def loaded(env: EnvironmentMap) -> None:
+        def work() -> tuple[EnvironmentMap, float | None]:
+            env = EnvironmentMap.load(spec, size=ENVIRONMENT_SIZE)
+            ev = None if data is None else preview_exposure_ev(data, env, rotation, background=background)
+            return env, ev
+
+        def loaded(result: tuple[EnvironmentMap, float | None]) -> None:
+            env, ev = result
             self.environment_spec, self.environment = spec, env
             self.env_label.setText(Path(spec).name if not spec.startswith("builtin:") else "")
             if self.gl is not None:
                 self.gl.set_environment(env)
                 self.auto_exposure_button.setEnabled(False)  # until the new map's exact relight
+            if ev is not None:
+                self._set_exposure(ev)
 
         def failed(exc: BaseException) -> None:
             self.env_label.setText("")
             self.dialogs.append(show_error(self, f"The environment map {spec} was not loaded", exc))
 
-        self.disk.submit(lambda: EnvironmentMap.load(spec, size=ENVIRONMENT_SIZE), loaded, failed)
+        self.disk.submit(work, loaded, failed)
 
     def _choose_environment_file(self) -> None:
         patterns = " ".join(f"*{s}" for s in READ_SUFFIXES)
@@ -370,10 +400,11 @@ class QtPreviewWindow(QMainWindow):
 
     # --- exports ------------------------------------------------------------------------------------
     def save_still(self, path: Path) -> None:
-        """Write the exact relight of the present pose and exposure to ``path`` (.exr or .png)."""
+        """Write the exact relight of the present pose to ``path``: .exr linear radiance (unscaled, as
+        ``dualstage render`` writes it), .png at the exposure shown."""
         if self.environment is None:
             return
-        env, exposure = self._posed_environment(self.view.rotation), self.view.exposure_ev
+        env, exposure = self._posed_environment(self.view.rotation), self._export_exposure(path)
 
         def work() -> str:
             image = relight_dataset(self.dataset, env, exposure_ev=exposure)
@@ -386,7 +417,7 @@ class QtPreviewWindow(QMainWindow):
         """Write a turntable of ``frames`` exact frames from the present pose to ``path``."""
         if self.environment is None:
             return
-        env, start, exposure = self.environment, self.view.rotation.copy(), self.view.exposure_ev
+        env, start, exposure = self.environment, self.view.rotation.copy(), self._export_exposure(path)
         self.export_progress.setRange(0, frames)
         progress = self._progress_relay()
 
@@ -397,6 +428,10 @@ class QtPreviewWindow(QMainWindow):
 
         self._export_started("turntable")
         self.tasks.submit(work, lambda out: self._export_done(f"{out} written"), self._export_failed)
+
+    def _export_exposure(self, path: Path) -> float:
+        """The EV an export to ``path`` is written at: 0 for EXR (radiance), the one shown for 8-bit."""
+        return 0.0 if path.suffix.lower() == ".exr" else self.view.exposure_ev
 
     def _progress_relay(self) -> Any:
         """A ``progress(done, total)`` callable for the worker that updates the bar in the GUI thread."""

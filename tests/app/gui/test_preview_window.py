@@ -12,8 +12,12 @@ import numpy as np
 import pytest
 from PySide6.QtCore import QMimeData, QPoint, QPointF, Qt, QUrl
 from PySide6.QtGui import QDropEvent
+from PySide6.QtWidgets import QApplication, QMainWindow
 
 from dualstage.app.models.arcball import axis_angle_matrix, drag_rotation
+from dualstage.app.models.preview_exposure import preview_exposure_ev
+from dualstage.app.qt import application
+from dualstage.app.qt.main_window import QtMainWindow
 from dualstage.app.qt.preview_window import QtPreviewWindow
 from dualstage.instrument.environment import EnvironmentMap
 from dualstage.instrument.process_dataset import process_dataset
@@ -76,7 +80,7 @@ def _exact_display(window, rotation, **kwargs):
     return tonemap.to_display_8bit(np.maximum(image, 0.0), **kwargs)
 
 
-def test_a_mouse_drag_turns_the_environment_by_the_arc_and_the_exact_image_replaces_the_preview(
+def test_a_shift_drag_turns_the_environment_by_the_arc_and_the_exact_image_replaces_the_preview(
     qtbot, window
 ):
     gl = window.gl
@@ -86,7 +90,7 @@ def test_a_mouse_drag_turns_the_environment_by_the_arc_and_the_exact_image_repla
     centre = QPoint(gl.width() // 2, gl.height() // 2)
     quarter = min(gl.width(), gl.height()) // 4  # half the arcball's radius: 30 degrees
     window.view.refine_after_s = 2.0  # time to look at the preview before the exact image comes
-    qtbot.mousePress(gl, Qt.MouseButton.LeftButton, pos=centre)
+    qtbot.mousePress(gl, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.ShiftModifier, pos=centre)
     for step in range(1, 5):
         qtbot.mouseMove(gl, QPoint(centre.x() + step * quarter // 4, centre.y()))
     qtbot.mouseRelease(gl, Qt.MouseButton.LeftButton, pos=QPoint(centre.x() + quarter, centre.y()))
@@ -113,6 +117,72 @@ def test_a_mouse_drag_turns_the_environment_by_the_arc_and_the_exact_image_repla
     qtbot.waitUntil(lambda: window.view.showing_exact, timeout=30_000)
     assert window.mode_label.text() == "showing: exact relight"
     np.testing.assert_allclose(_scan_pixels(gl), exact_after, atol=1)
+
+
+def _drag(qtbot, gl, start, end, steps=4):
+    qtbot.mousePress(gl, Qt.MouseButton.LeftButton, pos=start)
+    for step in range(1, steps + 1):
+        x = start.x() + (end.x() - start.x()) * step // steps
+        y = start.y() + (end.y() - start.y()) * step // steps
+        qtbot.mouseMove(gl, QPoint(x, y))
+    qtbot.mouseRelease(gl, Qt.MouseButton.LeftButton, pos=end)
+
+
+def _axis_angle(turn):
+    """(unit axis, degrees) of a rotation matrix."""
+    axis = np.array([turn[2, 1] - turn[1, 2], turn[0, 2] - turn[2, 0], turn[1, 0] - turn[0, 1]])
+    angle = math.degrees(math.acos(np.clip((np.trace(turn) - 1) / 2, -1, 1)))
+    return axis / np.linalg.norm(axis), angle
+
+
+def test_a_plain_drag_is_a_turntable_across_yaw_and_up_and_down_pitch(qtbot, window):
+    gl = window.gl
+    window.view.refine_after_s = 30.0  # no exact relight in the middle
+    centre = QPoint(gl.width() // 2, gl.height() // 2)
+    short = min(gl.width(), gl.height())
+    window.angle_boxes[1].setValue(20.0)  # a pitch already, so that a free turn would change it
+    yaw, pitch, roll = window.view.euler_deg()
+    before = window.view.rotation.copy()
+    _drag(qtbot, gl, centre, QPoint(centre.x() + short // 4, centre.y()))  # across: yaw only
+    after = window.view.euler_deg()
+    assert after[1:] == pytest.approx((pitch, roll), abs=1e-6)
+    assert after[0] - yaw == pytest.approx(45.0, abs=0.5)  # 180 degrees for the shorter side
+    axis, angle = _axis_angle(window.view.rotation @ before.T)
+    np.testing.assert_allclose(axis, (0.0, 0.0, 1.0), atol=1e-9)  # about the world's up
+    np.testing.assert_allclose([b.value() for b in window.angle_boxes], after, atol=0.05)  # the panel
+    before = window.view.rotation.copy()
+    _drag(qtbot, gl, centre, QPoint(centre.x(), centre.y() + short // 6))  # up and down: the view's pitch
+    axis, angle = _axis_angle(window.view.rotation @ before.T)
+    np.testing.assert_allclose(axis, window.view.frame.right, atol=1e-9)
+    assert angle == pytest.approx(30.0, abs=0.5)
+
+
+def test_it_opens_and_changes_map_automatically_exposed(qtbot, window):
+    data = window.data
+    opening = preview_exposure_ev(data, window.environment, np.eye(3), background=True)
+    assert opening < -1.0  # the default 0 EV would be much too bright here
+    assert window.exposure_box.value() == pytest.approx(opening, abs=0.005)
+    exact = relight_dataset(window.dataset, window.environment)
+    assert opening == pytest.approx(tonemap.auto_exposure_ev(exact), abs=0.25)  # the preview is close
+    window.angle_boxes[0].setValue(30.0)
+    window.exposure_box.setValue(opening - 1.0)  # by hand: holds until the next map
+    window.env_combo.setCurrentIndex(window.env_combo.findData("builtin:white"))
+    qtbot.waitUntil(lambda: window.environment_spec == "builtin:white", timeout=10_000)
+    white = preview_exposure_ev(data, window.environment, window.view.rotation, background=True)
+    assert abs(white - opening) > 0.25
+    assert window.exposure_box.value() == pytest.approx(white, abs=0.005)
+    assert window.view.exposure_ev == pytest.approx(white, abs=0.005)
+
+
+def test_gui_relight_opens_the_relighting_window_alone(qtbot, dataset):
+    before = set(QApplication.topLevelWidgets())
+    win = application.first_window(relight=dataset)
+    qtbot.addWidget(win)
+    qtbot.waitExposed(win)
+    shown = [w for w in QApplication.topLevelWidgets() if w.isVisible() and w not in before]
+    assert isinstance(win, QtPreviewWindow)
+    assert [w for w in shown if isinstance(w, QMainWindow)] == [win]
+    assert not any(isinstance(w, QtMainWindow) for w in QApplication.topLevelWidgets() if w.isVisible())
 
 
 def test_keys_and_angles_turn_it_and_the_panel_follows(qtbot, window):
@@ -142,7 +212,7 @@ def test_keys_and_angles_turn_it_and_the_panel_follows(qtbot, window):
 def test_exposure_tone_curve_background_and_environment(qtbot, window, tmp_path):
     gl = window.gl
     base = _scan_pixels(gl).astype(int)
-    window.exposure_box.setValue(-2.0)
+    window.exposure_box.setValue(window.exposure_box.value() - 2.0)
     assert (_scan_pixels(gl).astype(int) <= base).all() and (_scan_pixels(gl).astype(int) < base).any()
     window.exposure_box.setValue(0.0)
     window.tonemap_combo.setCurrentIndex(window.tonemap_combo.findData("filmic"))
@@ -165,7 +235,9 @@ def test_exposure_tone_curve_background_and_environment(qtbot, window, tmp_path)
     studio = EnvironmentMap.load("builtin:studio", size=512).rotated(window.view.rotation)
     np.testing.assert_allclose(
         _scan_pixels(gl),
-        tonemap.to_display_8bit(np.maximum(relight_dataset(window.dataset, studio), 0)),
+        tonemap.to_display_8bit(
+            np.maximum(relight_dataset(window.dataset, studio), 0), exposure_ev=window.view.exposure_ev
+        ),
         atol=1,
     )
     dropped = tmp_path / "probe.exr"

@@ -38,7 +38,7 @@ SHORTCUTS: dict[str, tuple[str, str, str]] = {
         "Measure a new calibration of the connected instrument, step by step",
     ),
     "sphere_object": (
-        "Take the object &out / put it back",
+        "&Take the object out / put it back",
         "",
         "The instrument takes the object out of the sphere (a calibration needs it empty) or puts it back",
     ),

@@ -105,7 +105,10 @@ class QtMainWindow(QMainWindow):
             "progress": self._dock(
                 "Scan progress image", self.progress_image, Qt.DockWidgetArea.RightDockWidgetArea
             ),
-            "bounce": self._dock("Bounce light", self.bounce, Qt.DockWidgetArea.RightDockWidgetArea),
+            # scrolled: its plots keep a readable size, and the window still fits a small screen
+            "bounce": self._dock(
+                "Bounce light", self._scrolled(self.bounce, 0), Qt.DockWidgetArea.RightDockWidgetArea
+            ),
             "log": self._dock("Log", self.log_panel, Qt.DockWidgetArea.BottomDockWidgetArea),
         }
         self.tabifyDockWidget(self.docks["instrument"], self.docks["scan"])
@@ -136,11 +139,11 @@ class QtMainWindow(QMainWindow):
         return dock
 
     @staticmethod
-    def _scrolled(widget: QWidget) -> QScrollArea:
+    def _scrolled(widget: QWidget, minimum_width: int = 400) -> QScrollArea:
         area = QScrollArea()
         area.setWidget(widget)
         area.setWidgetResizable(True)
-        area.setMinimumWidth(400)
+        area.setMinimumWidth(minimum_width)
         return area
 
     def _status_widgets(self) -> None:
@@ -549,7 +552,7 @@ class QtMainWindow(QMainWindow):
         contents = connected.instrument.contents if connected is not None else None
         move = self.actions_by_key["sphere_object"]
         move.setEnabled(free and contents is not None and contents.has_object)
-        text = "Put the object &back" if object_out(contents) else "Take the object &out"
+        text = "Put the object &back" if object_out(contents) else "&Take the object out"
         move.setText(f"{text} (for a calibration)" if text.endswith("out") else text)
 
     def move_sphere_object(self) -> None:

@@ -457,7 +457,7 @@ def test_the_instrument_menu_moves_the_object_and_no_scan_starts_while_it_is_out
     connected = connect(qtbot, window)
     contents = connected.instrument.contents
     move = window.actions_by_key["sphere_object"]
-    assert move.isEnabled() and move.text().startswith("Take the object &out")
+    assert move.isEnabled() and move.text().startswith("&Take the object out")
     move.trigger()
     qtbot.waitUntil(lambda: not contents.holds_object, timeout=10_000)
     qtbot.waitUntil(lambda: move.text() == "Put the object &back", timeout=5_000)

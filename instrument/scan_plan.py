@@ -24,8 +24,8 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from .durations import format_duration
 from .limits import COMMAND_MAX, COMMAND_MIN, CameraLimits, GalvoLimits, LaserLimits
+from .units import format_duration
 from .validation import read_settings, validated
 
 Command = Annotated[int, Field(ge=COMMAND_MIN, le=COMMAND_MAX)]

@@ -20,8 +20,8 @@ from typing import Any
 
 from dualstage.instrument.dataset import Dataset
 from dualstage.instrument.dataset_info import field_state
-from dualstage.instrument.durations import format_duration
 from dualstage.instrument.process_dataset import ProcessingCancelled, process_dataset
+from dualstage.instrument.units import format_duration
 
 Process = Callable[..., dict[str, Any]]
 

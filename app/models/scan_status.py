@@ -11,8 +11,7 @@ from dualstage.instrument.engine.events import RunEvent
 from dualstage.instrument.engine.states import RunState
 from dualstage.instrument.scan_plan import ScanPlan
 from dualstage.instrument.scan_setup import frames_done
-
-from .units import format_duration
+from dualstage.instrument.units import format_duration
 
 #: The dialog a fault pause opens: its title and what the operator should do.
 FAULT_TITLE = "The scan paused: a device or the disk failed"

@@ -12,7 +12,8 @@ from PySide6.QtCore import Qt
 from PySide6.QtGui import QFont
 from PySide6.QtWidgets import QGridLayout, QLabel, QVBoxLayout, QWidget
 
-from ..models.units import format_seconds
+from dualstage.instrument.units import format_seconds
+
 from .steady_label import make_steady, steady_label
 
 pg.setConfigOptions(imageAxisOrder="row-major")

@@ -28,7 +28,7 @@ from PySide6.QtWidgets import (
 )
 
 from dualstage.instrument.calibration_steps import CalibrationStep, StepResult, Verdict
-from dualstage.instrument.durations import format_duration
+from dualstage.instrument.units import format_duration
 
 from ..models.calibration_wizard_model import (
     CalibrationWizardModel,

@@ -13,11 +13,11 @@ from PySide6.QtCore import QPointF, Qt, QTimer, Signal
 from PySide6.QtWidgets import QCheckBox, QComboBox, QHBoxLayout, QLabel, QPushButton, QVBoxLayout, QWidget
 
 from dualstage.instrument.calibration import Calibration
+from dualstage.instrument.units import format_seconds
 from dualstage.processing.fisheye import FisheyeCalibration
 
 from ..models.exposure_levels import ExposureLevels, same_exposure
 from ..models.fisheye_overlay import direction_grid, overlay_rgba, pixel_direction_readout, port_markers
-from ..models.units import format_seconds
 from .steady_label import steady_label
 
 pg.setConfigOptions(imageAxisOrder="row-major")

@@ -29,10 +29,10 @@ from dualstage.instrument.devices import Frame
 from dualstage.instrument.instrument import Instrument
 from dualstage.instrument.limits import COMMAND_MAX, COMMAND_MIN
 from dualstage.instrument.sphere_contents import SphereContents, contents_text, object_out
+from dualstage.instrument.units import format_watts
 
 from ..models.device_session import ConnectedInstrument, DeviceSession, DeviceState, InstrumentChoice
 from ..models.latest_value import LatestValue
-from ..models.units import format_watts
 from .messages import show_error
 from .plugin_chooser import QtPluginChooser
 from .steady_label import steady_label

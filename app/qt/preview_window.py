@@ -41,6 +41,7 @@ from PySide6.QtWidgets import (
 from dualstage.instrument.environment import EnvironmentMap
 from dualstage.instrument.image_files import write_image
 from dualstage.instrument.relight_dataset import relight_dataset
+from dualstage.instrument.units import format_seconds
 from dualstage.processing.envmap.io import READ_SUFFIXES
 from dualstage.processing.tonemap import auto_exposure_ev
 
@@ -48,7 +49,6 @@ from ..models.arcball import ViewFrame
 from ..models.preview_data import PreviewData, load_preview_data
 from ..models.preview_exposure import preview_exposure_ev
 from ..models.preview_view import TONEMAPS, PreviewView
-from ..models.units import format_seconds
 from ..preview.gl_preview import GlPreviewRenderer
 from ..turntable import write_turntable
 from .messages import show_error

@@ -13,8 +13,9 @@ from PySide6.QtCore import Signal
 from PySide6.QtGui import QValidator
 from PySide6.QtWidgets import QDoubleSpinBox, QSpinBox, QWidget
 
+from dualstage.instrument.units import format_seconds
+
 from ..models.plan_text import parse_seconds
-from ..models.units import format_seconds
 
 SHOWN_DIGITS = 4  # significant digits of a time in its box
 INVALID_STYLE = "color: #c62828;"

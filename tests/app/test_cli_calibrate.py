@@ -45,9 +45,7 @@ def test_calibrate_writes_a_file_that_recovers_the_stage_and_scans_use_it(tmp_pa
     assert re.search(r"\[3/4\] laser_frame: 2[0-9]{2} of 225 spots fitted", done.stderr), done.stderr
     assert "[4/4] sphere: albedo" in done.stderr
     measured = load_calibration(out)
-    truth = calibration_from_dict(
-        calibration_for(build_virtual_stage(stage_config(OVERRIDES)))
-    )
+    truth = calibration_from_dict(calibration_for(build_virtual_stage(stage_config(OVERRIDES))))
     assert np.hypot(measured.fisheye.cx - truth.fisheye.cx, measured.fisheye.cy - truth.fisheye.cy) < 0.2
     assert abs(measured.fisheye.roll_deg - truth.fisheye.roll_deg) < 0.1
     rays = ray_errors_deg(measured.scanner(), truth.scanner(), SCAN)

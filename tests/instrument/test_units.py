@@ -7,7 +7,7 @@ import math
 import pytest
 
 from dualstage.app.models.plan_text import parse_seconds
-from dualstage.app.models.units import format_duration, format_seconds, format_watts
+from dualstage.instrument.units import format_duration, format_seconds, format_watts
 
 
 @pytest.mark.parametrize(

@@ -42,6 +42,9 @@ compute: Any = dask.compute  # type: ignore[attr-defined]
 #: so every frame-sized temporary of the HDR merge is mapped and faulted in afresh (docs/processing.md).
 TRIM_VARIABLE = "MALLOC_TRIM_THRESHOLD_"
 
+#: The address schemes ``dask.distributed`` knows.
+SCHEMES = ("tcp", "tls", "ws", "wss", "inproc", "ucx")
+
 #: Scheduler names run on this machine; anything else must be a distributed address (``tcp://...``).
 LOCAL_SCHEDULERS = {None: "threads", "threads": "threads", "sync": "synchronous"}
 
@@ -83,17 +86,38 @@ def block_graph(dataset: Dataset, recipe: FieldRecipe, target: FieldTarget) -> A
 
 
 class _BlockReporter(Callback):
-    """Reports each finished block task of a local scheduler, and stops it when cancelled."""
+    """Reports each finished block task of a local scheduler, and stops it when cancelled (unless that
+    block was the last: a finished run is kept). Passed to its one compute (``callbacks=``), never
+    registered globally: dask's registry of active callbacks is shared by every thread, and two
+    processings at once (two datasets) would lose each other's reporters."""
 
-    def __init__(self, name: str, on_block: BlockDone, cancelled: Callable[[], bool] | None) -> None:
+    def __init__(
+        self, name: str, blocks: int, on_block: BlockDone, cancelled: Callable[[], bool] | None
+    ) -> None:
         super().__init__()  # type: ignore[no-untyped-call]
         self._name, self._on_block, self._cancelled = name, on_block, cancelled
+        self._left = blocks
 
     def _posttask(self, key: Any, result: Any, dsk: Any, state: Any, worker_id: Any) -> None:
         if isinstance(key, tuple) and len(key) >= 3 and key[0] == self._name:
             self._on_block(int(key[1]), int(key[2]), np.asarray(result))
-            if self._cancelled is not None and self._cancelled():
+            self._left -= 1
+            if self._left > 0 and self._cancelled is not None and self._cancelled():
                 raise ProcessingStopped("cancelled")
+
+
+def scheduler_address_problem(address: str) -> str:
+    """What is wrong with a typed ``dask.distributed`` scheduler address ("" when it looks like one:
+    ``tcp://host:port``, or ``tls://``, ``ws://``, ``inproc://``)."""
+    scheme, _, rest = address.strip().partition("://")
+    if not rest:
+        return "type the scheduler's address, e.g. tcp://host:8786"
+    if scheme not in SCHEMES:
+        return f"{scheme}:// is not a scheduler protocol (tcp://host:8786)"
+    host, _, port = rest.rpartition(":")
+    if scheme != "inproc" and (not host or not port.isdigit()):
+        return f"{address.strip()}: give the host and the port, e.g. tcp://host:8786"
+    return ""
 
 
 class Scheduler:
@@ -106,6 +130,10 @@ class Scheduler:
                 f"scheduler: expected threads, sync or a dask.distributed address such as tcp://host:8786, "
                 f"got {scheduler!r}"
             )
+        # checked before a client is made: a half-made one hangs the interpreter's exit for 20 s
+        problem = "" if scheduler in LOCAL_SCHEDULERS else scheduler_address_problem(str(scheduler))
+        if problem:
+            raise InputError(f"scheduler: {problem}")
         self.name = LOCAL_SCHEDULERS.get(scheduler, str(scheduler))
         self._client: Any = None
         #: What the user should know about the workers (one line each), found on connecting.
@@ -122,6 +150,10 @@ class Scheduler:
                 self._client = cluster.Client(self.name, timeout="10s", set_as_default=False)
             except (OSError, TimeoutError) as exc:
                 raise InputError(f"scheduler {self.name}: cannot connect ({exc})") from None
+            except Exception as exc:  # a malformed address: distributed raises ValueError and others
+                raise InputError(
+                    f"scheduler {self.name}: not a scheduler address such as tcp://host:8786 ({exc})"
+                ) from None
             trims = self._client.run(os.environ.get, TRIM_VARIABLE)
             if any(value is not None for value in trims.values()):
                 self.notes.append(
@@ -151,8 +183,8 @@ class Scheduler:
         delayed = graph.to_delayed()
         selected = [delayed[i, j, 0] for i, j in blocks]
         if self.local:
-            with _BlockReporter(graph.name, on_block, cancelled):
-                compute(*selected, scheduler=self.name)
+            reporter = _BlockReporter(graph.name, len(blocks), on_block, cancelled)
+            compute(*selected, scheduler=self.name, callbacks=[reporter._callback])
             return
         if self._client is None:
             raise RuntimeError("Scheduler.compute_blocks: enter the scheduler (with Scheduler(...)) first")
@@ -173,9 +205,9 @@ def _on_cluster(
     cluster: Any = importlib.import_module("distributed")
     futures = client.compute(selected)
     where = {future.key: blocks[k] for k, future in enumerate(futures)}
-    for future in cluster.as_completed(futures, loop=client.loop):
+    for done, future in enumerate(cluster.as_completed(futures, loop=client.loop), start=1):
         i, j = where[future.key]
         on_block(i, j, np.asarray(future.result()))
-        if cancelled is not None and cancelled():
+        if done < len(futures) and cancelled is not None and cancelled():
             client.cancel(futures)
             raise ProcessingStopped("cancelled")

@@ -4,10 +4,10 @@ Besides the field, ``field/`` holds ``blocks_done`` ((nbr, nbc) bool, one per bl
 ``block_summary`` ((R, C, len(SUMMARY)) float64, chunked by block), written in the main thread as each
 block's task returns (the task has stored its chunk of the field by then), and ``field.attrs["partial"]``:
 the fingerprint of what the field is being made from (the recipe: calibration, gain, laser power; the raw
-frames' shape) and its dtype. A later ``process`` whose fingerprint and dtype match continues with the
-blocks not done; anything else (another calibration, a float16 overflow that needs float32) starts over.
-``process`` writes the field's finished attributes last (``dataset_info.field_state``): until then the
-field is "interrupted" and nothing reads it.
+frames' shape; the software's version) and its dtype. A later ``process`` whose fingerprint and dtype
+match continues with the blocks not done; anything else (another calibration or version, a float16
+overflow that needs float32) starts over. ``process`` writes the field's finished attributes last
+(``dataset_info.field_state``): until then the field is "interrupted" and nothing reads it.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from .dataset import Dataset
 from .field_kernel import SUMMARY, FieldRecipe
+from .plugin import package_version
 
 PARTIAL = "partial"
 
@@ -30,7 +31,14 @@ PARTIAL = "partial"
 def fingerprint(dataset: Dataset, recipe: FieldRecipe) -> str:
     """What the field is made from, as a short hash: the recipe and the raw frames' layout."""
     layout = dataset.layout
-    parts = (recipe.calibration, recipe.gain, recipe.power_w, tuple(dataset.frames.shape), layout.block)
+    parts = (
+        recipe.calibration,
+        recipe.gain,
+        recipe.power_w,
+        tuple(dataset.frames.shape),
+        layout.block,
+        package_version(),  # blocks of two versions of the kernel are not one field
+    )
     text = "|".join(str(part) for part in parts)
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 

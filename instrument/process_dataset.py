@@ -253,6 +253,8 @@ class _Run:
 
         def stored(i: int, j: int, summary: Summary) -> None:
             nonlocal count
+            if not (Path(dataset.path) / "zarr.json").is_file():  # marking would make a folder there
+                raise InputError(f"{dataset.path}: the dataset was removed while it was being processed")
             record.mark(i, j, summary)
             count += 1
             if self.progress is not None:

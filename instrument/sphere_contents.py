@@ -52,6 +52,8 @@ def contents_text(contents: SphereContents | None) -> str:
     """One line for an operator: what the sphere holds now, or that the software cannot tell."""
     if contents is None:
         return "the software cannot see into this sphere: the operator takes the object out and puts it back"
+    if not contents.has_object:
+        return f"the sphere is empty: there is no object ({contents.object_name})"
     if contents.holds_object:
         return f"the sphere holds the object ({contents.object_name})"
     return f"the sphere is empty (the object, {contents.object_name}, is out)"

@@ -70,18 +70,18 @@ def run(args: argparse.Namespace) -> int:
     instrument.connect()
     contents = instrument.contents
     moved = contents is not None and contents.holds_object
-    if contents is None:
-        say(f"the sphere must be empty and closed for every step ({PUT_BACK.lower()[:-1]} afterwards)")
-    elif moved:
-        say(
-            f"{contents_text(contents)}: taking it out for the calibration (on a real rig: {TAKE_OUT[:-1]}, "
-            "before you run calibrate)"
-        )
-        contents.take_out()
+    failed: list[str] = []
     try:
+        if contents is None:
+            say(f"the sphere must be empty and closed for every step ({PUT_BACK.lower()[:-1]} afterwards)")
+        elif moved:
+            say(
+                f"{contents_text(contents)}: taking it out for the calibration "
+                f"(on a real rig: {TAKE_OUT[:-1]}, before you run calibrate)"
+            )
+            contents.take_out()
         calibration = CalibrationRun(instrument, nominal)
         steps = [step.name for step in calibration.steps()]
-        failed: list[str] = []
         for k, step in enumerate(steps, start=1):
             say(f"[{k}/{len(steps)}] {step} ...")
             result = calibration.run_step(step)
@@ -93,10 +93,12 @@ def run(args: argparse.Namespace) -> int:
             if verdict.verdict is Verdict.FAIL:
                 failed.append(f"{step}: {verdict.failures()}")
     finally:
-        if moved and contents is not None:
-            contents.put_back()
-            say("the object is back in the sphere")
-        instrument.close()
+        try:
+            if moved and contents is not None:
+                contents.put_back()
+                say("the object is back in the sphere")
+        finally:
+            instrument.close()
     if failed:
         raise ValueError(f"{args.out}: not written: {'; '.join(failed)}: see docs/operator-guide.md")
     measured = calibration.calibration(source=f"dualstage calibrate on {args.instrument}")

@@ -73,7 +73,7 @@ class DatasetReadiness:
         """One line: what the dataset holds and what processing it will do."""
         what = f"{self.scan_pixels} scan pixels, {self.exposures} exposure(s), {self.blocks} blocks"
         if self.problem:
-            return f"{what}: {self.problem}"
+            return self.problem if self.blocks == 0 else f"{what}: {self.problem}"
         return {
             "processed": f"{what}: processed already; processing again replaces its field",
             "interrupted": f"{what}: a processing was stopped part way; Process continues it",
@@ -100,6 +100,8 @@ class JobStatus:
         if self.state is JobState.READY:
             return "Ready: press Process."
         blocks = f"{self.done} of {self.total} blocks" if self.total else "starting"
+        if self.state.active and self.total and self.done == self.total:
+            return f"{self.state.value.capitalize()}: {blocks}; writing the preview cache\u2026"
         if self.state.active:
             left = (
                 f", about {format_duration(self.seconds_left)} left" if self.seconds_left is not None else ""
@@ -170,9 +172,10 @@ class ProcessingJob:
         with self._lock:
             first = self._status.total == 0
             resumed = done if first else self._status.resumed
-            if self._first is None:
+            again = done < self._status.done  # a second pass (float16 overflowed): time it afresh
+            if self._first is None or again:
                 self._first = (time.monotonic(), done)
-            self._status = _replace(self._status, done=done, total=total, resumed=resumed)
+            self._status = _replace(self._status, done=done, total=total, resumed=0 if again else resumed)
 
     def _work(self, scheduler: str | None) -> None:
         try:

@@ -304,11 +304,14 @@ class QtCalibrationWizard(QWizard):
         self._moving, self._sphere_error = True, ""
         self._refresh()
 
+        def move() -> None:  # in the device thread, where the restore (queued after it) reads _took_out
+            (contents.take_out if out else contents.put_back)()
+            self._took_out = out
+
         def moved(_: object) -> None:
             self._moving = False
             if self.closed or self.model is None:
                 return
-            self._took_out = out
             log.info("calibration: %s", "the object is out of the sphere" if out else "the object is back")
             self.model.sphere_emptied() if out else self.model.object_returned()
 
@@ -318,7 +321,7 @@ class QtCalibrationWizard(QWizard):
             log.error("calibration: %s", self._sphere_error)
             self._refresh()
 
-        if self.device_tasks.submit(contents.take_out if out else contents.put_back, moved, failed) is None:
+        if self.device_tasks.submit(move, moved, failed) is None:
             self._moving = False
 
     # --- steps ------------------------------------------------------------------------------------

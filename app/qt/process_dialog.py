@@ -31,6 +31,8 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from dualstage.instrument.field_graph import scheduler_address_problem
+
 from ..models.processing_job import DatasetReadiness, JobState, ProcessingJob
 from .steady_label import steady_label
 
@@ -138,13 +140,19 @@ class QtProcessDialog(QDialog):
         elif state.active:
             self.progress.setRange(0, 0)  # busy until the first count
         self.status_label.setText(escape(self.readiness.problem) if self.readiness.problem else status.text())
-        cluster_ok = not self.cluster.isChecked() or "://" in self.address.text()
+        cluster_ok = not self.cluster.isChecked() or scheduler_address_problem(self.address.text()) == ""
         self.process_button.setEnabled(not self.readiness.problem and not state.active and cluster_ok)
-        again = state in (JobState.CANCELLED, JobState.FAILED) or self.readiness.field == "interrupted"
-        self.process_button.setText("Continue" if again and state is not JobState.DONE else "Process")
-        if state is JobState.DONE:
-            self.process_button.setText("Process again")
-        self.cancel_button.setEnabled(state is JobState.RUNNING)
+        self.process_button.setToolTip(
+            "" if cluster_ok else scheduler_address_problem(self.address.text()).capitalize()
+        )
+        stopped = self.readiness.field == "interrupted"  # a stopped run's blocks are there to continue
+        self.process_button.setText(
+            "Process again" if self.readiness.field == "processed" else "Continue" if stopped else "Process"
+        )
+        # once every block is stored only the preview cache is left: nothing a cancel would keep
+        self.cancel_button.setEnabled(
+            state is JobState.RUNNING and (not status.total or status.done < status.total)
+        )
         self.relight_button.setEnabled(state is JobState.DONE or self.readiness.field == "processed")
         for widget in (self.threads, self.cluster, self.address):
             widget.setEnabled(not state.active and (widget is not self.address or self.cluster.isChecked()))
@@ -157,10 +165,10 @@ class QtProcessDialog(QDialog):
             return
         self.timer.stop()
         status = self.job.status()
+        self.readiness = DatasetReadiness.read(self.dataset)  # a stopped run leaves a field to continue
+        self.about_label.setText(escape(self.readiness.text()))
         if state is JobState.DONE:
             log.info("processed %s: %s", self.dataset, status.text())
-            self.readiness = DatasetReadiness.read(self.dataset)
-            self.about_label.setText(escape(self.readiness.text()))
         elif state is JobState.CANCELLED:
             log.info("processing %s cancelled after %d of %d blocks", self.dataset, status.done, status.total)
         elif state is JobState.FAILED:

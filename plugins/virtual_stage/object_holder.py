@@ -23,7 +23,7 @@ class VirtualObjectHolder:
     @property
     def object_name(self) -> str:
         scene = self.rig.config.scene
-        return "nothing (the empty scene)" if scene == "empty" else f"the {scene} scene's object"
+        return "the virtual stage's scene is empty" if scene == "empty" else f"the {scene} scene's object"
 
     @property
     def has_object(self) -> bool:

@@ -210,9 +210,9 @@ class SimulatedRig:
     def take_out_object(self) -> None:
         """Simulation control: take the object out, as an operator does for a calibration; the camera
         then sees the empty sphere (the ``empty`` scene, built once, about 0.5 s)."""
+        if self._empty_optics is None:  # built outside the lock: the devices keep working meanwhile
+            self._empty_optics = Optics(self.config.model_copy(update={"scene": "empty"}))
         with self.lock:
-            if self._empty_optics is None:
-                self._empty_optics = Optics(self.config.model_copy(update={"scene": "empty"}))
             self.optics = self._empty_optics
 
     def put_back_object(self) -> None:

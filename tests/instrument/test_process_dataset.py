@@ -10,12 +10,14 @@ must be that noise and nothing more.
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 import pytest
 import zarr
 from distributed import LocalCluster
 
+from dualstage.instrument import field_graph
 from dualstage.instrument import process_dataset as process_module
 from dualstage.instrument.dataset import Dataset
 from dualstage.instrument.dataset_info import field_state
@@ -282,3 +284,59 @@ def test_a_stopped_field_of_another_calibration_is_not_continued(noiseless) -> N
     partial = dict(root["field"].attrs["partial"])
     root["field"].attrs["partial"] = {**partial, "fingerprint": "made with another calibration"}
     assert process_dataset(dataset.path)["resumed_blocks"] == 0
+
+
+def test_a_cancel_that_comes_with_the_last_block_keeps_the_finished_run(noiseless) -> None:
+    dataset, _ = noiseless
+    seen = []
+    summary = process_dataset(
+        dataset.path,
+        fresh=True,
+        progress=lambda done, total: seen.append(done == total),
+        cancelled=lambda: bool(seen) and seen[-1],  # the operator pressed Cancel as the last block ended
+    )
+    assert summary["resumed_blocks"] == 0 and field_state(dataset.path) == "processed"
+
+
+def test_two_datasets_processed_at_once_each_count_their_own_blocks(tmp_path, monkeypatch) -> None:
+    # dask's registry of active callbacks is shared by every thread: a reporter registered there by the
+    # second processing was lost when the first one's compute ended before the second's began, and its
+    # field was written with a zero summary. The second compute is held until the first has returned.
+    first, _ = record(tmp_path / "first", rows=4, cols=4)
+    second, _ = record(tmp_path / "second", rows=4, cols=4, scene="glossy-sphere")
+    alone = {path: process_dataset(path)["peak_per_sr"] for path in (first.path, second.path)}
+    first_done, real_compute = threading.Event(), field_graph.compute
+
+    def staggered(*args, **kwargs):
+        if threading.current_thread().name == "second":
+            assert first_done.wait(60)
+            return real_compute(*args, **kwargs)
+        try:
+            return real_compute(*args, **kwargs)
+        finally:
+            first_done.set()
+
+    monkeypatch.setattr(field_graph, "compute", staggered)
+    counts: dict = {first.path: [], second.path: []}
+    results: dict = {}
+
+    def run(path) -> None:
+        results[path] = process_dataset(path, progress=lambda done, total: counts[path].append(done))
+
+    threads = [
+        threading.Thread(target=run, args=(path,), name=name)
+        for path, name in ((first.path, "first"), (second.path, "second"))
+    ]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(120)
+    for path in (first.path, second.path):
+        assert counts[path][-1] == 4 and results[path]["peak_per_sr"] == alone[path] > 0
+
+
+@pytest.mark.parametrize("address", ["tcp://localhost:abc", "foo://host:1", "tcp://"])
+def test_a_malformed_scheduler_address_is_refused_before_any_connection(noiseless, address) -> None:
+    dataset, _ = noiseless
+    with pytest.raises(InputError, match=r"^scheduler: .*tcp://host:8786"):
+        process_dataset(dataset.path, scheduler=address)

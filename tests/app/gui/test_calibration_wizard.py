@@ -490,3 +490,15 @@ def test_the_instrument_panel_moves_the_object_and_shows_where_it_is(qtbot, wind
     connect(qtbot, window, scene="empty")
     assert not panel.sphere_row.isVisibleTo(panel)
     assert not window.actions_by_key["sphere_object"].isEnabled()
+
+
+@pytest.mark.gui
+def test_cancelling_while_the_object_is_being_taken_out_puts_it_back(qtbot, window):
+    connected = connect(qtbot, window)
+    contents = connected.instrument.contents
+    wizard = _open(qtbot, window)
+    _click(qtbot, wizard, QWizard.WizardButton.NextButton)
+    qtbot.mouseClick(wizard.empty_page.box.button, Qt.MouseButton.LeftButton)
+    _click(qtbot, wizard, QWizard.WizardButton.CancelButton)  # before the move's answer came back
+    qtbot.waitUntil(lambda: not window.device_tasks.busy, timeout=10_000)
+    assert contents.holds_object

@@ -96,6 +96,8 @@ def test_the_process_dialog_processes_cancels_continues_and_opens_relight(qtbot,
     assert dialog_.process_button.text() == "Process" and not dialog_.relight_button.isEnabled()
     dialog_.cluster.setChecked(True)
     assert not dialog_.process_button.isEnabled()  # a cluster needs an address
+    dialog_.address.setText("tcp://host")
+    assert not dialog_.process_button.isEnabled() and "port" in dialog_.process_button.toolTip()
     dialog_.address.setText("tcp://127.0.0.1:8786")
     assert dialog_.process_button.isEnabled() and dialog_.scheduler() == "tcp://127.0.0.1:8786"
     dialog_.threads.setChecked(True)

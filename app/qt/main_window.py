@@ -479,11 +479,16 @@ class QtMainWindow(QMainWindow):
             self.open_process_dialog(self.finished_dataset)
 
     def choose_dataset_to_process(self) -> None:
+        chosen = self._ask_dataset("A complete dataset to process")
+        if chosen is not None:
+            self.open_process_dialog(chosen)
+
+    def _ask_dataset(self, title: str) -> Path | None:
+        """A dataset folder the operator picks, starting in the folder the scans go to."""
         folder = self.scan_panel.output_path()
         start = str(folder.parent) if folder is not None else str(Path.home())
-        chosen = QFileDialog.getExistingDirectory(self, "A complete dataset to process", start)
-        if chosen:
-            self.open_process_dialog(Path(chosen))
+        chosen = QFileDialog.getExistingDirectory(self, title, start)
+        return Path(chosen) if chosen else None
 
     def open_process_dialog(self, dataset: Path) -> QtProcessDialog:
         """The Process dialog on ``dataset`` (one per dataset: asked again, the open one comes forward);
@@ -501,11 +506,9 @@ class QtMainWindow(QMainWindow):
 
     # --- relighting -------------------------------------------------------------------------------
     def choose_dataset_to_relight(self) -> None:
-        folder = self.scan_panel.output_path()
-        start = str(folder.parent) if folder is not None else str(Path.home())
-        chosen = QFileDialog.getExistingDirectory(self, "A processed dataset to relight", start)
-        if chosen:
-            self.open_relight_window(Path(chosen))
+        chosen = self._ask_dataset("A processed dataset to relight")
+        if chosen is not None:
+            self.open_relight_window(chosen)
 
     def open_relight_window(self, dataset: Path) -> QtPreviewWindow | None:
         """A relighting window on ``dataset`` (it says what is wrong if the dataset has no preview); a

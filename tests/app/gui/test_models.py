@@ -9,9 +9,10 @@ import numpy as np
 from dualstage.app.models.device_session import InstrumentChoice
 from dualstage.app.models.latest_value import LatestValue
 from dualstage.app.models.scan_record import ScanRecord
-from dualstage.instrument.devices import Frame, FrameMetadata
 from dualstage.instrument.engine.events import RunEvent
 from dualstage.instrument.engine.states import Reason, RunState
+
+from ...scan_events import frame_event
 
 
 def test_the_hand_off_gives_the_newest_value_once_and_counts_what_the_display_skipped():
@@ -27,21 +28,7 @@ def test_the_hand_off_gives_the_newest_value_once_and_counts_what_the_display_sk
 
 
 def _event(row, col, exposure, value, *, saturated=0.0, retakes=0):
-    image = np.full((4, 4, 3), 10 + value * exposure, dtype=np.float64).astype(np.uint16)
-    meta = FrameMetadata(index=0, timestamp=0.0, exposure=exposure, gain=1.0, saturated_fraction=saturated)
-    return RunEvent(
-        state=RunState.RUNNING,
-        reason=Reason.PROGRESS,
-        points_done=1,
-        points_total=8,
-        frames_per_second=5.0,
-        eta_s=1.0,
-        l_avg=(value, value, value),
-        saturated=saturated,
-        frame=Frame(image, meta),
-        pixel=(0, row, col),
-        retakes=retakes,
-    )
+    return frame_event((0, row, col), exposure, value, saturated=saturated, retakes=retakes)
 
 
 def test_the_record_keeps_the_longest_unsaturated_exposure_and_counts_retakes():

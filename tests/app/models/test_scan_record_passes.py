@@ -6,30 +6,15 @@ from __future__ import annotations
 import numpy as np
 
 from dualstage.app.models.scan_record import ScanRecord
-from dualstage.instrument.devices import Frame, FrameMetadata
-from dualstage.instrument.engine.events import RunEvent
-from dualstage.instrument.engine.states import Reason, RunState
+
+from ...scan_events import frame_event as progress_event
 
 EXPOSURES = (1e-3, 8e-3)
 
 
 def frame_event(e, row, col, value):
     """A frame of exposure ``e`` at scan pixel (row, col) whose quick L_avg is ``value`` DN/s."""
-    exposure = EXPOSURES[e]
-    image = np.full((4, 4, 3), 10 + value * exposure, dtype=np.float64).astype(np.uint16)
-    meta = FrameMetadata(index=0, timestamp=0.0, exposure=exposure, gain=1.0, saturated_fraction=0.0)
-    return RunEvent(
-        state=RunState.RUNNING,
-        reason=Reason.PROGRESS,
-        points_done=1,
-        points_total=8,
-        frames_per_second=5.0,
-        eta_s=1.0,
-        l_avg=(value, value, value),
-        saturated=0.0,
-        frame=Frame(image, meta),
-        pixel=(e, row, col),
-    )
+    return progress_event((e, row, col), EXPOSURES[e], value)
 
 
 def pass_record():

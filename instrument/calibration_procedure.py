@@ -409,13 +409,15 @@ class CalibrationRun:
             },
             (
                 f"albedo {_join(albedo.albedo, '.4f')} (+-{np.max(albedo.uncertainty):.4f})",
-                f"flat field {_join(flat_fit.radial, '.4f')} (residual {flat_fit.residual_rel:.2%})",
+                f"vignetting (flat-field) coefficient {_join(flat_fit.radial, '.4f')}, residual "
+                f"{flat_fit.residual_rel:.2%} rms over the wall",
                 f"radiometric scale {_join(scale.direct_scale, '.4g')} {self._unit()}/s per unit reflectance",
             ),
             image=np.asarray(hdr.radiance, dtype=np.float64),
             features=((spot.row, spot.col, "spot"),),
             residuals=rings,
-            residual_unit="flat field: mean of frame / fit - 1 per ring of image radius, %",
+            residual_unit="flat field: mean of frame / fit - 1 in each ring of image radius, % (signed; "
+            "the residual above is the rms over every wall pixel)",
             residual_axis="ring of image radius, centre (0) to rim (15)",
         )
         self.results["sphere"] = result

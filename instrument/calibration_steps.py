@@ -72,8 +72,9 @@ STEPS = (
     CalibrationStep(
         "dark",
         "Dark frames",
-        "Remove the object and close the sphere. The laser is switched off while the camera takes frames "
-        "at the scan exposure: they give the black level and the read noise.",
+        "The sphere stays empty and closed (the object was taken out before this step). The laser is "
+        "switched off while the camera takes frames at the scan exposure: they give the black level and "
+        "the read noise.",
     ),
     CalibrationStep(
         "response",
@@ -116,8 +117,9 @@ class Verdict(StrEnum):
 
 @dataclass(frozen=True)
 class Tolerance:
-    """One figure of a step (``StepResult.figures[figure]``) and its bounds, in ``unit``: a pass up to
-    ``good``, a warning up to ``usable``, a failure beyond (``at_least``: the bounds are lower bounds)."""
+    """One figure of a step (``StepResult.figures[figure]``) and its bounds, in the figure's own units: a
+    pass up to ``good``, a warning up to ``usable``, a failure beyond (``at_least``: the bounds are lower
+    bounds). ``unit`` is what the operator reads; ``%`` shows a fraction times 100."""
 
     figure: str
     what: str
@@ -134,9 +136,15 @@ class Tolerance:
             return Verdict.PASS
         return Verdict.WARN if sign * value <= sign * self.usable else Verdict.FAIL
 
+    def shown(self, value: float) -> str:
+        """``value`` as the operator reads it: a ``%`` figure is a fraction, shown times 100."""
+        return _number(100.0 * value if self.unit == "%" else value)
+
     def bounds_text(self) -> str:
         sign = ">=" if self.at_least else "<="
-        return f"pass {sign} {_number(self.good)}, warn {sign} {_number(self.usable)} {self.unit}".rstrip()
+        return (
+            f"pass {sign} {self.shown(self.good)}, warn {sign} {self.shown(self.usable)} {self.unit}".rstrip()
+        )
 
 
 #: The tolerances of each step. Where they come from: the virtual stage's default camera and the floors
@@ -147,8 +155,8 @@ class Tolerance:
 TOLERANCES: dict[str, tuple[Tolerance, ...]] = {
     "dark": (Tolerance("uncertainty_dn", "black level uncertainty", "DN", 0.05, 0.5),),
     "response": (
-        Tolerance("linearity_rms_rel", "linearised sweep, rms per code", "", 0.02, 0.10),
-        Tolerance("codes_seen", "share of the codes 10-245 seen", "", 0.9, 0.5, at_least=True),
+        Tolerance("linearity_rms_rel", "linearised sweep, rms per code", "%", 0.02, 0.10),
+        Tolerance("codes_seen", "share of the codes 10-245 seen", "%", 0.9, 0.5, at_least=True),
     ),
     "fisheye": (
         Tolerance("edge_residual_px", "image circle edge residual", "px", 0.5, 2.0),
@@ -156,10 +164,10 @@ TOLERANCES: dict[str, tuple[Tolerance, ...]] = {
     ),
     "laser_frame": (
         Tolerance("rms_deg", "laser spot residual, rms", "deg", 0.05, 0.25),
-        Tolerance("coverage", "share of the grid's spots found", "", 0.95, 0.5, at_least=True),
+        Tolerance("coverage", "share of the grid's spots found", "%", 0.95, 0.5, at_least=True),
     ),
     "sphere": (
-        Tolerance("flat_residual_rel", "flat field residual", "", 0.03, 0.10),
+        Tolerance("flat_residual_rel", "flat field residual", "%", 0.03, 0.10),
         Tolerance("albedo_uncertainty", "albedo uncertainty", "", 0.01, 0.05),
     ),
 }
@@ -175,7 +183,7 @@ class Check:
 
     def text(self) -> str:
         t = self.tolerance
-        return f"{self.verdict.value}: {t.what} {_number(self.value)} {t.unit} ({t.bounds_text()})".replace(
+        return f"{self.verdict.value}: {t.what} {t.shown(self.value)} {t.unit} ({t.bounds_text()})".replace(
             "  ", " "
         )
 

@@ -106,10 +106,16 @@ class _BlockReporter(Callback):
                 raise ProcessingStopped("cancelled")
 
 
+def full_scheduler_address(address: str) -> str:
+    """A typed scheduler address with its protocol: ``host:8786`` is ``tcp://host:8786``, as dask reads it."""
+    address = address.strip()
+    return address if "://" in address or not address else f"tcp://{address}"
+
+
 def scheduler_address_problem(address: str) -> str:
     """What is wrong with a typed ``dask.distributed`` scheduler address ("" when it looks like one:
-    ``tcp://host:port``, or ``tls://``, ``ws://``, ``inproc://``)."""
-    scheme, _, rest = address.strip().partition("://")
+    ``tcp://host:port`` or ``host:port``, or ``tls://``, ``ws://``, ``inproc://``)."""
+    scheme, _, rest = full_scheduler_address(address).partition("://")
     if not rest:
         return "type the scheduler's address, e.g. tcp://host:8786"
     if scheme not in SCHEMES:

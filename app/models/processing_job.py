@@ -76,7 +76,7 @@ class DatasetReadiness:
             return self.problem if self.blocks == 0 else f"{what}: {self.problem}"
         return {
             "processed": f"{what}: processed already; processing again replaces its field",
-            "interrupted": f"{what}: a processing was stopped part way; Process continues it",
+            "interrupted": f"{what}: a processing was stopped part way; Continue processes the rest",
             "none": f"{what}: not processed yet",
         }.get(self.field, what)
 

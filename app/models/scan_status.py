@@ -36,6 +36,11 @@ def finished_status(state: RunState, path: Path | str | None) -> str:
     return f"aborted: {path} (File > Resume interrupted scan finishes it)"
 
 
+def processed_status(path: Path | str) -> str:
+    """The status line once the dataset at ``path`` has been processed."""
+    return f"processed: {path} (next: Relight in the Process dialog, or File > Relight a dataset, Ctrl+R)"
+
+
 def fault_detail(message: str) -> str:
     """The engine's pause message without its leading ``paused: `` (the dialog's title says so)."""
     return message.removeprefix("paused: ")

@@ -87,8 +87,8 @@ class _IntroPage(QWizardPage):
         items = "".join(f"<li>{escape(step.title)}</li>" for step in steps) or "<li><i>reading\u2026</i></li>"
         self.text.setText(
             "<p>The wizard measures what scans need to know of this rig, one step per page. Each step "
-            "says what to do before you press <b>Run</b>, shows the camera's frames while it runs, then "
-            "the result; <b>Next</b> accepts it, <b>Redo</b> measures again.</p>"
+            "says what to do before you press <b>Run step</b>, shows the camera's frames while it runs, "
+            "then the result and its verdict; <b>Next</b> accepts it, <b>Redo step</b> measures again.</p>"
             f"<p><b>Steps:</b></p><ol>{items}</ol>"
             "<p><b>Before you start:</b></p><ul>"
             "<li>Every step needs the sphere empty and closed: the next page takes the object out (or asks "

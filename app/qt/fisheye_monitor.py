@@ -28,7 +28,7 @@ LUMINANCE_WEIGHTS = np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
 HISTOGRAM_INTERVAL_MS = 500
 HISTOGRAM_STRIDE = 3
 _SATURATED_LUT = np.array([[0, 0, 0, 0], [255, 0, 0, 255]], dtype=np.uint8)  # mask 0/1 -> clear / red
-NO_FRAME = "no frame yet: connect the instrument (Ctrl+K) and tick live view, or start a scan"
+NO_FRAME = "no frame yet: tick live view (Instrument tab, under the devices) or start a scan"
 READOUT_HINT = "point: direction and value; click: pick that direction for the progress image"
 _INV_LN10 = np.float32(1.0 / math.log(10.0))
 #: A camera frame in DN: uint8, uint16 or float.

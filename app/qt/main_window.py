@@ -40,7 +40,14 @@ from ..models.fisheye_overlay import overlay_rgba
 from ..models.processing_job import DatasetReadiness
 from ..models.scan_session import ScanSession
 from ..models.scan_start import why_not_start
-from ..models.scan_status import FAULT_TITLE, FAULT_TODO, fault_detail, finished_status, running_status
+from ..models.scan_status import (
+    FAULT_TITLE,
+    FAULT_TODO,
+    fault_detail,
+    finished_status,
+    processed_status,
+    running_status,
+)
 from ..models.shortcuts import SHORTCUTS
 from ..models.window_settings import MonitorSettings, WindowSettings
 from .bounce_monitor import QtBounceMonitor
@@ -496,7 +503,12 @@ class QtMainWindow(QMainWindow):
         key = dataset.resolve()
         dialog = self.process_dialogs.get(key)
         if dialog is None:
-            dialog = QtProcessDialog(dataset, relight=self.open_relight_window, parent=self)
+            dialog = QtProcessDialog(
+                dataset,
+                relight=self.open_relight_window,
+                on_processed=lambda path: self.scan_status.setText(processed_status(path)),
+                parent=self,
+            )
             dialog.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
             self.process_dialogs[key] = dialog
             dialog.destroyed.connect(lambda: self.process_dialogs.pop(key, None))

@@ -11,8 +11,10 @@ a progress bar. Disk and exact relights run in a worker (``QtTaskQueue``); the w
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -51,7 +53,7 @@ from ..models.preview_exposure import preview_exposure_ev
 from ..models.preview_view import TONEMAPS, PreviewView
 from ..preview.gl_preview import GlPreviewRenderer
 from ..turntable import write_turntable
-from .messages import show_error
+from .messages import confirm, show_error
 from .preview_gl import QtPreviewGl, frames_per_second
 from .steady_label import steady_label
 from .tasks import QtTaskQueue
@@ -85,6 +87,8 @@ class QtPreviewWindow(QMainWindow):
         self.environment: EnvironmentMap | None = None
         self.exact_busy = False
         self.dialogs: list[Any] = []
+        self.exporting: Path | None = None  # the file an export is writing
+        self._close_anyway = False  # the operator said to close while it does
         self._build_panel()
         self.status = QLabel(f"loading {dataset} ...")
         self.status.setObjectName("preview-status")
@@ -407,10 +411,11 @@ class QtPreviewWindow(QMainWindow):
         env, exposure = self._posed_environment(self.view.rotation), self._export_exposure(path)
 
         def work() -> str:
-            image = relight_dataset(self.dataset, env, exposure_ev=exposure)
-            return write_image(path, image)
+            with _logged_export(path):
+                image = relight_dataset(self.dataset, env, exposure_ev=exposure)
+                return write_image(path, image)
 
-        self._export_started("still")
+        self._export_started("still", path)
         self.tasks.submit(work, lambda note: self._export_done(f"{path} written{note}"), self._export_failed)
 
     def save_turntable(self, path: Path, frames: int) -> None:
@@ -422,11 +427,18 @@ class QtPreviewWindow(QMainWindow):
         progress = self._progress_relay()
 
         def work() -> Path:
-            return write_turntable(
-                self.dataset, env, path, frames=frames, start=start, exposure_ev=exposure, progress=progress
-            )
+            with _logged_export(path):
+                return write_turntable(
+                    self.dataset,
+                    env,
+                    path,
+                    frames=frames,
+                    start=start,
+                    exposure_ev=exposure,
+                    progress=progress,
+                )
 
-        self._export_started("turntable")
+        self._export_started("turntable", path)
         self.tasks.submit(work, lambda out: self._export_done(f"{out} written"), self._export_failed)
 
     def _export_exposure(self, path: Path) -> float:
@@ -446,7 +458,8 @@ class QtPreviewWindow(QMainWindow):
         self._progress_timer = timer
         return progress
 
-    def _export_started(self, what: str) -> None:
+    def _export_started(self, what: str, path: Path) -> None:
+        self.exporting = path
         self.still_button.setEnabled(False)
         self.turntable_button.setEnabled(False)
         self.export_progress.setVisible(True)
@@ -455,6 +468,7 @@ class QtPreviewWindow(QMainWindow):
         self.export_label.setText(f"exporting the {what} ...")
 
     def _export_finished(self) -> None:
+        self.exporting = None
         self.still_button.setEnabled(True)
         self.turntable_button.setEnabled(True)
         self.export_progress.setVisible(False)
@@ -464,8 +478,7 @@ class QtPreviewWindow(QMainWindow):
 
     def _export_done(self, message: str) -> None:
         self._export_finished()
-        self.export_label.setText(message)
-        log.info("%s", message)
+        self.export_label.setText(message)  # the worker logged it
 
     def _export_failed(self, exc: BaseException) -> None:
         self._export_finished()
@@ -488,6 +501,25 @@ class QtPreviewWindow(QMainWindow):
             self.save_turntable(Path(path), self.turntable_frames.value())
 
     def closeEvent(self, event: Any) -> None:
+        if self.exporting is not None and not self._close_anyway:
+            event.ignore()  # asked first: the export cannot be stopped part way, and goes on unseen
+
+            def close_anyway() -> None:
+                self._close_anyway = True
+                self.close()
+
+            self.dialogs.append(
+                confirm(
+                    self,
+                    "An export is running",
+                    f"{self.exporting} is still being written. Close the window anyway?",
+                    "The export goes on in the background until it is done; the main window's log says "
+                    "when it is written. Until then the file is incomplete.",
+                    yes="Close",
+                    on_yes=close_anyway,
+                )
+            )
+            return
         self._fps_timer.stop()
         # nothing new starts; a relight or export already running ends in its worker, its result dropped
         self.tasks.shutdown(wait=False)
@@ -501,3 +533,14 @@ def _dropped_map(urls: list[Any]) -> Path | None:
         if url.isLocalFile() and path.suffix.lower() in READ_SUFFIXES:
             return path
     return None
+
+
+@contextlib.contextmanager
+def _logged_export(path: Path) -> Iterator[None]:
+    """Log, from the worker, that ``path`` was written or why not: the window may be closed by then."""
+    try:
+        yield
+    except Exception as exc:
+        log.error("the export to %s failed: %s", path, exc)
+        raise
+    log.info("%s written", path)

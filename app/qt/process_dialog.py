@@ -5,7 +5,7 @@ this computer, or a Dask cluster's scheduler address, whose workers see the data
 and shows the blocks done, the time left and Cancel while ``ProcessingJob`` works in its thread; a
 timer reads the job's status every 100 ms, so the window never waits on it. A cancelled processing keeps
 its blocks: Continue processes the others. When it is done, Relight opens the relight window on the
-result (``on_processed`` is called with the dataset, once).
+result (``on_processed`` is called with the dataset after each processing that finished).
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from dualstage.instrument.field_graph import scheduler_address_problem
+from dualstage.instrument.field_graph import full_scheduler_address, scheduler_address_problem
 
 from ..models.processing_job import DatasetReadiness, JobState, ProcessingJob
 from .steady_label import steady_label
@@ -49,13 +49,14 @@ class QtProcessDialog(QDialog):
         dataset: Path,
         *,
         relight: Callable[[Path], object],
+        on_processed: Callable[[Path], None] | None = None,
         job: ProcessingJob | None = None,
         parent: QWidget | None = None,
     ) -> None:
         super().__init__(parent)
         self.setObjectName("process-dialog")
         self.setWindowTitle(f"Process {dataset.name}")
-        self.dataset, self.relight = dataset, relight
+        self.dataset, self.relight, self.on_processed = dataset, relight, on_processed
         self.job = job or ProcessingJob(dataset)
         self.readiness = DatasetReadiness.read(dataset)
         self._last_state = JobState.READY
@@ -114,7 +115,7 @@ class QtProcessDialog(QDialog):
 
     def scheduler(self) -> str | None:
         """None (threads) or the address typed."""
-        return self.address.text().strip() if self.cluster.isChecked() else None
+        return full_scheduler_address(self.address.text()) if self.cluster.isChecked() else None
 
     def start(self) -> None:
         """Process, or continue a cancelled or stopped processing."""
@@ -139,12 +140,19 @@ class QtProcessDialog(QDialog):
             self.progress.setValue(status.done)
         elif state.active:
             self.progress.setRange(0, 0)  # busy until the first count
-        self.status_label.setText(escape(self.readiness.problem) if self.readiness.problem else status.text())
-        cluster_ok = not self.cluster.isChecked() or scheduler_address_problem(self.address.text()) == ""
+        else:
+            self.progress.setRange(0, 1)  # not busy: nothing was counted (a failed start)
+            self.progress.setValue(0)
+        address_problem = scheduler_address_problem(self.address.text()) if self.cluster.isChecked() else ""
+        cluster_ok = address_problem == ""
+        if self.readiness.problem:
+            self.status_label.setText(escape(self.readiness.problem))
+        elif address_problem and not state.active:
+            self.status_label.setText(escape(f"Cluster address: {address_problem}."))
+        else:
+            self.status_label.setText(escape(status.text()))
         self.process_button.setEnabled(not self.readiness.problem and not state.active and cluster_ok)
-        self.process_button.setToolTip(
-            "" if cluster_ok else scheduler_address_problem(self.address.text()).capitalize()
-        )
+        self.process_button.setToolTip(address_problem.capitalize())
         stopped = self.readiness.field == "interrupted"  # a stopped run's blocks are there to continue
         self.process_button.setText(
             "Process again" if self.readiness.field == "processed" else "Continue" if stopped else "Process"
@@ -169,6 +177,8 @@ class QtProcessDialog(QDialog):
         self.about_label.setText(escape(self.readiness.text()))
         if state is JobState.DONE:
             log.info("processed %s: %s", self.dataset, status.text())
+            if self.on_processed is not None:
+                self.on_processed(self.dataset)
         elif state is JobState.CANCELLED:
             log.info("processing %s cancelled after %d of %d blocks", self.dataset, status.done, status.total)
         elif state is JobState.FAILED:

@@ -137,7 +137,7 @@ def test_a_result_outside_its_tolerances_fails_the_step_with_the_figure_named():
     model.succeeded("sphere", bad)
     state = model.state("sphere")
     assert state.status is StepStatus.FAILED and state.result is bad and not model.complete
-    assert "flat field residual 0.2 (pass <= 0.03, warn <= 0.1)" in state.error and "Redo" in state.todo
+    assert "flat field residual 20 % (pass <= 3, warn <= 10 %)" in state.error and "Redo" in state.todo
     laser = Tolerance("coverage", "spots found", "", 0.95, 0.5, at_least=True)
     assert [laser.verdict(v) for v in (1.0, 0.6, 0.2, float("nan"))] == [
         Verdict.PASS,

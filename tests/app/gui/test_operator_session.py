@@ -102,6 +102,7 @@ def test_connect_calibrate_scan_process_relight_and_export_in_one_window(qtbot, 
     qtbot.waitUntil(lambda: process.job.status().state is JobState.DONE, timeout=120_000)
     qtbot.waitUntil(process.relight_button.isEnabled, timeout=5_000)
     assert field_state(dataset) == "processed"
+    assert window.scan_status.text().startswith(f"processed: {dataset}")
     shoot(process, "session-6-processed")
 
     # --- relight, turn, export -----------------------------------------------------------------------

@@ -227,5 +227,5 @@ def test_estimate_text_without_a_plan_or_a_camera():
     assert estimate_text(None, (4, 4, 3), 1, 0.0, None) == ("Estimate: fix the marked fields first", None)
     assert estimate_text(ScanPlan(), None, 1, 0.0, None)[0].startswith("Estimate: needs the camera's frame")
     text, problem = estimate_text(ScanPlan(rows=2, cols=3), (4, 4, 3), 1, 0.0, None)
-    assert text.startswith("6 points, 32 frames")
+    assert text.startswith("6 points, 24 scan frames (+ 8 dark)")
     assert problem is None

@@ -326,3 +326,41 @@ def test_a_dataset_without_a_preview_cache_says_so(qtbot, tmp_path):
     win.show()
     qtbot.waitUntil(lambda: "dualstage process" in win.status.text(), timeout=10_000)
     assert win.gl is None
+
+
+def test_closing_the_window_during_an_export_asks_and_the_export_is_logged_when_written(
+    qtbot, dataset, monkeypatch, tmp_path, caplog
+):
+    from dualstage.app.qt import preview_window  # noqa: PLC0415 - the module whose relight is slowed
+
+    from .gui_helpers import dialog  # noqa: PLC0415
+
+    release, started = threading.Event(), threading.Event()
+
+    def slow_relight(*args, **kwargs):
+        started.set()
+        release.wait(20)
+        return relight_dataset(*args, **kwargs)
+
+    win = QtPreviewWindow(dataset)
+    win.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
+    win.show()
+    qtbot.waitUntil(
+        lambda: win.gl is not None and win.gl.frames > 0 and win.environment is not None, timeout=20_000
+    )
+    qtbot.waitUntil(lambda: not win.tasks.busy, timeout=20_000)
+    monkeypatch.setattr(preview_window, "relight_dataset", slow_relight)
+    still = tmp_path / "relit.png"
+    win.save_still(still)
+    qtbot.waitUntil(started.is_set, timeout=20_000)
+    win.close()
+    box = dialog("confirm-dialog")
+    assert win.isVisible() and box is not None and str(still) in box.text()
+    closing = next(b for b in box.buttons() if b.text() == "Close")
+    qtbot.mouseClick(closing, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: not win.isVisible(), timeout=5_000)
+    tasks = win.tasks
+    with caplog.at_level(logging.INFO, logger="dualstage"):
+        release.set()
+        tasks._pool.shutdown(wait=True)
+    assert still.exists() and any(f"{still} written" in r.getMessage() for r in caplog.records)

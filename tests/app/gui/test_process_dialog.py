@@ -98,6 +98,9 @@ def test_the_process_dialog_processes_cancels_continues_and_opens_relight(qtbot,
     assert not dialog_.process_button.isEnabled()  # a cluster needs an address
     dialog_.address.setText("tcp://host")
     assert not dialog_.process_button.isEnabled() and "port" in dialog_.process_button.toolTip()
+    assert dialog_.status_label.text().startswith("Cluster address: tcp://host: give the host and the port")
+    dialog_.address.setText("localhost:8786")  # as dask reads it: tcp:// is the default
+    assert dialog_.process_button.isEnabled() and dialog_.scheduler() == "tcp://localhost:8786"
     dialog_.address.setText("tcp://127.0.0.1:8786")
     assert dialog_.process_button.isEnabled() and dialog_.scheduler() == "tcp://127.0.0.1:8786"
     dialog_.threads.setChecked(True)
@@ -149,3 +152,13 @@ def test_the_window_stays_responsive_while_a_dataset_is_processed(qtbot, window,
     # processing, which runs for seconds; a stall past 250 ms would mean it did.
     assert stall_ms < 250.0
     process.close()
+
+
+@pytest.mark.gui
+def test_a_failed_processing_says_why_and_the_bar_is_not_left_busy(qtbot, window, scan):
+    dialog_ = window.open_process_dialog(scan)
+    dialog_.job = ProcessingJob(scan, process=lambda path, **kw: (_ for _ in ()).throw(OSError("disk gone")))
+    qtbot.mouseClick(dialog_.process_button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: dialog_.status_label.text() == "Failed: disk gone", timeout=10_000)
+    assert dialog_.progress.maximum() == 1 and dialog_.process_button.text() == "Process"
+    dialog_.close()

@@ -282,6 +282,7 @@ class QtInstrumentPanel(QWidget):
         self.sphere_label.setText(
             "moving the object\u2026" if self._moving_object else contents_text(contents)
         )
+        self.sphere_label.setToolTip(contents_text(contents))  # the row may be too short for it
 
     def move_object(self) -> None:
         """Take the object out of the sphere or put it back, in the device thread."""

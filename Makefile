@@ -12,10 +12,13 @@ XVFB_RUN := xvfb-run -a -s "-screen 0 1600x1000x24 +extension GLX +render -nores
 
 .PHONY: install system-packages run test lint typecheck layers pytest bench clean
 
+# setuptools says of every editable install through a package-dir mapping (ours: app/ -> dualstage.app)
+# that "folders in your working directory with the same name as your package" may shadow it: none has the
+# name dualstage here, so that one notice is silenced; any other warning still shows.
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[test]"
+	PYTHONWARNINGS="ignore:Editable installation" $(BIN)/python -m pip install --quiet -c constraints.txt -e ".[test]"
 	touch $(STAMP)
 
 install: $(STAMP)

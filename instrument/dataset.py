@@ -40,6 +40,14 @@ __all__ = ["DEFAULT_BLOCK", "FORMAT", "TELEMETRY", "Dataset", "DatasetWriteError
 FORMAT = 1
 
 
+def damaged_metadata(file: Path, exc: json.JSONDecodeError) -> InputError:
+    """The error for a metadata file (``zarr.json``) that is not valid JSON: the file named, what to do."""
+    return InputError(
+        f"{file}: damaged metadata, not valid JSON ({exc.msg} at line {exc.lineno}, column {exc.colno}): "
+        "the dataset cannot be read as it is; restore that file from a copy of the dataset"
+    )
+
+
 class DatasetWriteError(OSError):
     """Writing or syncing a dataset's files failed; nothing was journaled for what was being written."""
 
@@ -82,7 +90,10 @@ class Dataset:
         self._dark = self._array("raw/dark") if self._layout.dark_frames else None
 
     def _array(self, name: str) -> zarr.Array[Any]:
-        node = self._group.get(name)
+        try:
+            node = self._group.get(name)
+        except json.JSONDecodeError as exc:
+            raise damaged_metadata(self._path / name / "zarr.json", exc) from None
         if not isinstance(node, zarr.Array):
             raise InputError(f"{self._path}: not a complete dualstage dataset: array {name} is missing")
         return node.with_config(WRITE_ALL)  # the runtime config is not stored: say it again
@@ -117,8 +128,13 @@ class Dataset:
         existing = next(p for p in path.absolute().parents if p.exists())  # what zarr's mkdir builds on
         # Built beside its final name and renamed when whole: an interrupted create leaves no half dataset
         # at `path` (only a `.partial-*` folder, removed on the way out when it can be).
-        path.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.partial-", dir=path.parent))
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.partial-", dir=path.parent))
+        except OSError as exc:  # named by the path asked for, not the staging folder's internal name
+            raise type(exc)(
+                exc.errno, f"cannot make the dataset there ({exc.strerror}): choose another folder", str(path)
+            ) from None
         try:
             group = zarr.open_group(staging, mode="a")
             create_arrays(group, layout, origin, direction)
@@ -155,6 +171,8 @@ class Dataset:
             group = zarr.open_group(path, mode="r+" if writable else "r")
         except (NodeNotFoundError, zarr.errors.ContainsArrayError, zarr.errors.MetadataValidationError):
             raise InputError(f"{path}: not a dualstage dataset (no Zarr v3 group there)") from None
+        except json.JSONDecodeError as exc:
+            raise damaged_metadata(path / "zarr.json", exc) from None
         marker = group.attrs.get("dualstage")
         if not isinstance(marker, dict):
             raise InputError(f"{path}: not a dualstage dataset (the group has no 'dualstage' attribute)")

@@ -84,8 +84,9 @@ class OneLineErrorParser(argparse.ArgumentParser):
             if isinstance(kwargs.get(text), str):
                 kwargs[text] = kwargs[text].replace("``", "")
         super().__init__(*args, **kwargs)
-        # "-90,0,0" (a negative yaw) is a value, not an option: argparse's own rule only knows plain numbers.
-        self._negative_number_matcher = re.compile(r"^-\d[\d.,eE+-]*$")
+        # "-90,0,0" (a negative yaw) and "-5x3" (a grid, refused by its own check with a reason) are values,
+        # not options: argparse's own rule only knows plain numbers.
+        self._negative_number_matcher = re.compile(r"^-\d[\d.,eExX+-]*$")
 
     def error(self, message: str) -> NoReturn:
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")

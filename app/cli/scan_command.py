@@ -72,6 +72,8 @@ def _grid(text: str) -> dict[str, int]:
         width, height = (int(part) for part in text.lower().split("x"))
     except ValueError:
         raise ValueError(f"--grid: expected WIDTHxHEIGHT such as 32x32, got {text!r}") from None
+    if width < 1 or height < 1:
+        raise ValueError(f"--grid: {text}: the width and the height are counts of scan pixels, at least 1")
     return {"cols": width, "rows": height}
 
 
@@ -176,6 +178,9 @@ def run(args: argparse.Namespace) -> int:
     if runner.state is RunState.DONE:
         print(f"{dataset.path}: complete", file=sys.stderr)
         return 0
-    reason = stopped_for[0] if stopped_for else runner.message
+    if stopped_for:  # the engine paused for it; with nobody here to resume, the scan was stopped
+        reason = "stopped: " + stopped_for[0].removeprefix("paused: ") + "; finished blocks are kept"
+    else:
+        reason = runner.message
     print(f"dualstage scan: {reason}; resume with: dualstage scan --resume {dataset.path}", file=sys.stderr)
     return EXIT_DEVICE

@@ -74,3 +74,43 @@ def test_existing_file_as_demo_folder_is_named_plainly(tmp_path):
     result = _run("demo", "--out", target)
     _assert_one_line_error(result, "afile", "File exists")
     assert "Errno" not in result.stderr
+
+
+@pytest.mark.parametrize("metadata", ["zarr.json", "raw/frames/zarr.json"])
+def test_damaged_metadata_is_named_by_every_command(tmp_path, metadata):
+    from ..virtual_datasets import record  # noqa: PLC0415
+
+    dataset, _ = record(tmp_path / "scan", rows=2, cols=2)
+    damaged = dataset.path / metadata
+    damaged.write_text("{bad")
+    for command in (
+        ("info", dataset.path),
+        ("process", dataset.path),
+        ("render", dataset.path, "--env", "builtin:studio", "--out", tmp_path / "r.png"),
+    ):
+        _assert_one_line_error(_run(*command), f"{damaged}: damaged metadata, not valid JSON", "restore")
+
+
+def test_a_negative_grid_is_refused_by_its_own_check(tmp_path):
+    _assert_one_line_error(
+        _run("scan", "--grid", "-5x3", "--out", tmp_path / "x"), "--grid: -5x3: ", "at least 1"
+    )
+
+
+def test_a_folder_the_dataset_cannot_be_made_in_is_named_as_given(tmp_path, monkeypatch, capsys):
+    import errno  # noqa: PLC0415
+    import tempfile  # noqa: PLC0415
+
+    from dualstage.app.cli import main as cli  # noqa: PLC0415
+
+    def read_only(prefix, dir):
+        raise OSError(errno.EROFS, "Read-only file system", str(Path(dir) / f"{prefix}rzl7u2fm"))
+
+    monkeypatch.setattr(tempfile, "mkdtemp", read_only)
+    out = tmp_path / "ro" / "ds"
+    assert cli.main(["scan", "--grid", "2x2", "--out", str(out)]) == 2
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert line == (
+        f"dualstage scan: error: {out}: cannot make the dataset there (Read-only file system): "
+        "choose another folder"
+    )

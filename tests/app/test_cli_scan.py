@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import shutil
 import signal
@@ -177,3 +178,30 @@ def test_sigterm_stops_a_scan_as_ctrl_c_does_and_resume_finishes_it(tmp_path, re
     assert json.loads(journal.read_text().splitlines()[-1])["event"] == "abort"
     _scan("--resume", out)
     np.testing.assert_array_equal(_frames(out), expected)
+
+
+def test_a_disk_that_fills_mid_scan_stops_it_in_one_line_that_says_stopped(tmp_path, monkeypatch, capsys):
+    from dualstage.instrument.dataset import Dataset, DatasetWriteError  # noqa: PLC0415
+
+    write_block = Dataset.write_block
+    written = []
+
+    def fills_up(self, *args, **kwargs):
+        if written:
+            full = OSError(errno.ENOSPC, "No space left on device")
+            raise DatasetWriteError(
+                f"{self.path}: block: writing raw/frames failed: {full}"
+            )  # as a full disk
+        written.append(True)
+        return write_block(self, *args, **kwargs)
+
+    monkeypatch.setattr(Dataset, "write_block", fills_up)
+    out = tmp_path / "full"
+    assert cli.main(["scan", "--grid", "4x4", "--out", str(out)]) == cli.EXIT_DEVICE
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last.startswith("dualstage scan: stopped: ") and "No space left on device" in last
+    assert "paused" not in last and last.endswith(f"resume with: dualstage scan --resume {out}")
+    events = [
+        line.split('"event": "')[1].split('"')[0] for line in (out / "journal.jsonl").read_text().splitlines()
+    ]
+    assert events[-2:] == ["pause", "abort"]

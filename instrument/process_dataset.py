@@ -36,6 +36,7 @@ import zarr
 from dualstage.processing.errors import InputError
 
 from .dataset import Dataset
+from .dataset_lock import WriterLock
 from .field_graph import ProcessingStopped, Progress, Scheduler, Summary, block_graph
 from .field_kernel import FieldKernel, FieldRecipe, FieldTarget, kernel_for
 from .field_resume import create_record, fingerprint, record_of, resumable
@@ -107,38 +108,44 @@ def process_dataset(
     recipe = FieldRecipe.from_dataset(dataset.calibration, dataset.plan)
     kernel = kernel_for(recipe)
     _check_geometry(kernel, layout.height, layout.width)
-    store = os.fspath(Path(dataset.path).resolve())
-    mark = fingerprint(dataset, recipe)
-    run = _Run(dataset, recipe, mark, progress, cancelled)
+    # one writer: a scan still writing it, or another process, is refused (dataset_lock)
+    with WriterLock(dataset.path, "process") as lock:
+        store = os.fspath(Path(dataset.path).resolve())
+        mark = fingerprint(dataset, recipe)
+        run = _Run(dataset, recipe, mark, progress, cancelled)
 
-    # Connected before the old field is removed: an unreachable cluster leaves the dataset as it was.
-    with Scheduler(scheduler) as runner:
-        started = time.perf_counter()
-        # a stopped float32 run (float16 had overflowed) continues as float32
-        dtype = "float32" if not fresh and resumable(dataset, mark, "float32") is not None else "float16"
-        summary = run(FieldTarget(store, dtype), runner, fresh=fresh)
-        resumed = run.resumed
-        peak = float(summary[..., 0].max(initial=0.0))
-        reason = "largest |R| fits float16" if dtype == "float16" else "float16 overflowed (a stopped run)"
-        if not peak <= FLOAT16_MAX and dtype == "float16":
-            dtype = "float32"
-            reason = f"largest |R| {peak:.4g} 1/sr overflows float16 (max {FLOAT16_MAX:g})"
-            summary = run(FieldTarget(store, dtype), runner, fresh=True)
-            resumed = 0
-        seconds = time.perf_counter() - started
+        # Connected before the old field is removed: an unreachable cluster leaves the dataset as it was.
+        with Scheduler(scheduler) as runner:
+            started = time.perf_counter()
+            # a stopped float32 run (float16 had overflowed) continues as float32
+            dtype = "float32" if not fresh and resumable(dataset, mark, "float32") is not None else "float16"
+            summary = run(FieldTarget(store, dtype), runner, fresh=fresh)
+            resumed = run.resumed
+            peak = float(summary[..., 0].max(initial=0.0))
+            reason = (
+                "largest |R| fits float16" if dtype == "float16" else "float16 overflowed (a stopped run)"
+            )
+            if not peak <= FLOAT16_MAX and dtype == "float16":
+                dtype = "float32"
+                reason = f"largest |R| {peak:.4g} 1/sr overflows float16 (max {FLOAT16_MAX:g})"
+                summary = run(FieldTarget(store, dtype), runner, fresh=True)
+                resumed = 0
+            seconds = time.perf_counter() - started
 
-    blocks = math.prod(dataset.layout.blocks)
-    raw_bytes = int(dataset.frames.nbytes) + (int(dataset.dark.nbytes) if dataset.dark is not None else 0)
-    raw_bytes = raw_bytes * (blocks - resumed) // blocks
-    result = _summary(dataset, kernel, summary, dtype=dtype, seconds=seconds, raw_bytes=raw_bytes)
-    result["resumed_blocks"] = resumed
-    result["notes"] = list(runner.notes)
-    attrs = _field_attrs(dataset, kernel, scheduler=runner.name, dtype=dtype, reason=reason, result=result)
-    zarr.open_group(store, mode="r+")["field"].attrs.update(attrs)
-    reopened = Dataset.open(Path(path))
-    for writer in PREVIEW_WRITERS:
-        writer(reopened)
-    return result
+        blocks = math.prod(dataset.layout.blocks)
+        raw_bytes = int(dataset.frames.nbytes) + (int(dataset.dark.nbytes) if dataset.dark is not None else 0)
+        raw_bytes = raw_bytes * (blocks - resumed) // blocks
+        result = _summary(dataset, kernel, summary, dtype=dtype, seconds=seconds, raw_bytes=raw_bytes)
+        result["resumed_blocks"] = resumed
+        result["notes"] = [*lock.notes, *runner.notes]
+        attrs = _field_attrs(
+            dataset, kernel, scheduler=runner.name, dtype=dtype, reason=reason, result=result
+        )
+        zarr.open_group(store, mode="r+")["field"].attrs.update(attrs)
+        reopened = Dataset.open(Path(path))
+        for writer in PREVIEW_WRITERS:
+            writer(reopened)
+        return result
 
 
 def _check_processable(dataset: Dataset) -> None:

@@ -10,6 +10,7 @@ calling thread and returns the final state; ``start()`` in a worker thread. Prog
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import threading
 from collections.abc import Callable
 
@@ -19,9 +20,10 @@ from dualstage.processing import fisheye
 
 from .calibration import Calibration
 from .dataset import Dataset
+from .dataset_lock import WriterLock, remove_partial_chunks
 from .engine.engine import RunAborted, RunEngine
 from .engine.events import RunEvent
-from .engine.plan import Plan
+from .engine.plan import Messages, Plan
 from .engine.states import Reason, RunState
 from .instrument import Instrument
 from .plans.raster_scan import QuickLevel, raster_scan
@@ -52,8 +54,18 @@ class ScanRunner:
     ) -> None:
         self.plan = plan
         self.dataset = dataset
-        self.engine = RunEngine(instrument, dataset=dataset, retries=plan.retries, listener=listener)
+
+        def listen(event: RunEvent) -> None:
+            if event.state.final:  # the plan's own release may not run: one that never started
+                self._lock.release()
+            if listener is not None:
+                listener(event)
+
+        self.engine = RunEngine(instrument, dataset=dataset, retries=plan.retries, listener=listen)
         self._level = quick_level(calibration)
+        self._lock = WriterLock(dataset.path, "scan")
+        #: What the start found and did: a stale lock taken over, half-written chunk files removed.
+        self.notes: list[str] = []
 
     def scan_plan(self) -> Plan[None]:
         """The raster plan of what the dataset does not hold yet."""
@@ -87,14 +99,38 @@ class ScanRunner:
         return self.engine.alive
 
     def start(self) -> threading.Thread:
-        """Scan in a worker thread; an unexpected error ends in ``failed`` and is kept in ``error``."""
-        return self.engine.start(self.scan_plan())
+        """Scan in a worker thread; an unexpected error ends in ``failed`` and is kept in ``error``.
+        ``DatasetLocked`` (raised here, before anything moves) when another writer holds the dataset."""
+        plan = self._locked(self.scan_plan())
+        try:
+            return self.engine.start(plan)
+        except BaseException:
+            self._lock.release()
+            raise
 
     def run(self) -> RunState:
         """Scan in this thread until done, aborted (idle) or failed (raised); the final state."""
-        with contextlib.suppress(RunAborted):
-            self.engine.run(self.scan_plan())
+        try:
+            with contextlib.suppress(RunAborted):
+                self.engine.run(self._locked(self.scan_plan()))
+        finally:
+            self._lock.release()
         return self.engine.state
+
+    def _locked(self, plan: Plan[None]) -> Plan[None]:
+        """``plan`` run under the dataset's writer lock (taken now, released when the plan ends); chunk
+        files a killed writer left half-written (zarr's ``*.partial``) are removed once it is held."""
+        self._lock.acquire()
+        self.notes = [*self._lock.notes, *remove_partial_chunks(self.dataset.path)]
+        lock, messages = self._lock, plan.messages
+
+        def held() -> Messages[None]:
+            try:
+                yield from messages
+            finally:
+                lock.release()
+
+        return dataclasses.replace(plan, messages=held())
 
     def pause(self) -> None:
         self.engine.pause()

@@ -154,9 +154,16 @@ def run(args: argparse.Namespace) -> int:
             stopped_for.append(event.message)  # nobody at a command line to fix it: stop cleanly
             runner.abort()
 
-    instrument.connect()
     runner = ScanRunner(instrument, plan, dataset, calibration, listener=listen)
-    runner.start()
+    instrument.connect()
+    try:
+        runner.start()  # DatasetLocked when another writer holds the dataset: nothing has moved
+    except BaseException:
+        bar.close()
+        instrument.close()
+        raise
+    for note in runner.notes:
+        print(f"dualstage scan: {note}", file=sys.stderr)
     try:
         while runner.alive:
             runner.wait(0.2)

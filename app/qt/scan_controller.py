@@ -14,6 +14,7 @@ from pathlib import Path
 from PySide6.QtCore import QObject, Signal, Slot
 
 from dualstage.instrument.calibration import Calibration
+from dualstage.instrument.dataset_lock import DatasetLocked
 from dualstage.instrument.engine.events import RunEvent
 from dualstage.instrument.scan_plan import ScanPlan
 from dualstage.instrument.scan_setup import ScanSetup, create_scan_dataset, reopen_scan
@@ -106,12 +107,18 @@ class QtScanController(QObject):
         return ScanSession(setup, saturation_dn=saturation_dn, on_state=self._from_scan.emit)
 
     def _begin(self, session: ScanSession) -> None:
+        try:
+            session.start()  # takes the dataset's writer lock: another writer is refused here
+        except DatasetLocked as exc:
+            self._not_started("The scan did not start", exc, "Wait until the other writer has finished.")
+            return
         self.preparing = False
         self.session = session
         written = session.start_counts.written_text()
         log.info("scanning into %s (%s already written)", session.setup.dataset.path, written)
-        self.started.emit(session)
-        session.start()
+        for note in session.runner.notes:
+            log.info("%s", note)
+        self.started.emit(session)  # its events are queued to this thread: they come after this
 
     def _not_started(self, what: str, exc: BaseException, todo: str) -> None:
         self.preparing = False

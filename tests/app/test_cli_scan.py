@@ -205,3 +205,25 @@ def test_a_disk_that_fills_mid_scan_stops_it_in_one_line_that_says_stopped(tmp_p
         line.split('"event": "')[1].split('"')[0] for line in (out / "journal.jsonl").read_text().splitlines()
     ]
     assert events[-2:] == ["pause", "abort"]
+
+
+def test_a_killed_scan_leaves_its_lock_and_half_chunks_and_the_resume_takes_over_and_cleans_up(tmp_path):
+    from dualstage.instrument.dataset_lock import LOCK_NAME  # noqa: PLC0415
+
+    plan = tmp_path / "plan.toml"
+    plan.write_text(PLAN)
+    out = tmp_path / "scan"
+    process = _start(plan, out)
+    kill_after(process, out, 2)
+    holder = json.loads((out / LOCK_NAME).read_text())
+    assert holder["pid"] == process.pid and holder["purpose"] == "scan"
+    stale = out / "raw" / "frames" / "c" / "0" / "0" / "0" / "0" / "0" / "0.0123abcd.partial"
+    stale.parent.mkdir(parents=True, exist_ok=True)
+    stale.write_bytes(b"half a chunk")  # as a kill during a chunk write leaves it
+    resumed = subprocess.run(
+        [str(DUALSTAGE), "scan", "--resume", str(out)], capture_output=True, text=True, check=False
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    assert f"took over the lock of pid {process.pid}" in resumed.stderr
+    assert "half-written chunk file(s) a stopped writer left" in resumed.stderr
+    assert not stale.exists() and not (out / LOCK_NAME).exists() and not list(out.rglob("*.partial"))

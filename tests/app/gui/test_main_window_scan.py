@@ -8,6 +8,9 @@ the dataset the scan wrote.
 from __future__ import annotations
 
 import json
+import socket
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -16,6 +19,7 @@ from PySide6.QtWidgets import QMessageBox
 
 from dualstage.app.models.scan_record import SATURATED_FRACTION
 from dualstage.instrument.dataset import Dataset
+from dualstage.instrument.dataset_lock import LOCK_NAME
 from dualstage.instrument.engine.states import RunState
 
 from .gui_helpers import StallMeter, connect, dialog, set_plan, wait_finished
@@ -144,6 +148,21 @@ def test_abort_asks_first_keeps_finished_blocks_and_the_dataset_resumes(qtbot, w
     written = dataset.done_blocks()
     assert 2 <= len(written) < len(dataset.all_blocks())
     before = {block: dataset.read_block(*block) for block in written}
+
+    assert not (out / LOCK_NAME).exists()  # the aborted scan let go of the dataset
+    # Another process writing it: the resume is refused with a dialog that names that process.
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        holder = {"pid": other.pid, "host": socket.gethostname(), "purpose": "process", "since": "now"}
+        (out / LOCK_NAME).write_text(json.dumps(holder))
+        window.resume_dataset(out)
+        qtbot.waitUntil(lambda: dialog("error-dialog") is not None, timeout=20_000)
+        assert f"in use by pid {other.pid}" in dialog("error-dialog").informativeText()
+        dialog("error-dialog").accept()
+    finally:
+        other.kill()
+        other.wait()
+    (out / LOCK_NAME).unlink()
 
     # Resume it as the operator would (File > Resume interrupted scan, here without the folder dialog).
     aborted = window.session

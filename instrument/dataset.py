@@ -239,6 +239,20 @@ class Dataset:
         rows, cols = self._layout.block_slices(bi, bj)
         return np.asarray(self._frames[exposure, rows, cols])
 
+    def missing_chunks(self) -> list[str]:
+        """The chunk files that the journal says were written and that are not on disk (a file deleted
+        after the scan: zarr would read its values as zeros, silently), as ``array path: file``; the
+        frames' and every telemetry array's, of every block the journal lists."""
+        arrays = {"frames": self._frames, **self._telemetry}
+        missing = []
+        for exposure, bi, bj in sorted(self.done_blocks()):
+            rows, cols = self._layout.block_slices(bi, bj)
+            for array in arrays.values():
+                for file in self._chunk_files(array, (exposure, rows, cols)):
+                    if not file.is_file():
+                        missing.append(f"{array.path}: {file.relative_to(self._durable.root)}")
+        return missing
+
     # --- writing ----------------------------------------------------------------------------------
     def write_block(
         self, exposure: int, bi: int, bj: int, frames: NDArray[Any], telemetry: Mapping[str, NDArray[Any]]

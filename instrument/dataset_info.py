@@ -87,6 +87,7 @@ def dataset_info(dataset: Dataset) -> dict[str, Any]:
             "missing": dataset.missing_darks(),
         },
         "journal": journal_summary(events),
+        "missing_chunks": dataset.missing_chunks(),  # written, then lost: the dataset is damaged
         "raw_bytes": layout.raw_nbytes,
         "raw_bytes_on_disk": disk_bytes(dataset.path / "raw"),
         "field": field_state(dataset.path) == "processed",

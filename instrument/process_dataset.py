@@ -168,6 +168,14 @@ def _check_processable(dataset: Dataset) -> None:
             "(`dualstage calibrate`, or the calibration wizard) and scan with that calibration "
             "(`dualstage scan --calibration FILE`)"
         )
+    gone = dataset.missing_chunks()
+    if gone:
+        listed = "; ".join(gone[:3]) + (f"; and {len(gone) - 3} more" if len(gone) > 3 else "")
+        raise InputError(
+            f"{dataset.path}: {len(gone)} chunk file(s) the journal lists as written are missing ({listed}): "
+            "the dataset was damaged after the scan; restore them from a copy of the dataset, or scan again "
+            "into a new --out"
+        )
     if not dataset.is_complete():
         nbr, nbc = layout.blocks
         total = layout.exposures * nbr * nbc

@@ -113,8 +113,16 @@ def format_summary(info: dict[str, Any]) -> str:
         f"{_plural(layout['exposures'], 'exposure')} ({times}), {bracket}{darks}",
         f"frames      {rgb}; {_bytes(info['raw_bytes'])} when complete, {_bytes(on_disk)} on disk now{ratio}",
     ]
+    damaged = info.get("missing_chunks", [])
+    if damaged:
+        lines.append(
+            f"DAMAGED     {len(damaged)} chunk file(s) the journal lists as written are missing, e.g. "
+            f"{damaged[0]}: restore them from a copy of the dataset"
+        )
     if info["complete"]:
-        lines.append(f"progress    complete: all {frames['total']} frames")
+        lines.append(
+            f"progress    complete: all {frames['total']} frames" + (" (but damaged)" if damaged else "")
+        )
     else:
         lines.append(
             f"progress    {100 * info['completeness']:.1f} % of frames "

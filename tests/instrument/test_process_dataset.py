@@ -17,10 +17,11 @@ import pytest
 import zarr
 from distributed import LocalCluster
 
+from dualstage.app.cli import main as cli
 from dualstage.instrument import field_graph
 from dualstage.instrument import process_dataset as process_module
 from dualstage.instrument.dataset import Dataset
-from dualstage.instrument.dataset_info import field_state
+from dualstage.instrument.dataset_info import dataset_info, field_state
 from dualstage.instrument.field_kernel import FieldKernel, FieldRecipe
 from dualstage.instrument.process_dataset import ProcessingCancelled, process_dataset
 from dualstage.processing import fisheye
@@ -340,3 +341,23 @@ def test_a_malformed_scheduler_address_is_refused_before_any_connection(noiseles
     dataset, _ = noiseless
     with pytest.raises(InputError, match=r"^scheduler: .*tcp://host:8786"):
         process_dataset(dataset.path, scheduler=address)
+
+
+def test_a_chunk_file_deleted_after_the_scan_is_named_not_read_as_zeros(tmp_path, capsys) -> None:
+    dataset, _ = record(tmp_path / "scan", rows=2, cols=3)
+    chunk = next(
+        p for p in (dataset.path / "raw" / "frames").rglob("*") if p.is_file() and p.name != "zarr.json"
+    )
+    chunk.unlink()
+    assert Dataset.open(dataset.path).missing_chunks() == [f"raw/frames: {chunk.relative_to(dataset.path)}"]
+    with pytest.raises(
+        InputError, match=r"1 chunk file\(s\) the journal lists as written are missing \(raw/frames: "
+    ):
+        process_dataset(dataset.path)
+    assert "field" not in zarr.open_group(dataset.path, mode="r")
+    info = dataset_info(Dataset.open(dataset.path))
+    assert info["missing_chunks"] == [f"raw/frames: {chunk.relative_to(dataset.path)}"]
+    assert cli.main(["info", str(dataset.path)]) == 0
+    out = capsys.readouterr().out
+    assert "DAMAGED     1 chunk file(s) the journal lists as written are missing" in out
+    assert "complete: all" in out and "(but damaged)" in out

@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
+import math
 import os
 from collections import Counter
 from pathlib import Path
 from typing import Any
+
+import zarr
 
 from dualstage.processing.errors import InputError
 
@@ -91,6 +95,7 @@ def dataset_info(dataset: Dataset) -> dict[str, Any]:
         "raw_bytes": layout.raw_nbytes,
         "raw_bytes_on_disk": disk_bytes(dataset.path / "raw"),
         "field": field_state(dataset.path) == "processed",
+        "missing_field_chunks": missing_field_chunks(dataset.path),
         "field_state": field_state(dataset.path),
         "preview": (dataset.path / "preview" / "zarr.json").is_file(),
         "resume": None if complete else f"dualstage scan --resume {dataset.path}",
@@ -111,6 +116,22 @@ def field_state(path: Path) -> str:
     except (OSError, ValueError, AttributeError):
         return "interrupted"
     return "processed" if isinstance(attributes, dict) and "units" in attributes else "interrupted"
+
+
+def missing_field_chunks(path: Path) -> list[str]:
+    """The chunk files of a processed field's reflectance that are not on disk (deleted after ``process``:
+    they would read as zeros), as ``field/reflectance: FILE``. Only for a field made with the record of
+    its blocks (``field/blocks_done``), whose every chunk is written, zeros too; [] for older ones."""
+    if field_state(path) != "processed" or not (Path(path) / "field" / "blocks_done" / "zarr.json").is_file():
+        return []
+    array = zarr.open_array(os.fspath(Path(path) / "field" / "reflectance"), mode="r")
+    grid = [range(math.ceil(size / chunk)) for size, chunk in zip(array.shape, array.chunks, strict=True)]
+    missing = []
+    for coords in itertools.product(*grid):
+        file = Path(path) / "field" / "reflectance" / array.metadata.encode_chunk_key(coords)
+        if not file.is_file():
+            missing.append(f"field/reflectance: {file.relative_to(path)}")
+    return missing
 
 
 def missing_field_error(dataset: Dataset) -> InputError:

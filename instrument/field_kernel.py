@@ -32,6 +32,7 @@ from dualstage.processing import bounce_light, fisheye, hdr, response
 from dualstage.processing.errors import InputError
 
 from .calibration import Calibration, calibration_from_dict
+from .dataset_arrays import WRITE_ALL
 
 #: Per-scan-pixel summary columns a block task returns: the largest |R| (1/sr), the clipped texels,
 #: and L_avg per channel (DN/s after the flat field).
@@ -191,7 +192,9 @@ def process_block(
     row0, col0 = divmod(int(index[0, 0]), cols)
     where = (slice(row0, row0 + br), slice(col0, col0 + bc))
     with np.errstate(over="ignore"):  # an overflow of float16 shows in the peak; the caller redoes it
-        field_array(target.path, "reflectance", mode="r+")[where] = values.astype(target.dtype)
+        # every chunk written, zeros too: a chunk file missing later is damage (dataset_info)
+        reflectance = field_array(target.path, "reflectance", mode="r+").with_config(WRITE_ALL)
+        reflectance[where] = values.astype(target.dtype)
     field_array(target.path, "clipped", mode="r+")[where] = clipped
     return summary
 

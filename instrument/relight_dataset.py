@@ -26,7 +26,7 @@ from dualstage.processing.relight import relight_with_lighting
 
 from .calibration import calibration_from_dict
 from .dataset import Dataset
-from .dataset_info import field_state, missing_field_error
+from .dataset_info import field_state, missing_field_chunks, missing_field_error
 from .environment import Environment, EnvironmentMap
 from .field_kernel import field_array
 from .plugin import PluginKind
@@ -62,6 +62,12 @@ def field_fisheye(dataset: Dataset) -> FisheyeCalibration:
     """The fisheye the field was processed in (its attributes' calibration); InputError if unprocessed."""
     if field_state(dataset.path) != "processed":
         raise missing_field_error(dataset)
+    gone = missing_field_chunks(dataset.path)
+    if gone:
+        raise InputError(
+            f"{dataset.path}: its field is damaged: {len(gone)} chunk file(s) are missing ({gone[0]}"
+            f"{', ...' if len(gone) > 1 else ''}); run `dualstage process {dataset.path}` to make it again"
+        )
     root = zarr.open_group(os.fspath(dataset.path), mode="r")
     calibration = root["field"].attrs.get("calibration")
     if not isinstance(calibration, dict):

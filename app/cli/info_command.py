@@ -134,7 +134,13 @@ def format_summary(info: dict[str, Any]) -> str:
         f"instrument  {_instrument(info['instrument'])}",
         f"calibration {_calibration(info['calibration'])}",
     ]
-    if info["field"]:
+    if info["field"] and info.get("missing_field_chunks"):
+        gone = info["missing_field_chunks"]
+        lines.append(
+            f"field       DAMAGED: {len(gone)} chunk file(s) missing, e.g. {gone[0]}: "
+            f"run dualstage process {path} to make it again"
+        )
+    elif info["field"]:
         lines.append("field       processed (field/)")
     elif info.get("field_state") == "interrupted" and info["complete"]:
         lines.append(f"field       processing was interrupted: run dualstage process {path} again")

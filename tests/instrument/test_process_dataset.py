@@ -21,7 +21,7 @@ from dualstage.app.cli import main as cli
 from dualstage.instrument import field_graph
 from dualstage.instrument import process_dataset as process_module
 from dualstage.instrument.dataset import Dataset
-from dualstage.instrument.dataset_info import dataset_info, field_state
+from dualstage.instrument.dataset_info import dataset_info, field_state, missing_field_chunks
 from dualstage.instrument.field_kernel import FieldKernel, FieldRecipe
 from dualstage.instrument.process_dataset import ProcessingCancelled, process_dataset
 from dualstage.processing import fisheye
@@ -361,3 +361,22 @@ def test_a_chunk_file_deleted_after_the_scan_is_named_not_read_as_zeros(tmp_path
     out = capsys.readouterr().out
     assert "DAMAGED     1 chunk file(s) the journal lists as written are missing" in out
     assert "complete: all" in out and "(but damaged)" in out
+
+
+def test_a_field_chunk_deleted_after_processing_is_named_by_render_and_info(tmp_path, capsys) -> None:
+    dataset, _ = record(tmp_path / "scan", rows=2, cols=3)
+    process_dataset(dataset.path)
+    assert missing_field_chunks(dataset.path) == []  # every chunk is there, the edge block's too
+    chunk = next(p for p in (dataset.path / "field" / "reflectance" / "c").rglob("*") if p.is_file())
+    chunk.unlink()
+    gone = f"field/reflectance: {chunk.relative_to(dataset.path)}"
+    assert missing_field_chunks(dataset.path) == [gone]
+    out = tmp_path / "relit.exr"
+    assert cli.main(["render", str(dataset.path), "--env", "builtin:studio", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"its field is damaged: 1 chunk file(s) are missing ({gone})" in err[0]
+    assert f"run `dualstage process {dataset.path}` to make it again" in err[0] and not out.exists()
+    assert cli.main(["info", str(dataset.path)]) == 0
+    assert "field       DAMAGED: 1 chunk file(s) missing" in capsys.readouterr().out
+    process_dataset(dataset.path)  # made again
+    assert missing_field_chunks(dataset.path) == []

@@ -8,7 +8,8 @@ from typing import Any
 import numpy as np
 import zarr
 from numpy.typing import NDArray
-from zarr.codecs import BloscCodec
+from zarr.abc.codec import BytesBytesCodec
+from zarr.codecs import BloscCodec, Crc32cCodec
 from zarr.core.array_spec import ArrayConfigParams
 
 from dualstage.processing.errors import InputError
@@ -33,10 +34,24 @@ TELEMETRY: dict[str, tuple[str, tuple[int, ...], float | int]] = {
 RAW_CODEC = BloscCodec(cname="lz4", clevel=1, shuffle="shuffle", blocksize=256 * 1024)
 
 
-def frame_codecs(dtype: str) -> BloscCodec | None:
-    """The codec of raw frames: none for 8-bit cameras, whose noisy frames lz4 shrinks by only 7 % (measured)
-    for a quarter of the write time (``dualstage bench ingest``); lz4 for 12/16-bit data (ratio 1.7)."""
-    return None if dtype == "uint8" else RAW_CODEC
+#: The checksum every chunk of a dataset ends with (4 bytes): Zarr v3's own ``crc32c`` codec, so it is written
+#: with the chunk in one file (a chunk and its checksum cannot disagree by a crash between two writes, as a
+#: manifest beside the arrays could) and zarr checks it on every read: a truncated, emptied or bit-flipped
+#: chunk is a ``ValueError``, never garbage handed to the decompressor (which can crash the process on a
+#: truncated blosc stream). ``dataset_verify`` checks the same checksum without decompressing.
+CHECKSUM = Crc32cCodec()
+
+
+def checksummed(*codecs: BytesBytesCodec | None) -> list[BytesBytesCodec]:
+    """``codecs`` (the compressors; None for none) followed by ``CHECKSUM``: every array's compressors."""
+    return [*(codec for codec in codecs if codec is not None), CHECKSUM]
+
+
+def frame_codecs(dtype: str) -> list[BytesBytesCodec]:
+    """The codecs of raw frames: no compression for 8-bit cameras, whose noisy frames lz4 shrinks by only
+    7 % (measured) for a quarter of the write time (``dualstage bench ingest``); lz4 for 12/16-bit data
+    (ratio 1.7); the checksum after either."""
+    return checksummed(None if dtype == "uint8" else RAW_CODEC)
 
 
 #: Every chunk is written even when it equals the fill value, so a block's chunk files always exist.
@@ -76,12 +91,17 @@ def create_arrays(
             chunks=(1, br, bc, *tail),
             dtype=dtype,
             fill_value=fill,
-            compressors=RAW_CODEC,
+            compressors=checksummed(RAW_CODEC),
             config=WRITE_ALL,
         )
     for name, values in (("origin", origin), ("direction", direction)):
         rays = group.create_array(
-            f"rays/{name}", shape=values.shape, chunks=values.shape, dtype="float64", config=WRITE_ALL
+            f"rays/{name}",
+            shape=values.shape,
+            chunks=values.shape,
+            dtype="float64",
+            compressors=checksummed(),
+            config=WRITE_ALL,
         )
         rays[...] = values
 

@@ -22,6 +22,7 @@ import zarr
 from numpy.typing import NDArray
 
 from .dataset import Dataset
+from .dataset_arrays import checksummed
 from .field_kernel import SUMMARY, FieldRecipe
 from .plugin import package_version
 
@@ -93,12 +94,20 @@ def create_record(group: Any, dataset: Dataset, mark: str, dtype: str) -> None:
     layout = dataset.layout
     nbr, nbc = layout.blocks
     br, bc = (int(b) for b in layout.block)
-    group.create_array("blocks_done", shape=(nbr, nbc), chunks=(nbr, nbc), dtype=bool, fill_value=False)
+    group.create_array(
+        "blocks_done",
+        shape=(nbr, nbc),
+        chunks=(nbr, nbc),
+        dtype=bool,
+        fill_value=False,
+        compressors=checksummed(),
+    )
     group.create_array(
         "block_summary",
         shape=(layout.rows, layout.cols, len(SUMMARY)),
         chunks=(br, bc, len(SUMMARY)),
         dtype="float64",
         fill_value=0.0,
+        compressors=checksummed(),
     )
     group.attrs[PARTIAL] = {"fingerprint": mark, "dtype": dtype}

@@ -31,6 +31,7 @@ from dualstage.processing.preview_transport import PreviewTransport, relight_tra
 from dualstage.processing.relight import relight_with_lighting
 
 from .dataset import Dataset, software_version
+from .dataset_arrays import checksummed
 from .dataset_info import missing_field_error
 from .environment import EnvironmentMap
 from .field_kernel import field_array
@@ -204,7 +205,7 @@ def _write_group(
     if "preview" in root:
         del root["preview"]
     group = root.create_group("preview")
-    compressors = zarr.codecs.BloscCodec(cname="lz4", clevel=1, shuffle="shuffle")
+    compressors = checksummed(zarr.codecs.BloscCodec(cname="lz4", clevel=1, shuffle="shuffle"))
     assert transport.support is not None  # TransportCompressor always keeps it
     for name, data in (
         ("offsets", transport.offsets),

@@ -36,6 +36,7 @@ import zarr
 from dualstage.processing.errors import InputError
 
 from .dataset import Dataset
+from .dataset_arrays import checksummed
 from .dataset_lock import WriterLock
 from .field_graph import ProcessingStopped, Progress, Scheduler, Summary, block_graph
 from .field_kernel import FieldKernel, FieldRecipe, FieldTarget, kernel_for
@@ -212,7 +213,7 @@ def _prepare_field(dataset: Dataset, kernel: FieldKernel, dtype: str, mark: str)
     group = root.create_group("field")
     n = kernel.texels
     br, bc = (int(b) for b in layout.block)
-    compressors = zarr.codecs.BloscCodec(cname="lz4", clevel=1, shuffle="shuffle")
+    compressors = checksummed(zarr.codecs.BloscCodec(cname="lz4", clevel=1, shuffle="shuffle"))
     group.create_array(
         "reflectance",
         shape=(layout.rows, layout.cols, n, 3),
@@ -231,9 +232,9 @@ def _prepare_field(dataset: Dataset, kernel: FieldKernel, dtype: str, mark: str)
     )
     rows, cols = np.nonzero(kernel.valid)
     texels = np.stack([rows, cols], axis=-1).astype(np.int32)
-    group.create_array("texels", data=texels, chunks=texels.shape)
+    group.create_array("texels", data=texels, chunks=texels.shape, compressors=checksummed())
     omega = kernel.solid_angle[kernel.valid].astype(np.float64)
-    group.create_array("solid_angle", data=omega, chunks=omega.shape)
+    group.create_array("solid_angle", data=omega, chunks=omega.shape, compressors=checksummed())
     create_record(group, dataset, mark, dtype)
 
 

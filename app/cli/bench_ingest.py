@@ -41,7 +41,7 @@ from tqdm import tqdm
 from zarr.storage import MemoryStore
 
 from dualstage.instrument.dataset import TELEMETRY, Dataset, Layout
-from dualstage.instrument.dataset_arrays import RAW_CODEC, WRITE_ALL
+from dualstage.instrument.dataset_arrays import WRITE_ALL, frame_codecs
 from dualstage.instrument.dataset_info import disk_bytes
 from dualstage.instrument.dataset_layout import DEFAULT_BLOCK
 
@@ -143,7 +143,7 @@ def _memory_store_fps(layout: Layout, source: SyntheticFrames, blocks: int) -> f
         shape=(br, bc, *source.shape),
         chunks=(br, bc, *source.shape),
         dtype=layout.dtype,
-        compressors=RAW_CODEC,
+        compressors=frame_codecs(layout.dtype),
         config=WRITE_ALL,
     )
     block = np.empty((br, bc, *source.shape), dtype=layout.dtype)

@@ -39,6 +39,10 @@ __all__ = ["DEFAULT_BLOCK", "FORMAT", "TELEMETRY", "Dataset", "DatasetWriteError
 #: The dataset format this version reads and writes (the ``dualstage.format`` attribute).
 FORMAT = 1
 
+#: Telemetry arrays that datasets written by an earlier dualstage lack (they open, resume and process
+#: without them; a block written to such a dataset leaves these values out).
+ADDED_TELEMETRY = frozenset({"session"})
+
 
 def damaged_metadata(file: Path, exc: json.JSONDecodeError) -> InputError:
     """The error for a metadata file (``zarr.json``) that is not valid JSON: the file named, what to do."""
@@ -86,8 +90,18 @@ class Dataset:
         self._durable = DurableTree(path.absolute())
         self._done_cache: tuple[int, set[tuple[int, int, int]], set[int]] = (-1, set(), set())
         self._frames = self._array("raw/frames")
-        self._telemetry = {name: self._array(f"telemetry/{name}") for name in TELEMETRY}
+        self._telemetry = {
+            name: self._array(f"telemetry/{name}")
+            for name in TELEMETRY
+            if name not in ADDED_TELEMETRY or self._has(f"telemetry/{name}")
+        }
         self._dark = self._array("raw/dark") if self._layout.dark_frames else None
+
+    def _has(self, name: str) -> bool:
+        try:
+            return name in self._group
+        except json.JSONDecodeError:
+            return True  # there, but damaged: ``_array`` names the file
 
     def _array(self, name: str) -> zarr.Array[Any]:
         try:
@@ -224,10 +238,15 @@ class Dataset:
         return self._dark
 
     def telemetry(self, name: str) -> zarr.Array[Any]:
-        """``telemetry/NAME``, shape (E, R, C, ...); names in ``TELEMETRY``."""
+        """``telemetry/NAME``, shape (E, R, C, ...); names in ``telemetry_names``."""
         if name not in self._telemetry:
-            raise ValueError(f"telemetry: no array {name!r}; there are {', '.join(TELEMETRY)}")
+            raise ValueError(f"telemetry: no array {name!r}; there are {', '.join(self._telemetry)}")
         return self._telemetry[name]
+
+    @property
+    def telemetry_names(self) -> tuple[str, ...]:
+        """The telemetry arrays it has: ``TELEMETRY``'s, less ``ADDED_TELEMETRY`` in an older dataset."""
+        return tuple(self._telemetry)
 
     def rays(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """World origin and unit direction of every scan pixel, each shape (R, C, 3)."""
@@ -277,7 +296,8 @@ class Dataset:
                 "telemetry: " + (f"unknown key {unknown[0]!r}" if unknown else f"missing key {missing[0]!r}")
             )
         for name, (dtype, tail, _) in TELEMETRY.items():
-            values[name] = check_telemetry(name, telemetry[name], (*shape, *tail), dtype)
+            if name in self._telemetry:  # an older dataset has no array for what was added since
+                values[name] = check_telemetry(name, telemetry[name], (*shape, *tail), dtype)
         arrays = {"frames": self._frames, **self._telemetry}
         what = f"block ({bi}, {bj}) of exposure {exposure}"
         self._write_durably(

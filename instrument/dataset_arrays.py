@@ -26,6 +26,7 @@ TELEMETRY: dict[str, tuple[str, tuple[int, ...], float | int]] = {
     "l_avg": ("float32", (3,), math.nan),
     "frame_index": ("int64", (), -1),
     "attempts": ("int16", (), 0),
+    "session": ("int16", (), -1),
 }
 
 #: Raw frames are written once per scan pixel at the camera's rate: speed matters more than ratio.

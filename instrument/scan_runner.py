@@ -2,7 +2,8 @@
 
 The engine (``engine/engine.py``) owns the state machine, retries, pauses, the journal and the laser; the
 plan (``plans/raster_scan.py``) says what to acquire and skips what the dataset's journal lists as done,
-so the same call starts a scan and resumes it (``dualstage scan --resume``). ``run()`` scans in the
+so the same call starts a scan and resumes it (``dualstage scan --resume``); a resumed session numbers its
+frames on from those written (``frame_audit.session_start``). ``run()`` scans in the
 calling thread and returns the final state; ``start()`` in a worker thread. Progress goes to
 ``listener`` as ``RunEvent``s from the scanning thread (the GUI hands them to its own thread).
 """
@@ -25,6 +26,7 @@ from .engine.engine import RunAborted, RunEngine
 from .engine.events import RunEvent
 from .engine.plan import Messages, Plan
 from .engine.states import Reason, RunState
+from .frame_audit import session_start
 from .instrument import Instrument
 from .plans.raster_scan import QuickLevel, raster_scan
 from .scan_plan import ScanPlan
@@ -75,6 +77,7 @@ class ScanRunner:
             self._level,
             done_blocks=self.dataset.done_blocks(),
             done_darks=self.dataset.done_darks(),
+            session=session_start(self.dataset),
         )
 
     @property

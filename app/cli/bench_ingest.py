@@ -104,6 +104,7 @@ def _telemetry(layout: Layout, e: int, bi: int, bj: int, first: int) -> dict[str
         "l_avg": np.ones((*shape, 3)),
         "frame_index": index,
         "attempts": np.ones(shape),
+        "session": np.zeros(shape),
     }
     return {name: values[name].astype(TELEMETRY[name][0]) for name in TELEMETRY}
 

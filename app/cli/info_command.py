@@ -18,6 +18,9 @@ from typing import Any
 
 from dualstage.instrument.dataset import Dataset
 from dualstage.instrument.dataset_info import dataset_info
+from dualstage.instrument.frame_audit import frame_audit
+
+from .info_frames import frame_audit_lines
 
 #: Missing blocks named in the summary before the rest are counted.
 MISSING_SHOWN = 4
@@ -129,6 +132,8 @@ def format_summary(info: dict[str, Any]) -> str:
             f"({frames['done']} of {frames['total']}); {blocks['done']} of {blocks['total']} blocks"
         )
         lines.append(f"missing     {_missing(info)}")
+    if "frame_audit" in info:  # the sessions, and frames lost, discarded or taken again
+        lines += frame_audit_lines(info["frame_audit"])
     lines += [
         f"journal     {_journal(info['journal'])}",
         f"instrument  {_instrument(info['instrument'])}",
@@ -155,6 +160,7 @@ def format_summary(info: dict[str, Any]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     info = dataset_info(Dataset.open(args.dataset))
+    info["frame_audit"] = frame_audit(Dataset.open(args.dataset)).to_dict()
     print(json.dumps(info, indent=2) if args.json else format_summary(info))
     return 0
 

@@ -7,7 +7,8 @@ the block being acquired; which blocks are done is read from the dataset when th
 plan both starts and resumes a scan. With ``trigger = "hardware"`` a block is one waveform with a trigger
 per point (``PlayWaveform``); frames lost on the way are taken again by software. If the beam went off
 during a block (an interlock opened) none of its frames is written: the run pauses for the fault and the
-block is taken again once the operator resumes.
+block is taken again once the operator resumes. Every frame is numbered and timed over the whole scan,
+with its session (``frame_stamps.py``).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from ..devices import Frame, TriggerMode
 from ..engine import messages as m
 from ..engine.plan import Messages, Plan
 from ..scan_plan import ScanPlan
+from .frame_stamps import FrameStamps, SessionStart
 
 Block = tuple[int, int, int]  # (exposure, bi, bj)
 
@@ -55,15 +57,17 @@ def raster_scan(
     *,
     done_blocks: Iterable[Block] = (),
     done_darks: Iterable[int] = (),
+    session: SessionStart = SessionStart(),  # noqa: B008 - frozen, so one shared default is safe
 ) -> Plan[None]:
     """The plan of a raster scan (see the module docstring) that skips ``done_blocks`` and ``done_darks``.
-    ``layout``: the dataset's frames (shape, dtype); ``level``: the telemetry's quick ``L_avg``."""
+    ``layout``: the dataset's frames (shape, dtype); ``level``: the telemetry's quick ``L_avg``;
+    ``session``: this session's number and first ``frame_index`` (``frame_audit.session_start``)."""
     done, darks = set(done_blocks), set(done_darks)
     total = plan.rows * plan.cols * len(plan.exposures)
     already = sum(block_size(plan, bi, bj) for _, bi, bj in done)
     return Plan(
         "raster scan",
-        _Raster(plan, layout, level).scan(done, darks),
+        _Raster(plan, layout, level, FrameStamps(session)).scan(done, darks),
         points_total=total,
         points_done=already,
         resuming=bool(done or darks),
@@ -89,35 +93,46 @@ class _BlockBuffer:
         readback: tuple[int, int],
         attempts: int,
         l_avg: NDArray[np.float32],
+        stamp: tuple[int, float, int],
     ) -> None:
+        """Keep one frame; ``stamp``: its ``(frame_index, timestamp, session)`` (``FrameStamps``)."""
         at = (pixel[0] - self.rows.start, pixel[1] - self.cols.start)
         self.frames[e][at] = frame.image
         meta, telemetry = frame.meta, self.telemetry[e]
         telemetry["command"][at] = command
         telemetry["readback"][at] = readback
-        telemetry["timestamp"][at] = meta.timestamp
+        telemetry["frame_index"][at], telemetry["timestamp"][at], telemetry["session"][at] = stamp
         telemetry["exposure"][at] = meta.exposure
         telemetry["saturated"][at] = meta.saturated_fraction
         telemetry["l_avg"][at] = l_avg
-        telemetry["frame_index"][at] = meta.index
         telemetry["attempts"][at] = attempts
 
 
 def acquire_block(
-    plan: ScanPlan, layout: Layout, level: QuickLevel, block: tuple[int, int], exposures: list[int]
+    plan: ScanPlan,
+    layout: Layout,
+    level: QuickLevel,
+    block: tuple[int, int],
+    exposures: list[int],
+    *,
+    stamps: FrameStamps | None = None,
 ) -> Messages[None]:
     """Take and write block ``(bi, bj)`` of ``plan`` at ``exposures`` (a sub-plan for plans that choose
-    their own blocks, a feedback scan's); the beam must be on (``Beam``)."""
-    yield from _Raster(plan, layout, level).block(*block, exposures)
+    their own blocks, a feedback scan's); the beam must be on (``Beam``). ``stamps`` numbers the frames
+    (one for all the blocks of a session; None: a new one from frame 0 of session 0)."""
+    stamper = stamps if stamps is not None else FrameStamps(SessionStart())
+    yield from _Raster(plan, layout, level, stamper).block(*block, exposures)
 
 
 @dataclass(frozen=True)
 class _Raster:
-    """What every part of the raster plan needs: the plan, the frames' layout, the quick level."""
+    """What every part of the raster plan needs: the plan, the frames' layout, the quick level, and the
+    session's frame numbering."""
 
     plan: ScanPlan
     layout: Layout
     level: QuickLevel
+    stamps: FrameStamps
 
     @cached_property
     def commands(self) -> NDArray[np.int32]:
@@ -205,6 +220,8 @@ class _Raster:
             label=f"play the waveform of block ({bi}, {bj})",
         )
         got: dict[int, Frame] = yield play
+        # Numbered in the order they arrived: the waveform's first, then those taken again.
+        stamps = {k: self.stamps.stamp(got[k].meta.timestamp) for k in sorted(got)}
         yield m.SetTrigger(TriggerMode.SOFTWARE)
         for k, (i, j) in enumerate(pixels):
             x, y = (int(v) for v in points[k])
@@ -215,7 +232,7 @@ class _Raster:
                 readback = yield m.Move(x, y, plan.settle_timeout_s)
                 again: m.Taken = yield m.Grab(plan.grab_timeout_s)
                 taken = m.Taken(again.frame, again.attempts + 1)
-            yield from self.taken(buffer, e, (i, j), (x, y), readback, taken)
+            yield from self.taken(buffer, e, (i, j), (x, y), readback, taken, stamps.get(k))
 
     def taken(  # noqa: PLR0917 - one frame's worth of values, each named at the call
         self,
@@ -225,9 +242,13 @@ class _Raster:
         command: tuple[int, int],
         readback: tuple[int, int],
         taken: m.Taken,
+        stamp: tuple[int, float] | None = None,
     ) -> Messages[None]:
+        """Keep a frame that has arrived (``stamp``: its number and time if given them already)."""
+        index, timestamp = stamp if stamp is not None else self.stamps.stamp(taken.frame.meta.timestamp)
         l_avg = self.level(taken.frame)
-        buffer.store(e, pixel, taken.frame, command, readback, taken.attempts, l_avg)
+        at = (index, timestamp, self.stamps.session)
+        buffer.store(e, pixel, taken.frame, command, readback, taken.attempts, l_avg, at)
         yield m.Progress(taken.frame, (e, *pixel), tuple(float(v) for v in l_avg), taken.attempts - 1)
 
 
@@ -242,4 +263,5 @@ def empty_telemetry(shape: tuple[int, int]) -> dict[str, NDArray[Any]]:
         "l_avg": np.zeros((*shape, 3), dtype=np.float32),
         "frame_index": np.zeros(shape, dtype=np.int64),
         "attempts": np.zeros(shape, dtype=np.int16),
+        "session": np.full(shape, -1, dtype=np.int16),
     }

@@ -90,6 +90,7 @@ def test_info_json_is_one_object_with_everything(tmp_path, capsys):
     path = _dataset(tmp_path / "scan", complete=False)
     assert cli.main(["info", str(path), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
+    assert info.pop("frame_audit")["frames"] == 10  # tests/app/test_cli_info_frames.py
     assert info == json.loads(json.dumps(dataset_info(Dataset.open(path))))
     assert info["layout"]["rows"] == 4 and info["plan"] == {"gain": 1.0}
     assert info["blocks"] | {"missing": None} == {"done": 3, "total": 8, "missing": None, "missing_count": 5}

@@ -8,6 +8,12 @@ checkpoints, the beam (the plan says which beam it wants with ``Beam``; after a 
 it, and on every exit, an error, an abort or the plan's end, it switches the laser off), and the run's
 state (``states.RunState``, every change checked against the transition table) and events.
 
+A device fault that pauses the run may have cost the devices their state (a controller that reset and
+switched the laser off, a camera that came back after a disconnect with its settings lost), so frames
+taken around it are not trusted: ``BeamIntact``, which a plan yields before writing a block, answers False
+after any device-fault pause since the block began, and the plan takes the block again whole. It asks the
+laser's device first (a driver learns of a reset there) and pauses for a beam found off.
+
 ``run()`` executes in the calling thread and returns the plan's result; an aborted run raises
 ``RunAborted``, a failed one re-raises its error. ``start()`` runs in a worker thread: the result is
 ``result``, the error ``error``. Events go to ``listener`` from the running thread (the GUI hands them to
@@ -71,6 +77,7 @@ class RunEngine:
         self._abort_requested = False
         self._beam: m.Beam | None = None  # the beam the plan wants; None: off
         self._hardware_trigger = False  # the camera was left on its hardware trigger by the plan
+        self._disturbed = False  # a device fault paused the run since the last BeamIntact or Beam on
         self._thread: threading.Thread | None = None
         self._finished = threading.Event()
         self._frame_times: collections.deque[float] = collections.deque(maxlen=64)
@@ -168,6 +175,7 @@ class RunEngine:
             self.result, self.error = None, None
             self._beam = None
             self._hardware_trigger = False
+            self._disturbed = False
             self._set(RunState.RUNNING, Reason.STARTED, "")
 
     def _journal(self, event: str, **fields: Any) -> None:
@@ -276,6 +284,7 @@ class RunEngine:
             case m.Grab(timeout_s=timeout, label=label):
                 return self._grab_counted(timeout, label)
             case m.Beam(on=True, power_w=power):
+                self._disturbed = False  # what a BeamIntact is asked about starts here
                 if self._beam is not None:  # on already: only its power changes
                     self._beam = m.Beam(on=True, power_w=power if power is not None else self._beam.power_w)
                     if power is None:
@@ -287,10 +296,8 @@ class RunEngine:
                 self._beam = None
                 self._retrying("switch the laser off", lambda: laser.set_enabled(False))
                 return laser.power
-            case m.BeamIntact():
-                # ``enabled`` may be a driver's own record; the interlock is asked of the device itself.
-                intact = lambda: laser.enabled and laser.interlock_closed()  # noqa: E731
-                return self._retrying("read the laser's state", intact)
+            case m.BeamIntact(what=what):
+                return self._beam_intact(what)
             case m.PlayWaveform(label=label):
                 return self._retrying(label, lambda: self._play(msg))
             case m.Fault(device=role, what=what, message=text):
@@ -367,6 +374,26 @@ class RunEngine:
             )
 
     # --- the beam ---------------------------------------------------------------------------------
+    def _beam_intact(self, what: str) -> bool:
+        """``BeamIntact``: whether the frames since the last ``BeamIntact`` (or ``Beam`` on) can be kept.
+
+        The device is asked first (the interlock), ``enabled`` after: ``enabled`` may be a driver's own
+        record, which the question itself corrects (a serial controller's reset is noticed, and reported,
+        on its next request). A device error pauses as any does; a beam found off pauses for it. Either
+        pause, or one earlier since the block began, makes the answer False: the block is taken again."""
+        laser = self.instrument.laser
+
+        def lit() -> bool:
+            closed = laser.interlock_closed()
+            return closed and laser.enabled
+
+        on = self._retrying("read the laser's state", lit)
+        if not on:
+            off = "the laser went off during the block (interlock open?); its frames are taken again"
+            self._pause_for_error(what, DeviceError(laser.name, what, off))
+        disturbed, self._disturbed = self._disturbed, False
+        return on and not disturbed
+
     def _laser_on(self) -> float:
         laser, beam = self.instrument.laser, self._beam
         if beam is not None and beam.power_w is not None:
@@ -422,6 +449,8 @@ class RunEngine:
         if not self.pause_on_fault:
             raise exc
         reason = Reason.WRITE_FAILURE if isinstance(exc, DatasetWriteError) else Reason.DEVICE_FAULT
+        if reason is Reason.DEVICE_FAULT:
+            self._disturbed = True  # the devices may have lost their state: the block's frames are suspect
         while True:
             self._laser_off()
             with self._cond:
@@ -443,6 +472,7 @@ class RunEngine:
                 return
             except DeviceError as again:
                 what, exc, reason = "resume", again, Reason.DEVICE_FAULT
+                self._disturbed = True
 
     def _retrying(self, what: str, action: Callable[[], T]) -> T:
         """``action()``; device timeouts retried ``retries`` times, then any error pauses the run."""

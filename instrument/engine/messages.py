@@ -85,7 +85,13 @@ class Beam:
 
 @dataclass(frozen=True)
 class BeamIntact:
-    """Whether the beam stayed on (the laser enabled and its interlock closed). Reply: bool."""
+    """Whether the frames taken since the last ``BeamIntact`` or ``Beam(on=True)`` (a block's) can be
+    kept: the laser is on now (its interlock closed, asked of the device) and no device fault paused the
+    run meanwhile (a reset controller, a camera that came back, may have lost their state). A beam found
+    off pauses the run for it (``what`` names the frames in the reason). Reply: bool, False when the frames
+    must be taken again (after the operator has resumed)."""
+
+    what: str = "the frames"
 
 
 @dataclass(frozen=True)

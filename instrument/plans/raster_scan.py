@@ -6,9 +6,9 @@ are collected in memory and written (``WriteBlock``) once all are in, so an abor
 the block being acquired; which blocks are done is read from the dataset when the plan starts, so the same
 plan both starts and resumes a scan. With ``trigger = "hardware"`` a block is one waveform with a trigger
 per point (``PlayWaveform``); frames lost on the way are taken again by software. If the beam went off
-during a block (an interlock opened) none of its frames is written: the run pauses for the fault and the
-block is taken again once the operator resumes. Every frame is numbered and timed over the whole scan,
-with its session (``frame_stamps.py``).
+during a block (an interlock opened, the controller reset) or a device fault paused it, none of its frames
+is written: the run pauses for the fault and the block is taken again whole once the operator resumes.
+Every frame is numbered and timed over the whole scan, with its session (``frame_stamps.py``).
 """
 
 from __future__ import annotations
@@ -193,11 +193,10 @@ class _Raster:
                         yield from self.set_exposure(e)
                     taken = yield m.Grab(plan.grab_timeout_s)
                     yield from self.taken(buffer, e, (i, j), (x, y), readback, taken)
-        if not (yield m.BeamIntact()):
-            # The beam went off during the block (an interlock opened, the laser tripped): its frames are
-            # dark, so none is written; once the operator has fixed it the block is taken again.
-            off = "the laser went off during the block (interlock open?)"
-            yield m.Fault("laser", f"block ({bi}, {bj})", off)
+        if not (yield m.BeamIntact(f"block ({bi}, {bj})")):
+            # The beam went off during the block (an interlock opened, the controller reset), or a device
+            # fault paused it: its frames may be dark or wrong, so none is written; the engine has paused
+            # for it, and once the operator has resumed the block is taken again whole.
             yield from self.block(bi, bj, exposures)
             return
         for e in exposures:

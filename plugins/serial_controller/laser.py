@@ -5,8 +5,9 @@ It implements ``instrument.devices.Laser``; the power is checked against its lim
 ``timeout`` (the plugin option) applies.
 
 After a controller reset the laser is *not* switched back on: a beam that turns itself on again is a hazard,
-and a scan that carried on would record wrong frames unawares. Its next ``set_power`` or ``set_enabled(True)``
-raises ``CommandRefused`` saying what was lost.
+and a scan that carried on would record wrong frames unawares. Its next ``set_power``, ``set_enabled(True)``
+or ``interlock_closed`` (the question a scan asks before it keeps a block's frames) raises ``CommandRefused``
+saying what was lost, once; ``enabled`` is False from the moment the link notices the reset.
 """
 
 from __future__ import annotations
@@ -151,8 +152,10 @@ class SerialLaser(SerialDevice):
         self._enabled = True
 
     def interlock_closed(self, *, timeout: float | None = None) -> bool:
-        """Whether the interlock (the sphere closed) permits emission."""
+        """Whether the interlock (the sphere closed) permits emission; ``CommandRefused`` when the controller
+        reset since the laser was last on (noticed now or before; see the module docstring)."""
         fields = self._request("read interlock", Verb.ILK, timeout=self._seconds(timeout))
+        self._report_reset("read interlock")
         try:
             closed = parse_flag(fields[0], what="interlock")
         except (ValueError, IndexError):

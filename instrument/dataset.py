@@ -262,15 +262,26 @@ class Dataset:
         """The chunk files that the journal says were written and that are not on disk (a file deleted
         after the scan: zarr would read its values as zeros, silently), as ``array path: file``; the
         frames' and every telemetry array's, of every block the journal lists."""
-        arrays = {"frames": self._frames, **self._telemetry}
         missing = []
         for exposure, bi, bj in sorted(self.done_blocks()):
-            rows, cols = self._layout.block_slices(bi, bj)
-            for array in arrays.values():
-                for file in self._chunk_files(array, (exposure, rows, cols)):
-                    if not file.is_file():
-                        missing.append(f"{array.path}: {file.relative_to(self._durable.root)}")
+            for array, file in self.block_files(exposure, bi, bj):
+                if not file.is_file():
+                    missing.append(f"{array}: {file.relative_to(self._durable.root)}")
         return missing
+
+    def block_files(self, exposure: int, bi: int, bj: int) -> list[tuple[str, Path]]:
+        """``(array path, chunk file)`` of every chunk block ``(bi, bj)`` of ``exposure`` is stored in:
+        its frames' and each telemetry array's."""
+        rows, cols = self._layout.block_slices(bi, bj)
+        return [
+            (array.path, file)
+            for array in (self._frames, *self._telemetry.values())
+            for file in self._chunk_files(array, (exposure, rows, cols))
+        ]
+
+    def dark_files(self, exposure: int) -> list[Path]:
+        """The chunk files of the dark frames of ``exposure`` (none when the plan takes no dark frames)."""
+        return [] if self._dark is None else self._chunk_files(self._dark, (exposure,))
 
     # --- writing ----------------------------------------------------------------------------------
     def write_block(

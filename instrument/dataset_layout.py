@@ -162,7 +162,8 @@ class Layout:
 def done_from_events(
     events: list[dict[str, Any]], layout: Layout, *, source: str
 ) -> tuple[set[tuple[int, int, int]], set[int]]:
-    """Blocks ``(exposure, bi, bj)`` and dark exposures that ``block`` and ``dark`` events mark written.
+    """Blocks ``(exposure, bi, bj)`` and dark exposures that ``block`` and ``dark`` events mark written,
+    less those a later ``invalidated`` event (``dualstage verify --repair``: a damaged chunk) took back.
 
     An event that names a block or exposure outside the layout is not this dataset's: ``InputError``.
     """
@@ -171,10 +172,11 @@ def done_from_events(
     darks: set[int] = set()
     for event in events:
         kind = event["event"]
-        if kind not in ("block", "dark"):
+        if kind not in ("block", "dark", "invalidated"):
             continue
+        dark = kind == "dark" or (kind == "invalidated" and event.get("dark") is True)
         exposure = event.get("exposure")
-        block = event.get("block") if kind == "block" else [0, 0]
+        block = [0, 0] if dark else event.get("block")
         if not (
             isinstance(exposure, int)
             and 0 <= exposure < layout.exposures
@@ -186,7 +188,11 @@ def done_from_events(
             and 0 <= bj < nbc
         ):
             raise InputError(f"{source}: a {kind!r} event names no block of this dataset: {event}")
-        if kind == "block":
+        if kind == "invalidated" and dark:
+            darks.discard(exposure)
+        elif kind == "invalidated":
+            blocks.discard((exposure, bi, bj))
+        elif kind == "block":
             blocks.add((exposure, bi, bj))
         else:
             darks.add(exposure)

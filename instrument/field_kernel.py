@@ -195,7 +195,7 @@ def process_block(
         # every chunk written, zeros too: a chunk file missing later is damage (dataset_info)
         reflectance = field_array(target.path, "reflectance", mode="r+").with_config(WRITE_ALL)
         reflectance[where] = values.astype(target.dtype)
-    field_array(target.path, "clipped", mode="r+")[where] = clipped
+    field_array(target.path, "clipped", mode="r+").with_config(WRITE_ALL)[where] = clipped
     return summary
 
 

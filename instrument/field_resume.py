@@ -22,7 +22,7 @@ import zarr
 from numpy.typing import NDArray
 
 from .dataset import Dataset
-from .dataset_arrays import checksummed
+from .dataset_arrays import WRITE_ALL, checksummed
 from .field_kernel import SUMMARY, FieldRecipe
 from .plugin import package_version
 
@@ -60,7 +60,8 @@ class BlockRecord:
         """Block (i, j) is stored; ``summary`` (br', bc', S) is its per-pixel summary."""
         br, bc = self.block
         rows, cols = summary.shape[:2]
-        self.group["block_summary"][i * br : i * br + rows, j * bc : j * bc + cols] = summary
+        summaries = self.group["block_summary"].with_config(WRITE_ALL)  # zeros too: a missing one is damage
+        summaries[i * br : i * br + rows, j * bc : j * bc + cols] = summary
         self.group["blocks_done"][i, j] = True
 
     def summary(self) -> NDArray[np.float64]:

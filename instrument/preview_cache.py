@@ -31,8 +31,9 @@ from dualstage.processing.preview_transport import PreviewTransport, relight_tra
 from dualstage.processing.relight import relight_with_lighting
 
 from .dataset import Dataset, software_version
-from .dataset_arrays import checksummed
+from .dataset_arrays import WRITE_ALL, checksummed
 from .dataset_info import missing_field_error
+from .dataset_verify import reading, refuse_damaged
 from .environment import EnvironmentMap
 from .field_kernel import field_array
 from .relight_dataset import field_fisheye
@@ -219,7 +220,7 @@ def _write_group(
         per_row = int(np.prod(data.shape[1:], dtype=np.int64))
         chunks = (min(max(1, data.shape[0]), 2**20, max(1, 2**22 // max(1, per_row))), *data.shape[1:])
         array = group.create_array(
-            name, shape=data.shape, chunks=chunks, dtype=data.dtype, compressors=compressors
+            name, shape=data.shape, chunks=chunks, dtype=data.dtype, compressors=compressors, config=WRITE_ALL
         )
         if data.size:
             array[...] = data
@@ -262,13 +263,15 @@ def load_preview(path: str | os.PathLike[str]) -> PreviewCache:
         field was processed after it); each says to run ``dualstage process``.
     """
     attrs = preview_attributes(path)
+    refuse_damaged(Path(path), ("preview/",), quick=True)
     group = zarr.open_group(os.fspath(path), mode="r")["preview"]
 
     def read(name: str) -> NDArray[Any]:
         array = group.get(name) if isinstance(group, zarr.Group) else None
         if not isinstance(array, zarr.Array):
             raise InputError(f"{path}: the preview cache has no {name} array; run `dualstage process {path}`")
-        return np.asarray(array[...])
+        with reading(Path(path), ("preview/",)):
+            return np.asarray(array[...])
 
     transport = PreviewTransport(
         int(attrs["rows"]),

@@ -37,7 +37,9 @@ from dualstage.processing.errors import InputError
 
 from .dataset import Dataset
 from .dataset_arrays import checksummed
+from .dataset_info import field_state
 from .dataset_lock import WriterLock
+from .dataset_verify import journal_problems, reading, refuse_damaged
 from .field_graph import ProcessingStopped, Progress, Scheduler, Summary, block_graph
 from .field_kernel import FieldKernel, FieldRecipe, FieldTarget, kernel_for
 from .field_resume import create_record, fingerprint, record_of, resumable
@@ -47,6 +49,9 @@ from .preview_cache import write_preview
 #: representations derived from the field, such as the preview cache (``preview_cache.write_preview``).
 #: A writer reads ``field/`` and writes its own group; an exception stops ``process`` with its message.
 PREVIEW_WRITERS: list[Callable[[Dataset], None]] = [write_preview]
+
+#: The arrays ``process`` reads: raw frames and dark frames, telemetry, rays.
+RAW = ("raw/", "telemetry/", "rays/")
 
 #: Largest finite float16.
 FLOAT16_MAX = float(np.finfo(np.float16).max)
@@ -169,14 +174,16 @@ def _check_processable(dataset: Dataset) -> None:
             "(`dualstage calibrate`, or the calibration wizard) and scan with that calibration "
             "(`dualstage scan --calibration FILE`)"
         )
-    gone = dataset.missing_chunks()
-    if gone:
-        listed = "; ".join(gone[:3]) + (f"; and {len(gone) - 3} more" if len(gone) > 3 else "")
+    lost = journal_problems(dataset)
+    if lost:
         raise InputError(
-            f"{dataset.path}: {len(gone)} chunk file(s) the journal lists as written are missing ({listed}): "
-            "the dataset was damaged after the scan; restore them from a copy of the dataset, or scan again "
-            "into a new --out"
+            f"{dataset.path}: {lost[0]}: restore it from a copy of the dataset, or run "
+            f"`dualstage verify --repair {dataset.path}` to rebuild it from the chunks on disk"
         )
+    # Deleted, emptied or truncated chunks, from their sizes and headers; a changed byte is found when its
+    # chunk is read (its checksum), below. A finished field is about to be replaced: nothing is removed
+    # before every raw chunk is known sound.
+    refuse_damaged(dataset.path, RAW, quick=field_state(dataset.path) != "processed")
     if not dataset.is_complete():
         nbr, nbc = layout.blocks
         total = layout.exposures * nbr * nbc
@@ -279,7 +286,8 @@ class _Run:
         if self.cancelled is not None and self.cancelled():
             raise ProcessingCancelled(dataset.path, count, total)
         try:
-            runner.compute_blocks(block_graph(dataset, self.recipe, target), todo, stored, self.cancelled)
+            with reading(dataset.path, RAW):
+                runner.compute_blocks(block_graph(dataset, self.recipe, target), todo, stored, self.cancelled)
         except ProcessingStopped:
             raise ProcessingCancelled(dataset.path, count, total) from None
         return record.summary()

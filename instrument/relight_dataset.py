@@ -26,7 +26,8 @@ from dualstage.processing.relight import relight_with_lighting
 
 from .calibration import calibration_from_dict
 from .dataset import Dataset
-from .dataset_info import field_state, missing_field_chunks, missing_field_error
+from .dataset_info import field_state, missing_field_error
+from .dataset_verify import reading, refuse_damaged
 from .environment import Environment, EnvironmentMap
 from .field_kernel import field_array
 from .plugin import PluginKind
@@ -34,6 +35,9 @@ from .registry import PluginRegistry
 
 FloatArray = NDArray[np.float64]
 Progress = Callable[[int, int], None]
+
+#: The arrays a relighting reads.
+FIELD = ("field/reflectance", "field/texels", "field/solid_angle")
 
 
 class TruthRenderer(Protocol):
@@ -62,12 +66,7 @@ def field_fisheye(dataset: Dataset) -> FisheyeCalibration:
     """The fisheye the field was processed in (its attributes' calibration); InputError if unprocessed."""
     if field_state(dataset.path) != "processed":
         raise missing_field_error(dataset)
-    gone = missing_field_chunks(dataset.path)
-    if gone:
-        raise InputError(
-            f"{dataset.path}: its field is damaged: {len(gone)} chunk file(s) are missing ({gone[0]}"
-            f"{', ...' if len(gone) > 1 else ''}); run `dualstage process {dataset.path}` to make it again"
-        )
+    refuse_damaged(dataset.path, FIELD, quick=True)  # a changed byte: when its chunk is read (reading)
     root = zarr.open_group(os.fspath(dataset.path), mode="r")
     calibration = root["field"].attrs.get("calibration")
     if not isinstance(calibration, dict):
@@ -116,29 +115,30 @@ def relight_dataset_frames(
     calib = field_fisheye(dataset)
     base = _environment(environment, None)
     store = os.fspath(dataset.path)
-    texels = np.asarray(field_array(store, "texels")[:])
-    omega = np.asarray(field_array(store, "solid_angle")[:], dtype=np.float64)
-    lighting = np.stack(
-        [
-            (base if rotation is None else base.rotated(rotation)).fisheye_radiance(calib)[
-                texels[:, 0], texels[:, 1]
+    with reading(dataset.path, FIELD):
+        texels = np.asarray(field_array(store, "texels")[:])
+        omega = np.asarray(field_array(store, "solid_angle")[:], dtype=np.float64)
+        lighting = np.stack(
+            [
+                (base if rotation is None else base.rotated(rotation)).fisheye_radiance(calib)[
+                    texels[:, 0], texels[:, 1]
+                ]
+                * omega[:, None]
+                for rotation in rotations
             ]
-            * omega[:, None]
-            for rotation in rotations
-        ]
-    )
-    field = field_array(store, "reflectance")
-    rows, cols, n, _ = field.shape
-    br, bc = field.chunks[:2]
-    out = np.zeros((len(rotations), rows, cols, 3))
-    blocks = [(r, c) for r in range(0, rows, br) for c in range(0, cols, bc)]
-    for done, (r, c) in enumerate(blocks, start=1):
-        block = np.asarray(field[r : r + br, c : c + bc])  # one chunk: decompressed once for every frame
-        h, w = block.shape[:2]
-        relit = relight_with_lighting(block.reshape(h * w, n, 3), lighting)
-        out[:, r : r + h, c : c + w] = relit.reshape(len(rotations), h, w, 3)
-        if progress is not None:
-            progress(done, len(blocks))
+        )
+        field = field_array(store, "reflectance")
+        rows, cols, n, _ = field.shape
+        br, bc = field.chunks[:2]
+        out = np.zeros((len(rotations), rows, cols, 3))
+        blocks = [(r, c) for r in range(0, rows, br) for c in range(0, cols, bc)]
+        for done, (r, c) in enumerate(blocks, start=1):
+            block = np.asarray(field[r : r + br, c : c + bc])  # one chunk: decompressed once for every frame
+            h, w = block.shape[:2]
+            relit = relight_with_lighting(block.reshape(h * w, n, 3), lighting)
+            out[:, r : r + h, c : c + w] = relit.reshape(len(rotations), h, w, 3)
+            if progress is not None:
+                progress(done, len(blocks))
     return out * scale
 
 

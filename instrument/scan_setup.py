@@ -16,10 +16,12 @@ from typing import Any
 import numpy as np
 
 from dualstage.processing.bounce_light import SPHERE_TOLERANCE
+from dualstage.processing.errors import InputError
 from dualstage.processing.fisheye import solid_angle_map
 
 from .calibration import Calibration, calibration_from_dict
 from .dataset import Dataset, Layout
+from .dataset_verify import journal_problems
 from .engine.dry_run import DeviceLimits, DryRun, dry_run
 from .instrument import Instrument
 from .plans.raster_scan import QuickLevel, raster_scan
@@ -233,6 +235,12 @@ def reopen_scan(path: Path, registry: PluginRegistry | None = None) -> ScanSetup
     """An interrupted dataset, open for writing, with its recorded plan, calibration and a new instrument
     from the plugins and options that made it."""
     dataset = Dataset.open(path, writable=True)
+    lost = journal_problems(dataset)
+    if lost:  # without it every block reads as missing: a resume would scan them all again
+        raise InputError(
+            f"{path}: {lost[0]}: restore it from a copy of the dataset, or run "
+            f"`dualstage verify --repair {path}` to rebuild it from the chunks on disk, then resume"
+        )
     plan = plan_from_dict(dataset.plan, source=f"{path}: plan")
     calibration = calibration_from_dict(dataset.calibration, source=f"{path}: calibration")
     try:

@@ -5,7 +5,9 @@ missing, the journal (sessions, pauses, errors), the instrument and calibration,
 processed, and the command that resumes an unfinished scan. ``--json`` prints everything as one object:
 the layout, plan, instrument, a calibration summary, the software version, completeness, the blocks done
 and missing, a summary of the journal's events, the raw bytes on disk, and whether the field is processed
-(``field``; ``field_state``: processed, interrupted or none).
+(``field``; ``field_state``: processed, interrupted or none), and ``integrity``: what ``dualstage verify``
+finds (every chunk there and matching its checksum; ``--quick``: sizes and headers only). Exit status 0,
+or 1 for a damaged dataset (as ``verify``), after the summary.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from dualstage.instrument.dataset_info import dataset_info
 from dualstage.instrument.frame_audit import frame_audit
 
 from .info_frames import frame_audit_lines
+from .progress_bar import progress_bar
 
 #: Missing blocks named in the summary before the rest are counted.
 MISSING_SHOWN = 4
@@ -116,11 +119,16 @@ def format_summary(info: dict[str, Any]) -> str:
         f"{_plural(layout['exposures'], 'exposure')} ({times}), {bracket}{darks}",
         f"frames      {rgb}; {_bytes(info['raw_bytes'])} when complete, {_bytes(on_disk)} on disk now{ratio}",
     ]
-    damaged = info.get("missing_chunks", [])
-    if damaged:
+    integrity = info.get("integrity") or {}
+    raw_damage = [d for d in integrity.get("damage", []) if not d["array"].startswith(("field/", "preview/"))]
+    field_damage = [d for d in integrity.get("damage", []) if d["array"].startswith(("field/", "preview/"))]
+    damaged = bool(raw_damage or integrity.get("problems"))
+    lines += [f"DAMAGED     {problem}" for problem in integrity.get("problems", [])]
+    if raw_damage:
+        first = raw_damage[0]
         lines.append(
-            f"DAMAGED     {len(damaged)} chunk file(s) the journal lists as written are missing, e.g. "
-            f"{damaged[0]}: restore them from a copy of the dataset"
+            f"DAMAGED     {_plural(len(raw_damage), 'chunk')}, e.g. {first['file']}: {first['problem']}: "
+            f"{first['affects']}; dualstage verify {path} lists them and says what to do"
         )
     if info["complete"]:
         lines.append(
@@ -139,11 +147,11 @@ def format_summary(info: dict[str, Any]) -> str:
         f"instrument  {_instrument(info['instrument'])}",
         f"calibration {_calibration(info['calibration'])}",
     ]
-    if info["field"] and info.get("missing_field_chunks"):
-        gone = info["missing_field_chunks"]
+    if field_damage:
+        first = field_damage[0]
         lines.append(
-            f"field       DAMAGED: {len(gone)} chunk file(s) missing, e.g. {gone[0]}: "
-            f"run dualstage process {path} to make it again"
+            f"field       DAMAGED: {_plural(len(field_damage), 'chunk')}, e.g. {first['file']}: "
+            f"{first['problem']}; dualstage verify --repair {path}, then dualstage process {path}"
         )
     elif info["field"]:
         lines.append("field       processed (field/)")
@@ -153,16 +161,26 @@ def format_summary(info: dict[str, Any]) -> str:
         lines.append(f"field       not processed yet: dualstage process {path}")
     else:
         lines.append("field       not processed yet (finish the scan first)")
-    if info["resume"]:
+    if info["resume"] and damaged:
+        lines.append(f"resume      after dualstage verify --repair {path}: {info['resume']}")
+    elif info["resume"]:
         lines.append(f"resume      {info['resume']}")
+    if integrity:
+        check = "sizes and headers" if integrity["quick"] else "checksums"
+        state = "sound" if integrity["ok"] else "DAMAGED"
+        lines.append(f"integrity   {state}: {integrity['chunks']} chunks checked ({check})")
     return "\n".join(lines)
 
 
 def run(args: argparse.Namespace) -> int:
+    from dualstage.instrument.dataset_verify import verify_dataset  # noqa: PLC0415
+
     info = dataset_info(Dataset.open(args.dataset))
     info["frame_audit"] = frame_audit(Dataset.open(args.dataset)).to_dict()
+    with progress_bar("verifying", "chunk", leave=False) as progress:
+        info["integrity"] = verify_dataset(args.dataset, quick=args.quick, progress=progress).to_dict()
     print(json.dumps(info, indent=2) if args.json else format_summary(info))
-    return 0
+    return 0 if info["integrity"]["ok"] else 1
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -176,4 +194,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     parser.add_argument("dataset", type=Path, metavar="DATASET", help="the dataset directory")
     parser.add_argument("--json", action="store_true", help="print everything as one JSON object")
+    parser.add_argument(
+        "--quick", action="store_true", help="check the chunks' sizes and headers, not their checksums"
+    )
     parser.set_defaults(func=run)

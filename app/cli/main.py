@@ -54,6 +54,7 @@ COMMANDS = tuple(
         "truth",
         "calibrate",
         "info",
+        "verify",
         "gui",
     )
 )

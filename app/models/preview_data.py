@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dualstage.instrument.dataset import Dataset
+from dualstage.instrument.dataset_verify import refuse_damaged
 from dualstage.instrument.preview_cache import load_preview
 from dualstage.processing.fisheye import FisheyeCalibration
 from dualstage.processing.preview_transport import PreviewTransport
@@ -43,6 +44,7 @@ def ray_miss_distance(origins: NDArray[np.float64], directions: NDArray[np.float
 def load_preview_data(path: Path) -> PreviewData:
     """Read ``path``'s preview cache and rays; ``InputError`` (naming the dataset) if there is no cache."""
     cache = load_preview(path)
+    refuse_damaged(Path(path), ("rays/",), quick=False)  # one small chunk each: checked whole
     dataset = Dataset.open(path)
     origins, directions = dataset.rays()
     radius = float(dataset.calibration.get("sphere", {}).get("object_radius", 0.0))

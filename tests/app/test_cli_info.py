@@ -91,6 +91,8 @@ def test_info_json_is_one_object_with_everything(tmp_path, capsys):
     assert cli.main(["info", str(path), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info.pop("frame_audit")["frames"] == 10  # tests/app/test_cli_info_frames.py
+    integrity = info.pop("integrity")  # tests/instrument/test_dataset_integrity.py
+    assert integrity["ok"] and integrity["chunks"] > 0 and not integrity["quick"]
     assert info == json.loads(json.dumps(dataset_info(Dataset.open(path))))
     assert info["layout"]["rows"] == 4 and info["plan"] == {"gain": 1.0}
     assert info["blocks"] | {"missing": None} == {"done": 3, "total": 8, "missing": None, "missing_count": 5}

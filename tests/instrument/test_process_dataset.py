@@ -350,16 +350,18 @@ def test_a_chunk_file_deleted_after_the_scan_is_named_not_read_as_zeros(tmp_path
     )
     chunk.unlink()
     assert Dataset.open(dataset.path).missing_chunks() == [f"raw/frames: {chunk.relative_to(dataset.path)}"]
-    with pytest.raises(
-        InputError, match=r"1 chunk file\(s\) the journal lists as written are missing \(raw/frames: "
-    ):
+    named = (
+        f"{chunk.relative_to(dataset.path)}: missing (deleted after it was written): frames of scan pixels"
+    )
+    with pytest.raises(InputError, match=r"damaged: 1 damaged chunk\(s\) \(raw/frames/c/") as caught:
         process_dataset(dataset.path)
+    assert named in str(caught.value) and f"`dualstage verify --repair {dataset.path}`" in str(caught.value)
     assert "field" not in zarr.open_group(dataset.path, mode="r")
     info = dataset_info(Dataset.open(dataset.path))
     assert info["missing_chunks"] == [f"raw/frames: {chunk.relative_to(dataset.path)}"]
-    assert cli.main(["info", str(dataset.path)]) == 0
+    assert cli.main(["info", str(dataset.path)]) == 1  # a damaged dataset, as verify says
     out = capsys.readouterr().out
-    assert "DAMAGED     1 chunk file(s) the journal lists as written are missing" in out
+    assert f"DAMAGED     1 chunk, e.g. {named}" in out
     assert "complete: all" in out and "(but damaged)" in out
 
 
@@ -374,9 +376,11 @@ def test_a_field_chunk_deleted_after_processing_is_named_by_render_and_info(tmp_
     out = tmp_path / "relit.exr"
     assert cli.main(["render", str(dataset.path), "--env", "builtin:studio", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and f"its field is damaged: 1 chunk file(s) are missing ({gone})" in err[0]
-    assert f"run `dualstage process {dataset.path}` to make it again" in err[0] and not out.exists()
-    assert cli.main(["info", str(dataset.path)]) == 0
-    assert "field       DAMAGED: 1 chunk file(s) missing" in capsys.readouterr().out
+    assert (
+        len(err) == 1 and f"damaged: 1 damaged chunk(s) ({chunk.relative_to(dataset.path)}: missing" in err[0]
+    )
+    assert f"`dualstage process {dataset.path}` makes the field again" in err[0] and not out.exists()
+    assert cli.main(["info", str(dataset.path)]) == 1
+    assert "field       DAMAGED: 1 chunk, e.g. field/reflectance/c/" in capsys.readouterr().out
     process_dataset(dataset.path)  # made again
     assert missing_field_chunks(dataset.path) == []

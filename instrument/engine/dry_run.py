@@ -105,7 +105,7 @@ class _Walk:
                     self.problem(f"laser power {power:g} W: exceeds the laser's {laser.max_power:g} W")
                 self.beam = on
                 return laser.max_power if power is None else power
-            case m.BeamIntact():
+            case m.BeamIntact() | m.Undisturbed():
                 return True
             case m.PlayWaveform(points=points, dwell_s=dwell):
                 for x, y in points:

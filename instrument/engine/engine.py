@@ -293,11 +293,15 @@ class RunEngine:
                 self._beam = msg
                 return self._retrying("switch the laser on", self._laser_on)
             case m.Beam(on=False):
+                self._disturbed = False  # what an Undisturbed is asked about (dark frames) starts here
                 self._beam = None
                 self._retrying("switch the laser off", lambda: laser.set_enabled(False))
                 return laser.power
             case m.BeamIntact(what=what):
                 return self._beam_intact(what)
+            case m.Undisturbed():
+                disturbed, self._disturbed = self._disturbed, False
+                return not disturbed
             case m.PlayWaveform(label=label):
                 return self._retrying(label, lambda: self._play(msg))
             case m.Fault(device=role, what=what, message=text):

@@ -95,6 +95,13 @@ class BeamIntact:
 
 
 @dataclass(frozen=True)
+class Undisturbed:
+    """Whether no device fault paused the run since the laser was last switched (on or off) or this was
+    last asked: dark frames are kept only then (a camera that came back may have its default exposure).
+    Reply: bool, False when the frames must be taken again (the run was resumed by then)."""
+
+
+@dataclass(frozen=True)
 class PlayWaveform:
     """Hardware-timed block: arm the galvo with ``points`` (N, 2) at ``dwell_s`` each, the camera on its
     hardware trigger, start, and read frames until one times out (``grab_timeout_s``), then wait for the
@@ -168,6 +175,7 @@ Msg = (
     | Grab
     | Beam
     | BeamIntact
+    | Undisturbed
     | PlayWaveform
     | Fault
     | WriteBlock

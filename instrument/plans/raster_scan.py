@@ -167,11 +167,15 @@ class _Raster:
             return
         yield m.Checkpoint()
         yield m.Beam(on=False)
-        yield from self.set_exposure(e)
-        frames = []
-        for _ in range(plan.dark_frames):
-            taken: m.Taken = yield m.Grab(plan.grab_timeout_s, label="grab a dark frame")
-            frames.append(taken.frame.image)
+        while True:
+            yield from self.set_exposure(e)
+            frames = []
+            for _ in range(plan.dark_frames):
+                taken: m.Taken = yield m.Grab(plan.grab_timeout_s, label="grab a dark frame")
+                frames.append(taken.frame.image)
+            if (yield m.Undisturbed()):
+                break
+            # a device fault paused the stack (a camera back with its defaults): taken again, whole
         yield m.WriteDark(e, np.stack(frames))
         yield m.Beam(on=True, power_w=plan.laser_power_w)
 

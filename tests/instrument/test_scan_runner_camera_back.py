@@ -48,3 +48,42 @@ def test_a_camera_back_with_its_defaults_has_its_block_taken_again(tmp_path: Pat
     np.testing.assert_array_equal(scanned.frames[:], reference)
     # The 2nd block's 4 frames, 2 taken before the camera went and 2 after it came back, were not kept.
     assert frame_audit(scanned).discarded == 4
+
+
+def test_a_camera_back_with_its_defaults_during_the_dark_frames_has_them_taken_again(
+    tmp_path: Path, monkeypatch
+) -> None:
+    """The dark frame grabbed again at once after the resume has the camera's default exposure: it is not
+    kept; the stack is taken again at the plan's exposure. (The virtual camera's dark current is too small
+    for the frames themselves to show it: the exposure each grab had is what is compared.)"""
+    instrument, plan, dataset, calibration = _setup(tmp_path)
+    camera = instrument.camera
+    grab, connect = camera.grab, camera.connect
+    grabs: list[tuple[float, np.ndarray]] = []
+
+    def flaky_grab(**kwargs: Any):
+        if not grabs:  # exposure 0's dark frame
+            grabs.append((camera.exposure, np.empty(0)))
+            camera.close()
+            raise DeviceDisconnected(camera.name, "grab", "cable pulled")
+        frame = grab(**kwargs)
+        grabs.append((camera.exposure, frame.image))
+        return frame
+
+    def connect_with_defaults(**kwargs: Any) -> None:
+        connect(**kwargs)
+        camera.set_exposure(0.01)
+
+    monkeypatch.setattr(camera, "grab", flaky_grab)
+    monkeypatch.setattr(camera, "connect", connect_with_defaults)
+    paused, _, listen = _pause_listener()
+    runner = ScanRunner(instrument, plan, dataset, calibration, listener=listen)
+    runner.start()
+    assert paused.wait(30) and listen.reasons == [Reason.DEVICE_FAULT]
+    runner.resume()
+    assert runner.wait(60) is RunState.DONE
+    instrument.close()
+    assert [t for t, _ in grabs[:3]] == [0.002, 0.01, 0.002]  # failed; retried at the default; again
+    scanned = Dataset.open(dataset.path)
+    assert scanned.dark is not None
+    np.testing.assert_array_equal(scanned.dark[0, 0], grabs[2][1])

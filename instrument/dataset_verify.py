@@ -43,6 +43,8 @@ from .dataset_info import field_state
 from .dataset_layout import Layout
 from .journal import JOURNAL_NAME
 
+#: The arrays ``process`` reads: raw frames and dark frames, telemetry, rays.
+RAW_ARRAYS = ("raw/", "telemetry/", "rays/")
 #: The arrays whose chunks are blocks of scan pixels of one exposure: (exposure, block row, block column).
 RAW_BLOCK_ARRAYS = ("raw/frames", "telemetry/")
 #: The field's arrays chunked by block of scan pixels: (block row, block column).

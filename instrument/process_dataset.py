@@ -39,7 +39,7 @@ from .dataset import Dataset
 from .dataset_arrays import checksummed
 from .dataset_info import field_state
 from .dataset_lock import WriterLock
-from .dataset_verify import journal_problems, reading, refuse_damaged
+from .dataset_verify import RAW_ARRAYS, journal_problems, reading, refuse_damaged
 from .field_graph import ProcessingStopped, Progress, Scheduler, Summary, block_graph
 from .field_kernel import FieldKernel, FieldRecipe, FieldTarget, kernel_for
 from .field_resume import create_record, fingerprint, record_of, resumable
@@ -49,9 +49,6 @@ from .preview_cache import write_preview
 #: representations derived from the field, such as the preview cache (``preview_cache.write_preview``).
 #: A writer reads ``field/`` and writes its own group; an exception stops ``process`` with its message.
 PREVIEW_WRITERS: list[Callable[[Dataset], None]] = [write_preview]
-
-#: The arrays ``process`` reads: raw frames and dark frames, telemetry, rays.
-RAW = ("raw/", "telemetry/", "rays/")
 
 #: Largest finite float16.
 FLOAT16_MAX = float(np.finfo(np.float16).max)
@@ -183,7 +180,7 @@ def _check_processable(dataset: Dataset) -> None:
     # Deleted, emptied or truncated chunks, from their sizes and headers; a changed byte is found when its
     # chunk is read (its checksum), below. A finished field is about to be replaced: nothing is removed
     # before every raw chunk is known sound.
-    refuse_damaged(dataset.path, RAW, quick=field_state(dataset.path) != "processed")
+    refuse_damaged(dataset.path, RAW_ARRAYS, quick=field_state(dataset.path) != "processed")
     if not dataset.is_complete():
         nbr, nbc = layout.blocks
         total = layout.exposures * nbr * nbc
@@ -286,7 +283,7 @@ class _Run:
         if self.cancelled is not None and self.cancelled():
             raise ProcessingCancelled(dataset.path, count, total)
         try:
-            with reading(dataset.path, RAW):
+            with reading(dataset.path, RAW_ARRAYS):
                 runner.compute_blocks(block_graph(dataset, self.recipe, target), todo, stored, self.cancelled)
         except ProcessingStopped:
             raise ProcessingCancelled(dataset.path, count, total) from None

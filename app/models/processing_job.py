@@ -20,6 +20,7 @@ from typing import Any
 
 from dualstage.instrument.dataset import Dataset
 from dualstage.instrument.dataset_info import field_state
+from dualstage.instrument.dataset_verify import RAW_ARRAYS, journal_problems, verify_dataset
 from dualstage.instrument.process_dataset import ProcessingCancelled, process_dataset
 from dualstage.instrument.units import format_duration
 
@@ -61,7 +62,14 @@ class DatasetReadiness:
         layout = dataset.layout
         nbr, nbc = layout.blocks
         problem = ""
-        if not dataset.is_complete():
+        lost = journal_problems(dataset)
+        # sizes and headers only (a few bytes a chunk): a changed byte is named when processing meets it
+        damage = verify_dataset(path, only=RAW_ARRAYS, quick=True) if not lost else None
+        if lost:
+            problem = f"{lost[0]}: restore it from a copy, or run `dualstage verify --repair {path}`"
+        elif damage is not None and not damage.ok:
+            problem = damage.summary(listed=1).removeprefix(f"{path}: ")
+        elif not dataset.is_complete():
             missing = len(dataset.missing_blocks())
             problem = (
                 f"the scan is unfinished ({missing} of {layout.exposures * nbr * nbc} blocks missing): "

@@ -80,6 +80,15 @@ def test_a_failure_and_an_unfinished_scan_are_said_in_words(tmp_path):
     readiness = DatasetReadiness.read(unfinished.path)
     assert "unfinished (1 of 6 blocks missing): resume it first" in readiness.problem
     assert "not a dualstage dataset" in DatasetReadiness.read(tmp_path).problem
+    damaged, _ = record(tmp_path / "damaged", rows=2, cols=3)
+    next(p for p in (damaged.path / "telemetry" / "l_avg" / "c").rglob("*") if p.is_file()).write_bytes(b"")
+    problem = DatasetReadiness.read(damaged.path).problem
+    assert (
+        problem.startswith("damaged: 1 damaged chunk(s) (telemetry/l_avg/c/") and "empty (0 bytes)" in problem
+    )
+    assert f"`dualstage verify --repair {damaged.path}`" in problem
+    (damaged.path / "journal.jsonl").unlink()
+    assert DatasetReadiness.read(damaged.path).problem.startswith("journal.jsonl is missing")
     job = ProcessingJob(tmp_path, process=lambda path, **kw: (_ for _ in ()).throw(OSError("disk gone")))
     job.start()
     job.wait(10)

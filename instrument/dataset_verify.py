@@ -314,8 +314,14 @@ def _checksummed(array: zarr.Array[Any]) -> bool:
 
 
 def _rows_cols(layout: Layout, bi: int, bj: int) -> str:
+    """``rows 0-1, columns 2-3`` (``row 4``, ``column 2`` for one) of block ``(bi, bj)``."""
+
+    def span(word: str, part: slice) -> str:
+        last = part.stop - 1
+        return f"{word} {part.start}" if last == part.start else f"{word}s {part.start}-{last}"
+
     rows, cols = layout.block_slices(bi, bj)
-    return f"rows {rows.start}-{rows.stop - 1}, columns {cols.start}-{cols.stop - 1}"
+    return f"{span('row', rows)}, {span('column', cols)}"
 
 
 def _role(  # noqa: PLR0917 - one chunk's facts, all needed
@@ -344,7 +350,7 @@ def _role(  # noqa: PLR0917 - one chunk's facts, all needed
     if name.startswith("field/"):
         if name in FIELD_BLOCK_ARRAYS:
             bi, bj = coords[:2]
-            affects = f"{name.split('/')[1]} of field rows {_rows_cols(layout, bi, bj).removeprefix('rows ')}"
+            affects = f"{name.split('/')[1]} of field {_rows_cols(layout, bi, bj)}"
         else:
             affects = f"the field's {name.split('/')[1].replace('_', ' ')}"
         # every chunk of a field made with checksums is written, zeros too; of older ones the reflectance's

@@ -19,15 +19,8 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from .progress_bar import progress_bar
-
-if TYPE_CHECKING:
-    from dualstage.instrument.dataset_verify import VerifyReport
-
-#: Damaged chunks listed one a line before the rest are counted.
-LISTED = 20
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -51,52 +44,15 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def run(args: argparse.Namespace) -> int:
+    from dualstage.app.models.verify_report import repair_lines, report_lines  # noqa: PLC0415
     from dualstage.instrument.dataset_repair import repair_dataset  # noqa: PLC0415
-    from dualstage.instrument.dataset_verify import next_steps, verify_dataset  # noqa: PLC0415
+    from dualstage.instrument.dataset_verify import verify_dataset  # noqa: PLC0415
 
     if args.repair:
         repaired = repair_dataset(args.dataset)
-        if args.json:
-            print(json.dumps(repaired.to_dict(), indent=2))
-        else:
-            print(_found(repaired.found))
-            for line in repaired.actions:
-                print(f"repaired    {line}")
-            for line in repaired.left:
-                print(f"NOT MENDED  {line}")
-            for step in repaired.next_steps():
-                print(f"next        {step}")
+        print(json.dumps(repaired.to_dict(), indent=2) if args.json else "\n".join(repair_lines(repaired)))
         return 1 if repaired.left else 0
     with progress_bar("verifying", "chunk") as progress:
         report = verify_dataset(args.dataset, quick=args.quick, progress=progress)
-    if args.json:
-        print(json.dumps(report.to_dict(), indent=2))
-    else:
-        print(_found(report))
-        if not report.ok:
-            print(f"what to do  {next_steps(report)}")
+    print(json.dumps(report.to_dict(), indent=2) if args.json else "\n".join(report_lines(report)))
     return 0 if report.ok else 1
-
-
-def _found(report: VerifyReport) -> str:
-    rate = f", {report.bytes / 1e6 / report.seconds:.0f} MB/s" if report.seconds > 0 else ""
-    check = "sizes and headers" if report.quick else "checksums"
-    lines = [
-        f"{report.path}: {report.chunks} chunks, {report.bytes / 1e6:.1f} MB checked ({check}) in "
-        f"{report.seconds:.1f} s{rate}: " + ("sound" if report.ok else "DAMAGED")
-    ]
-    lines += [f"DAMAGED     {problem}" for problem in report.problems]
-    lines += [f"DAMAGED     {d.line()}" for d in report.damage[:LISTED]]
-    if len(report.damage) > LISTED:
-        lines.append(f"DAMAGED     and {len(report.damage) - LISTED} more chunks (--json lists them all)")
-    if report.partial:
-        lines.append(
-            f"note        {len(report.partial)} half-written *.partial file(s) a stopped writer left "
-            "(harmless; --repair or the next scan removes them)"
-        )
-    if report.without_checksums:
-        lines.append(
-            f"note        {len(report.without_checksums)} array(s) written before checksums "
-            f"({', '.join(report.without_checksums[:3])}...): checked by decoding them"
-        )
-    return "\n".join(lines)

@@ -31,6 +31,11 @@ SHORTCUTS: dict[str, tuple[str, str, str]] = {
         "Ctrl+Shift+P",
         "Turn a complete dataset's raw frames into its reflectance field (continues a stopped processing)",
     ),
+    "verify": (
+        "&Verify a dataset\u2026",
+        "",
+        "Check every chunk of a dataset against its checksum; a damaged one can be repaired",
+    ),
     "quit": ("&Quit", "Ctrl+Q", "Close the application (asks first while a scan runs)"),
     "calibrate": (
         "&Calibrate\u2026",

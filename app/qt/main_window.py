@@ -64,6 +64,7 @@ from .scan_controller import QtScanController
 from .scan_monitors import QtScanMonitors
 from .scan_panel import QtScanPanel, default_dataset_path
 from .tasks import QtTaskQueue
+from .verify_dialog import QtVerifier
 from .wheel_guard import guard_wheel
 
 log = logging.getLogger(__name__)
@@ -80,6 +81,7 @@ class QtMainWindow(QMainWindow):
         self.settings = settings
         self.device_tasks = QtTaskQueue("devices", self)
         self.disk_tasks = QtTaskQueue("disk", self)
+        self.verifier = QtVerifier(self, self.disk_tasks)
         self.devices = DeviceSession(registry or PluginRegistry())
         self.calibration: Calibration | None = None
         self.calibration_file: Path | None = None
@@ -188,6 +190,7 @@ class QtMainWindow(QMainWindow):
             "process_scan": action("&File", "process_scan", self.process_finished_scan),
             "process": action("&File", "process", self.choose_dataset_to_process),
             "relight": action("&File", "relight", self.choose_dataset_to_relight),
+            "verify": action("&File", "verify", self.choose_dataset_to_verify),
             "quit": action("&File", "quit", self.close),
             "connect": action("&Instrument", "connect", self.instrument_panel.toggle_connection),
             "calibrate": action("&Instrument", "calibrate", self.open_calibration_wizard),
@@ -515,6 +518,11 @@ class QtMainWindow(QMainWindow):
         dialog.show()
         dialog.raise_()
         return dialog
+
+    def choose_dataset_to_verify(self) -> None:
+        chosen = self._ask_dataset("A dataset to verify")
+        if chosen is not None:
+            self.verifier.verify(chosen)
 
     # --- relighting -------------------------------------------------------------------------------
     def choose_dataset_to_relight(self) -> None:

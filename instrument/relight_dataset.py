@@ -177,7 +177,8 @@ def truth_dataset(
     dataset = Dataset.open(Path(path))
     renderer = truth_renderer(dataset, registry)
     env = _environment(environment, rotation)
-    origins, directions = (np.asarray(a, dtype=np.float64) for a in dataset.rays())
+    with reading(dataset.path, ("rays/",)):
+        origins, directions = (np.asarray(a, dtype=np.float64) for a in dataset.rays())
     rows, cols = origins.shape[:2]
     out = np.zeros((rows, cols, 3))
     for r in range(rows):

@@ -5,7 +5,8 @@ the decompressor (a segmentation fault) fails the test rather than killing pytes
 (``KINDS``) and every array of the processed dataset CLEAN (with ``all``: 25 arrays, 100 cases, 6 minutes
 here), or one array of each group chosen at random (raw, telemetry, rays, field, preview: 20 cases, for
 the suite), a copy under WORK has one chunk file of that array, chosen at random, damaged; then ``info``,
-``verify``, ``render`` (exact, and the preview for damage to the preview) and ``process`` run on it in
+``verify``, ``render`` (exact, and the preview for damage to the preview), ``truth`` (for damage to
+the rays) and ``process`` run on it in
 this process through ``dualstage.app.cli.main``. Each case is printed as one JSON line as soon as it is
 done: the array, the chunk, the kind, and each command's exit status, output, seconds, and the exception
 that escaped it (a traceback would have been printed), if any.
@@ -84,6 +85,8 @@ def commands(path: Path, array: str, kind: str, out: Path) -> dict[str, list[str
     if array.startswith("preview/"):
         preview = ["--env", "builtin:studio", "--method", "preview", "--out", str(out / "preview.exr")]
         chosen["render_preview"] = ["render", str(path), *preview]
+    if array.startswith("rays/"):
+        chosen["truth"] = ["truth", str(path), "--env", "builtin:studio", "--out", str(out / "truth.exr")]
     chosen["process"] = ["process", str(path)]
     chosen["verify_after"] = ["verify", str(path)]
     return chosen

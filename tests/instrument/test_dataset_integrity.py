@@ -199,6 +199,8 @@ def test_every_command_on_chunks_damaged_every_way_answers_one_clear_line(clean,
             assert results["render"]["status"] == (2 if reads_field else 0), what
         if group == "preview":
             assert results["render_preview"]["status"] == 2, what
+        if group == "rays":
+            assert results["truth"]["status"] == 2, what
         if group in ("raw", "telemetry", "rays"):
             assert results["process"]["status"] == 2 and results["verify_after"]["status"] == 1, what
         else:  # process makes the field and preview again, whole

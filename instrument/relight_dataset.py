@@ -177,6 +177,7 @@ def truth_dataset(
     dataset = Dataset.open(Path(path))
     renderer = truth_renderer(dataset, registry)
     env = _environment(environment, rotation)
+    refuse_damaged(dataset.path, ("rays/",), quick=True)  # a deleted chunk would read as zeros
     with reading(dataset.path, ("rays/",)):
         origins, directions = (np.asarray(a, dtype=np.float64) for a in dataset.rays())
     rows, cols = origins.shape[:2]

@@ -33,6 +33,7 @@ from dualstage.processing.errors import InputError
 
 from .calibration import Calibration, calibration_from_dict
 from .dataset_arrays import WRITE_ALL
+from .field_fast import FusedPixel
 
 #: Per-scan-pixel summary columns a block task returns: the largest |R| (1/sr), the clipped texels,
 #: and L_avg per channel (DN/s after the flat field).
@@ -56,6 +57,9 @@ class FieldRecipe:
     calibration: str
     gain: float
     power_w: float
+    #: The fused chain (``field_fast``) where the camera is linear; False: the numpy reference chain
+    #: (``dualstage bench process --kernel reference`` times it beside the fused one).
+    fused: bool = True
 
     @classmethod
     def from_dataset(cls, calibration: dict[str, Any], plan: dict[str, Any]) -> FieldRecipe:
@@ -93,6 +97,8 @@ class FieldKernel:
         )
         self.electrons_per_dn = float(cam.electrons_per_dn / g)
         self.read_noise = float(cam.read_noise_dn * g)
+        #: The fused chain (``field_fast``) for a linear camera; None: the reference path (8-bit codes).
+        self.fused = FusedPixel(self) if self.response is None and recipe.fused else None
 
     @property
     def texels(self) -> int:
@@ -119,7 +125,16 @@ class FieldKernel:
     def pixel(
         self, frames: NDArray[Any], exposure_times: NDArray[np.float64], dark: NDArray[np.float32] | None
     ) -> tuple[NDArray[np.float32], NDArray[np.bool_], NDArray[np.float64]]:
-        """One scan pixel: reflectance ``(N, 3)`` float32 1/sr, clipped ``(N,)``, ``L_avg`` ``(3,)`` DN/s."""
+        """One scan pixel: reflectance ``(N, 3)`` float32 1/sr, clipped ``(N,)``, ``L_avg`` ``(3,)`` DN/s;
+        through the fused chain where there is one (``field_fast``), else ``reference_pixel``."""
+        if self.fused is not None:
+            return self.fused.pixel(frames, exposure_times, dark)
+        return self.reference_pixel(frames, exposure_times, dark)
+
+    def reference_pixel(
+        self, frames: NDArray[Any], exposure_times: NDArray[np.float64], dark: NDArray[np.float32] | None
+    ) -> tuple[NDArray[np.float32], NDArray[np.bool_], NDArray[np.float64]]:
+        """The chain of the module docstring in numpy, step by step: what the fused one is tested against."""
         merged = self.merge(frames, exposure_times, dark)
         radiance = merged.radiance / self.flat[..., None]
         l_avg = bounce_light.average_radiance(

@@ -22,6 +22,7 @@ are written, last.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time
@@ -72,6 +73,7 @@ def process_dataset(
     progress: Progress | None = None,
     cancelled: Callable[[], bool] | None = None,
     fresh: bool = False,
+    reference: bool = False,
 ) -> dict[str, Any]:
     """Process the dataset at ``path`` into its reflectance field; returns a summary (plain types).
 
@@ -91,6 +93,8 @@ def process_dataset(
         are kept for the next run).
     fresh : bool
         Start over even where a stopped run left blocks to continue from.
+    reference : bool
+        Run the numpy reference chain instead of the fused one (``field_fast``): for comparisons.
 
     Returns
     -------
@@ -108,7 +112,9 @@ def process_dataset(
     dataset = Dataset.open(Path(path))
     _check_processable(dataset)
     layout = dataset.layout
-    recipe = FieldRecipe.from_dataset(dataset.calibration, dataset.plan)
+    recipe = dataclasses.replace(
+        FieldRecipe.from_dataset(dataset.calibration, dataset.plan), fused=not reference
+    )
     kernel = kernel_for(recipe)
     _check_geometry(kernel, layout.height, layout.width)
     # one writer: a scan still writing it, or another process, is refused (dataset_lock)

@@ -7,6 +7,12 @@ measures the pipeline (reading, decompressing, HDR merge, bounce light, writing 
 simulator. Both schedulers process the same datasets, after one untimed pass over the smallest (thread
 pools, the workers' imports and per-process maps); the JSON has raw MB/s for each size and scheduler. The
 cluster's workers start without dask's default ``MALLOC_TRIM_THRESHOLD_`` (docs/processing.md).
+
+Beside each ``raw_mb_per_s``: ``read_raw_mb_per_s``, the same scheduler reading and decompressing
+``raw/frames`` alone (a sum of every chunk, in the same run), and ``ratio_to_read``, process over read: how
+near the disk and the decompressor processing runs. ``--reference`` also times the numpy reference chain
+on threads (``reference_to_fused``). ``paper_scan_minutes``: a 200 x 200 scan of 4 exposures at the
+benchmark's frame size, at the largest dataset's threaded rate.
 """
 
 from __future__ import annotations
@@ -54,6 +60,9 @@ def register(names: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     )
     parser.add_argument("--workers", type=int, default=2, help="local cluster workers (default 2)")
     parser.add_argument("--keep", type=Path, help="keep the datasets in this folder (default: a temp dir)")
+    parser.add_argument(
+        "--reference", action="store_true", help="also time the numpy reference chain on threads"
+    )
     parser.set_defaults(func=run)
 
 
@@ -120,15 +129,37 @@ def _write(path: Path, grid: int, source: dict[str, Any]) -> Dataset:
     return dataset
 
 
-def _timed(path: Path, scheduler: str | None, label: str, *, warm_up: Path | None = None) -> dict[str, Any]:
+def _timed(
+    path: Path, scheduler: str | None, label: str, *, warm_up: Path | None = None, reference: bool = False
+) -> dict[str, Any]:
     from dualstage.instrument.process_dataset import process_dataset  # noqa: PLC0415 (1 s to load)
 
     if warm_up is not None:  # thread pools, workers' imports and per-process maps: not the pipeline
-        process_dataset(warm_up, scheduler=scheduler)
+        process_dataset(warm_up, scheduler=scheduler, reference=reference)
 
     with progress_bar(label, "block", leave=False) as progress:
-        summary = process_dataset(path, scheduler=scheduler, progress=progress)
-    return {"seconds": summary["seconds"], "raw_mb_per_s": summary["raw_mb_per_s"]}
+        summary = process_dataset(path, scheduler=scheduler, progress=progress, reference=reference)
+    timed = {"seconds": summary["seconds"], "raw_mb_per_s": summary["raw_mb_per_s"]}
+    if not reference:
+        read = _read_rate(path, scheduler)
+        timed |= {"read_raw_mb_per_s": read, "ratio_to_read": round(summary["raw_mb_per_s"] / read, 3)}
+    return timed
+
+
+def _read_rate(path: Path, scheduler: str | None) -> float:
+    """MB/s of reading and decompressing ``raw/frames`` (summing every chunk) on ``scheduler``."""
+    import dask.array as da  # noqa: PLC0415
+
+    frames = da.from_zarr(str(path / "raw" / "frames"))  # type: ignore[no-untyped-call]
+    started = time.perf_counter()
+    if scheduler is None:
+        frames.sum(dtype=np.uint64).compute()
+    else:
+        from distributed import Client  # noqa: PLC0415
+
+        with Client(scheduler) as client:  # type: ignore[no-untyped-call]
+            client.compute(frames.sum(dtype=np.uint64)).result()
+    return round(float(frames.nbytes) / 1e6 / (time.perf_counter() - started), 1)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -175,6 +206,12 @@ def run(args: argparse.Namespace) -> int:
         warm: Path | None = paths[0]
         for path, row in zip(paths, results, strict=True):
             row["threads"] = _timed(path, None, f"threads {row['grid']}x{row['grid']}", warm_up=warm)
+            if args.reference:
+                label = f"reference {row['grid']}x{row['grid']}"
+                row["threads_reference"] = _timed(path, None, label, warm_up=warm, reference=True)
+                row["reference_to_fused"] = round(
+                    row["threads_reference"]["seconds"] / row["threads"]["seconds"], 2
+                )
             warm = None
         import dask  # noqa: PLC0415 (dask and distributed: slow to load, used here only)
         from distributed import LocalCluster  # noqa: PLC0415
@@ -200,6 +237,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if args.keep is None:
             shutil.rmtree(root, ignore_errors=True)
+    paper = 200 * 200 * 4 * size * size * 3 * 2  # bytes: 200 x 200 points, 4 exposures, 16-bit RGB
     print(
         json.dumps(
             {
@@ -215,6 +253,8 @@ def run(args: argparse.Namespace) -> int:
                 "cluster_to_threads": [
                     round(r["cluster"]["raw_mb_per_s"] / r["threads"]["raw_mb_per_s"], 3) for r in results
                 ],
+                "paper_scan_minutes": round(paper / 1e6 / results[-1]["threads"]["raw_mb_per_s"] / 60, 1),
+                "paper_scan_gb": round(paper / 1e9, 1),
             }
         )
     )

@@ -153,7 +153,7 @@ def test_commands_are_listed() -> None:
 
 def test_bench_process_prints_one_json_object() -> None:
     result = subprocess.run(
-        [DUALSTAGE, "bench", "process", "--grids", "2,3", "--camera", "48"],
+        [DUALSTAGE, "bench", "process", "--grids", "2,3", "--camera", "48", "--reference"],
         capture_output=True,
         text=True,
         check=False,
@@ -167,3 +167,9 @@ def test_bench_process_prints_one_json_object() -> None:
     for row in summary["datasets"]:
         assert row["frames"] == row["grid"] ** 2 * 3
         assert row["threads"]["raw_mb_per_s"] > 0 and row["cluster"]["raw_mb_per_s"] > 0
+        for scheduler in ("threads", "cluster"):
+            timed = row[scheduler]
+            assert timed["read_raw_mb_per_s"] > 0
+            assert timed["ratio_to_read"] == round(timed["raw_mb_per_s"] / timed["read_raw_mb_per_s"], 3)
+        assert row["threads_reference"]["raw_mb_per_s"] > 0 and row["reference_to_fused"] > 0
+    assert summary["paper_scan_gb"] == round(200 * 200 * 4 * 48 * 48 * 3 * 2 / 1e9, 1)

@@ -6,10 +6,11 @@ frame-sized temporaries a pass, then divides, averages, subtracts and selects on
 1. ``hdr_fast.merge_linear_elements`` merges only the samples of pixels that see the sphere (positive
    solid angle: what ``L_avg`` integrates and the field stores), dark correction fused in, bit for bit the
    reference's radiance and clip flags;
-2. the flat field, ``L_avg`` and ``R = L - rho L_avg`` run on those pixels, ``(P, 3)``: ``L_avg`` is the
-   known pixels' solid-angle sum plus, for each region the object hides, its solid angle times the median
-   of its ring (``bounce_light.average_radiance``'s rule, its rings found once per kernel by the
-   reference's own code), so it differs from the reference's by float64 summation order alone.
+2. the flat field, ``L_avg`` and ``R = (L - rho L_avg) / k`` run on those pixels in two compiled passes,
+   ``L_avg`` being the known pixels' solid-angle sum plus, for each region the object hides, its solid
+   angle times the median of its ring (``bounce_light.average_radiance``'s rule, its rings found once per
+   kernel by the reference's own code), so it differs from the reference's by float64 summation order
+   alone; the second pass writes each stored texel's float32 reflectance and clip flag.
 
 The field matches the reference's to float32 rounding (tested: relative L2 below 1e-6). An 8-bit camera
 (merged through its response) takes the reference path.
@@ -21,6 +22,7 @@ import math
 from typing import Any, Protocol
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 from scipy import ndimage
 
@@ -69,7 +71,8 @@ class FusedPixel:
         self.samples = (self.pixels[:, None] * 3 + np.arange(3)).ravel()
         where = np.full(height * width, -1, np.int64)
         where[self.pixels] = np.arange(self.pixels.size)
-        self.flat = np.asarray(kernel.flat, dtype=np.float64).ravel()[self.pixels][:, None]
+        self.flat = np.asarray(kernel.flat, dtype=np.float64).ravel()[self.pixels]
+        self.scale = np.broadcast_to(np.asarray(kernel.scale, dtype=np.float64), (3,)).copy()
         port = np.asarray(kernel.port, bool)
         fill = np.asarray(kernel.hidden, bool) & sphere
         known = sphere & ~fill
@@ -112,15 +115,64 @@ class FusedPixel:
             gain=k.electrons_per_dn,
             read_noise=k.read_noise,
         )
-        radiance = merged.reshape(-1, 3) / self.flat  # float64, as the reference divides
-        l_avg = self.known_weight @ radiance
+        merged = merged.reshape(-1, 3)
+        l_avg = _known_sum(merged, self.flat, self.known_weight)
         for weight, ring in self.regions:
-            l_avg += weight * np.median(radiance[ring], axis=0)
+            l_avg += weight * np.median(merged[ring] / self.flat[ring, None], axis=0)
         l_avg /= 4.0 * math.pi
         if not np.all(np.isfinite(l_avg)):
             return k.reference_pixel(frames, exposure_times, dark)  # its error names what is wrong
-        corrected = radiance[self.texels] - k.albedo * np.maximum(l_avg, 0.0)
-        reflectance = (corrected / k.scale).astype(np.float32)
-        reflectance[~k.measured] = 0.0
-        clipped = clip.reshape(-1, 3)[self.texels].any(axis=-1) & k.measured
+        floor = k.albedo * np.maximum(l_avg, 0.0)
+        reflectance = np.empty((self.texels.size, 3), np.float32)
+        clipped = np.empty(self.texels.size, np.bool_)
+        _texels(
+            merged,
+            clip.reshape(-1, 3),
+            self.flat,
+            self.texels,
+            k.measured,
+            floor,
+            self.scale,
+            reflectance,
+            clipped,
+        )
         return reflectance, clipped, l_avg
+
+
+@njit(nogil=True, cache=True, error_model="numpy")
+def _known_sum(merged: Any, flat: Any, weight: Any) -> Any:
+    """``sum_p weight[p] * merged[p] / flat[p]`` per channel, float64 (3,)."""
+    total = np.zeros(3)
+    for p in range(merged.shape[0]):
+        if weight[p] != 0.0:
+            for c in range(3):
+                total[c] += weight[p] * (np.float64(merged[p, c]) / flat[p])
+    return total
+
+
+@njit(nogil=True, cache=True, error_model="numpy")
+def _texels(  # noqa: PLR0917 - the pass's arrays, in and out
+    merged: Any,
+    clip: Any,
+    flat: Any,
+    texels: Any,
+    measured: Any,
+    floor: Any,
+    scale: Any,
+    out: Any,
+    clipped: Any,
+) -> None:
+    """Each stored texel ``n`` (sphere pixel ``texels[n]``): ``((L / flat - floor) / scale)`` as float32, 0
+    where it is not ``measured``; ``clipped``: any channel clipped, and measured."""
+    for n in range(texels.shape[0]):
+        p = texels[n]
+        if measured[n]:
+            any_clip = False
+            for c in range(3):
+                out[n, c] = np.float32(((np.float64(merged[p, c]) / flat[p]) - floor[c]) / scale[c])
+                any_clip = any_clip or clip[p, c]
+            clipped[n] = any_clip
+        else:
+            for c in range(3):
+                out[n, c] = 0.0
+            clipped[n] = False

@@ -8,11 +8,13 @@ simulator. Both schedulers process the same datasets, after one untimed pass ove
 pools, the workers' imports and per-process maps); the JSON has raw MB/s for each size and scheduler. The
 cluster's workers start without dask's default ``MALLOC_TRIM_THRESHOLD_`` (docs/processing.md).
 
-Beside each ``raw_mb_per_s``: ``read_raw_mb_per_s``, the same scheduler reading and decompressing
-``raw/frames`` alone (a sum of every chunk, in the same run), and ``ratio_to_read``, process over read: how
-near the disk and the decompressor processing runs. ``--reference`` also times the numpy reference chain
-on threads (``reference_to_fused``). ``paper_scan_minutes``: a 200 x 200 scan of 4 exposures at the
-benchmark's frame size, at the largest dataset's threaded rate.
+``--workers 1,2`` runs the cluster once per count: ``cluster_by_workers`` and ``scaling`` (each count's
+rate over one worker's); ``cluster`` is the last count's. Beside each ``raw_mb_per_s``:
+``read_raw_mb_per_s``, the same scheduler reading and decompressing ``raw/frames`` alone (a sum of every
+chunk, in the same run), and ``ratio_to_read``, process over read: how near the disk and the
+decompressor processing runs. ``--reference`` also times the numpy reference chain on threads
+(``reference_to_fused``). ``paper_scan_minutes``: a 200 x 200 scan of 4 exposures at the benchmark's
+frame size, at the largest dataset's threaded rate.
 """
 
 from __future__ import annotations
@@ -58,7 +60,11 @@ def register(names: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     parser.add_argument(
         "--grids", default="8,16", help="scan pixels a side of each dataset, comma-separated (default 8,16)"
     )
-    parser.add_argument("--workers", type=int, default=2, help="local cluster workers (default 2)")
+    parser.add_argument(
+        "--workers",
+        default="2",
+        help="local cluster workers, comma-separated for a sweep (default 2; e.g. 1,2 for the scaling)",
+    )
     parser.add_argument("--keep", type=Path, help="keep the datasets in this folder (default: a temp dir)")
     parser.add_argument(
         "--reference", action="store_true", help="also time the numpy reference chain on threads"
@@ -167,8 +173,12 @@ def run(args: argparse.Namespace) -> int:
     grids = _grids(args.grids)
     if not 32 <= args.camera <= 1024:
         raise ValueError(f"--camera must be between 32 and 1024 pixels, got {args.camera}")
-    if not 1 <= args.workers <= 64:
-        raise ValueError(f"--workers must be between 1 and 64, got {args.workers}")
+    try:
+        workers = [int(part) for part in str(args.workers).split(",") if part.strip()]
+    except ValueError:
+        raise ValueError(f"--workers: expected comma-separated integers, got {args.workers!r}") from None
+    if not workers or any(not 1 <= n <= 64 for n in workers):
+        raise ValueError(f"--workers must be between 1 and 64 each, got {args.workers}")
     size = args.camera
     camera = {
         "width": size,
@@ -218,22 +228,32 @@ def run(args: argparse.Namespace) -> int:
 
         from dualstage.instrument.field_graph import TRIM_VARIABLE  # noqa: PLC0415
 
-        started = time.perf_counter()
         # Workers without dask's default glibc trim setting, which makes processing 4-5x slower
         # (docs/processing.md, "On a cluster").
         untrimmed = {f"distributed.nanny.pre-spawn-environ.{TRIM_VARIABLE}": None}
-        with (
-            dask.config.set(untrimmed),
-            LocalCluster(  # type: ignore[no-untyped-call]  # distributed leaves its __init__ unannotated
-                n_workers=args.workers, threads_per_worker=1, dashboard_address=None, processes=True
-            ) as cluster,
-        ):
-            cluster_start = time.perf_counter() - started
-            warm = paths[0]
-            for path, row in zip(paths, results, strict=True):
-                label = f"cluster {row['grid']}x{row['grid']}"
-                row["cluster"] = _timed(path, cluster.scheduler_address, label, warm_up=warm)
-                warm = None
+        cluster_start = 0.0
+        for count in workers:  # the last count is the "cluster" of each row
+            started = time.perf_counter()
+            with (
+                dask.config.set(untrimmed),
+                LocalCluster(  # type: ignore[no-untyped-call]  # distributed leaves its __init__ unannotated
+                    n_workers=count, threads_per_worker=1, dashboard_address=None, processes=True
+                ) as cluster,
+            ):
+                cluster_start = time.perf_counter() - started
+                warm = paths[0]
+                for path, row in zip(paths, results, strict=True):
+                    label = f"cluster of {count} {row['grid']}x{row['grid']}"
+                    timed = _timed(path, cluster.scheduler_address, label, warm_up=warm)
+                    row.setdefault("cluster_by_workers", {})[str(count)] = timed
+                    row["cluster"] = timed
+                    warm = None
+        for row in results:
+            by = row["cluster_by_workers"]
+            if "1" in by:  # each count's rate over one worker's
+                row["scaling"] = {
+                    n: round(t["raw_mb_per_s"] / by["1"]["raw_mb_per_s"], 3) for n, t in by.items()
+                }
     finally:
         if args.keep is None:
             shutil.rmtree(root, ignore_errors=True)
@@ -245,7 +265,7 @@ def run(args: argparse.Namespace) -> int:
                 "frame_shape": [size, size, 3],
                 "exposures": len(plan.exposures),
                 "block": list(plan.block),
-                "cluster_workers": args.workers,
+                "cluster_workers": workers[-1],
                 "cluster_threads_per_worker": 1,
                 "cluster_worker_environment": f"{TRIM_VARIABLE} unset",
                 "cluster_start_seconds": round(cluster_start, 2),

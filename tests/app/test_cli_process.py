@@ -153,7 +153,18 @@ def test_commands_are_listed() -> None:
 
 def test_bench_process_prints_one_json_object() -> None:
     result = subprocess.run(
-        [DUALSTAGE, "bench", "process", "--grids", "2,3", "--camera", "48", "--reference"],
+        [
+            DUALSTAGE,
+            "bench",
+            "process",
+            "--grids",
+            "2,3",
+            "--camera",
+            "48",
+            "--reference",
+            "--workers",
+            "1,2",
+        ],
         capture_output=True,
         text=True,
         check=False,
@@ -172,4 +183,8 @@ def test_bench_process_prints_one_json_object() -> None:
             assert timed["read_raw_mb_per_s"] > 0
             assert timed["ratio_to_read"] == round(timed["raw_mb_per_s"] / timed["read_raw_mb_per_s"], 3)
         assert row["threads_reference"]["raw_mb_per_s"] > 0 and row["reference_to_fused"] > 0
+        assert (
+            set(row["cluster_by_workers"]) == {"1", "2"} and row["cluster"] == row["cluster_by_workers"]["2"]
+        )
+        assert row["scaling"]["1"] == 1.0 and row["scaling"]["2"] > 0
     assert summary["paper_scan_gb"] == round(200 * 200 * 4 * 48 * 48 * 3 * 2 / 1e9, 1)

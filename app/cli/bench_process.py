@@ -24,11 +24,13 @@ import json
 import shutil
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import psutil
 from tqdm import tqdm
 
 from dualstage.instrument.calibration import calibration_from_dict
@@ -143,13 +145,41 @@ def _timed(
     if warm_up is not None:  # thread pools, workers' imports and per-process maps: not the pipeline
         process_dataset(warm_up, scheduler=scheduler, reference=reference)
 
-    with progress_bar(label, "block", leave=False) as progress:
+    with progress_bar(label, "block", leave=False) as progress, _PeakRss() as rss:
         summary = process_dataset(path, scheduler=scheduler, progress=progress, reference=reference)
     timed = {"seconds": summary["seconds"], "raw_mb_per_s": summary["raw_mb_per_s"]}
+    if scheduler is None:  # the threads run in this process; a cluster's workers are other processes
+        timed["peak_rss_mb"] = rss.peak_mb
     if not reference:
         read = _read_rate(path, scheduler)
         timed |= {"read_raw_mb_per_s": read, "ratio_to_read": round(summary["raw_mb_per_s"] / read, 3)}
     return timed
+
+
+class _PeakRss:
+    """This process's largest resident memory while the block runs, MB, sampled every 10 ms (the kernel's
+    high-water mark cannot be reset between runs; a sample of a later run cannot be lower than what the
+    allocator still holds from an earlier one, so a peak that grows with the scan still shows)."""
+
+    def __init__(self) -> None:
+        self.peak_mb = 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+
+    def __enter__(self) -> _PeakRss:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _sample(self) -> None:
+        process = psutil.Process()
+        while True:
+            self.peak_mb = max(self.peak_mb, round(process.memory_info().rss / 1e6, 1))
+            if self._stop.wait(0.01):
+                return
 
 
 def _read_rate(path: Path, scheduler: str | None) -> float:

@@ -187,4 +187,5 @@ def test_bench_process_prints_one_json_object() -> None:
             set(row["cluster_by_workers"]) == {"1", "2"} and row["cluster"] == row["cluster_by_workers"]["2"]
         )
         assert row["scaling"]["1"] == 1.0 and row["scaling"]["2"] > 0
+        assert row["threads"]["peak_rss_mb"] > 0 and "peak_rss_mb" not in row["cluster"]
     assert summary["paper_scan_gb"] == round(200 * 200 * 4 * 48 * 48 * 3 * 2 / 1e9, 1)

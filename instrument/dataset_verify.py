@@ -23,7 +23,6 @@ import json
 import math
 import os
 import time
-import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from enum import StrEnum
@@ -34,7 +33,6 @@ import google_crc32c
 import zarr
 from zarr.codecs import BloscCodec, Crc32cCodec
 from zarr.core.metadata import ArrayV3Metadata
-from zarr.errors import ZarrUserWarning
 
 from dualstage.processing.errors import InputError
 
@@ -260,14 +258,28 @@ class _Chunk:
         return None
 
 
-def _arrays(dataset: Dataset) -> Iterator[tuple[str, zarr.Array[Any]]]:
-    root = zarr.open_group(os.fspath(dataset.path), mode="r")
-    with warnings.catch_warnings():  # the journal and the lock are files beside the arrays, not damage
-        warnings.simplefilter("ignore", ZarrUserWarning)
-        members = sorted(root.members(max_depth=None))
-    for name, node in members:
-        if isinstance(node, zarr.Array):
-            yield name, node
+def _arrays(dataset: Dataset, report: VerifyReport) -> Iterator[tuple[str, zarr.Array[Any]]]:
+    """Every array under the dataset, by its ``zarr.json`` (found by walking the folders, not through
+    zarr's listing, which warns about the journal and the lock beside the arrays: a warning filter set
+    around it would race other threads); a metadata file that is not valid JSON is a problem reported."""
+    found = []
+    for folder, subfolders, files in os.walk(dataset.path):
+        subfolders.sort()
+        if "zarr.json" not in files:
+            continue
+        meta = Path(folder) / "zarr.json"
+        name = meta.parent.relative_to(dataset.path).as_posix()
+        try:
+            node = json.loads(meta.read_text())
+        except (OSError, ValueError) as exc:
+            report.problems.append(f"{name}/zarr.json: damaged metadata ({exc}): restore it from a copy")
+            subfolders.clear()
+            continue
+        if isinstance(node, dict) and node.get("node_type") == "array":
+            subfolders.clear()  # its chunks: no arrays below
+            found.append(name)
+    for name in sorted(found):
+        yield name, zarr.open_array(os.fspath(dataset.path / name), mode="r")
 
 
 def _chunks(dataset: Dataset, report: VerifyReport, only: tuple[str, ...] | None) -> Iterator[_Chunk]:
@@ -281,7 +293,7 @@ def _chunks(dataset: Dataset, report: VerifyReport, only: tuple[str, ...] | None
     # a field made with the record of its blocks has every chunk written, zeros too
     record = (dataset.path / "field" / "blocks_done" / "zarr.json").is_file()
     preview = _finished_preview(dataset.path)
-    for name, array in _arrays(dataset):
+    for name, array in _arrays(dataset, report):
         if only is not None and not name.startswith(only):
             continue
         if not _checksummed(array):

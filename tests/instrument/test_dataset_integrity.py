@@ -205,3 +205,11 @@ def test_every_command_on_chunks_damaged_every_way_answers_one_clear_line(clean,
             assert results["process"]["status"] == 2 and results["verify_after"]["status"] == 1, what
         else:  # process makes the field and preview again, whole
             assert results["process"]["status"] == 0 and results["verify_after"]["status"] == 0, what
+
+
+def test_a_damaged_metadata_file_of_an_array_is_named_by_verify_and_info(copy, capsys):
+    (copy / "field" / "clipped" / "zarr.json").write_text("{not json")
+    report = verify_dataset(copy)
+    assert not report.ok and report.problems[0].startswith("field/clipped/zarr.json: damaged metadata")
+    assert cli.main(["info", str(copy)]) == 1
+    assert "DAMAGED     field/clipped/zarr.json: damaged metadata" in capsys.readouterr().out

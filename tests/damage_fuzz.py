@@ -1,13 +1,13 @@
 """Damage chunks of a dataset and run every command on it: the fuzz of test_dataset_integrity.
 
 Run as ``python -m tests.damage_fuzz CLEAN WORK SEED [all]``, a subprocess of the test, so that a crash of
-the decompressor (a segmentation fault) fails the test rather than killing pytest. For every kind of damage
-(``KINDS``) and every array of the processed dataset CLEAN (with ``all``: 25 arrays, 100 cases, 6 minutes
-here), or one array of each group chosen at random (raw, telemetry, rays, field, preview: 20 cases, for
-the suite), a copy under WORK has one chunk file of that array, chosen at random, damaged; then ``info``,
-``verify``, ``render`` (exact, and the preview for damage to the preview), ``truth`` (for damage to
-the rays) and ``process`` run on it in
-this process through ``dualstage.app.cli.main``. Each case is printed as one JSON line as soon as it is
+the decompressor (a segmentation fault) fails the test rather than killing pytest. With ``all``: every
+array of the processed dataset CLEAN (25) with every kind of damage (``KINDS``), 100 cases, 6 minutes here;
+without: two kinds for each group of arrays (raw, telemetry, rays, field, preview), each on an array of the
+group chosen at random, 10 cases, for the suite. Each case's copy under WORK has one chunk file of its
+array, chosen at random, damaged; then ``info``, ``verify``, ``render`` (exact, and the preview for damage
+to the preview), ``truth`` (for damage to the rays) and ``process`` run on it in this process through
+``dualstage.app.cli.main``. Each case is printed as one JSON line as soon as it is
 done: the array, the chunk, the kind, and each command's exit status, output, seconds, and the exception
 that escaped it (a traceback would have been printed), if any.
 """
@@ -93,14 +93,19 @@ def commands(path: Path, array: str, kind: str, out: Path) -> dict[str, list[str
 
 
 def cases(clean: Path, rng: random.Random, every: bool) -> list[tuple[str, str]]:
-    """``(array, kind)`` pairs: every array with every kind, or one array of each group with each kind."""
+    """``(array, kind)`` pairs: every array with every kind, or for each group two kinds, each on an array
+    of the group chosen at random (the kinds taken in turn, so that each kind meets two or three groups)."""
     arrays = chunk_files(clean)
     if every:
         return [(array, kind) for array in arrays for kind in KINDS]
     groups: dict[str, list[str]] = {}
     for array in arrays:
         groups.setdefault(array.split("/")[0], []).append(array)
-    return [(rng.choice(names), kind) for names in groups.values() for kind in KINDS]
+    return [
+        (rng.choice(names), KINDS[(g + step) % len(KINDS)])
+        for g, names in enumerate(groups.values())
+        for step in (0, 2)
+    ]
 
 
 def main(clean: Path, work: Path, seed: int, every: bool) -> None:

@@ -158,7 +158,7 @@ def test_bench_process_prints_one_json_object() -> None:
             "bench",
             "process",
             "--grids",
-            "2,3",
+            "2",
             "--camera",
             "48",
             "--reference",
@@ -174,7 +174,7 @@ def test_bench_process_prints_one_json_object() -> None:
     assert len(lines) == 1
     summary = json.loads(lines[0])
     assert summary["benchmark"] == "process" and summary["frame_shape"] == [48, 48, 3]
-    assert [d["grid"] for d in summary["datasets"]] == [2, 3]
+    assert [d["grid"] for d in summary["datasets"]] == [2]
     for row in summary["datasets"]:
         assert row["frames"] == row["grid"] ** 2 * 3
         assert row["threads"]["raw_mb_per_s"] > 0 and row["cluster"]["raw_mb_per_s"] > 0

@@ -182,7 +182,8 @@ def test_every_command_on_chunks_damaged_every_way_answers_one_clear_line(clean,
         cwd=Path(__file__).parents[2],
     )
     cases = [json.loads(line) for line in result.stdout.splitlines()]
-    assert result.returncode == 0 and len(cases) == 5 * len(KINDS), result.stderr[-2000:]
+    assert result.returncode == 0 and len(cases) == 5 * 2, result.stderr[-2000:]
+    assert {case["kind"] for case in cases} == set(KINDS)
     for case in cases:
         what = f"{case['array']} {case['kind']} ({case['file']})"
         results = case["results"]

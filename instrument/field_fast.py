@@ -9,8 +9,9 @@ frame-sized temporaries a pass, then divides, averages, subtracts and selects on
 2. the flat field, ``L_avg`` and ``R = (L - rho L_avg) / k`` run on those pixels in two compiled passes,
    ``L_avg`` being the known pixels' solid-angle sum plus, for each region the object hides, its solid
    angle times the median of its ring (``bounce_light.average_radiance``'s rule, its rings found once per
-   kernel by the reference's own code), so it differs from the reference's by float64 summation order
-   alone; the second pass writes each stored texel's float32 reflectance and clip flag.
+   kernel by the reference's own ``bounce_light.fill_regions``), so it differs from the reference's by
+   float64 summation order alone; the second pass writes each stored texel's float32 reflectance and clip
+   flag.
 
 The field matches the reference's to float32 rounding (tested: relative L2 below 1e-6). An 8-bit camera
 (merged through its response) takes the reference path.
@@ -24,8 +25,8 @@ from typing import Any, Protocol
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
-from scipy import ndimage
 
+from dualstage.processing import bounce_light
 from dualstage.processing.errors import InputError
 from dualstage.processing.hdr_fast import merge_linear_elements
 
@@ -80,14 +81,9 @@ class FusedPixel:
         #: (P,) solid angle of each known, non-port pixel (0 elsewhere); regions: (their solid angle, ring).
         self.known_weight = np.where(known & ~port, omega, 0.0).ravel()[self.pixels]
         self.regions: list[tuple[float, NDArray[np.int64]]] = []
-        source = known & ~port & ~target
-        labels, _ = ndimage.label(target, structure=np.ones((3, 3)))
-        for index, box in enumerate(ndimage.find_objects(labels), start=1):
-            rows = slice(max(box[0].start - RING_WIDTH, 0), box[0].stop + RING_WIDTH)
-            cols = slice(max(box[1].start - RING_WIDTH, 0), box[1].stop + RING_WIDTH)
-            region = labels[rows, cols] == index
-            ring = ndimage.binary_dilation(region, structure=np.ones((3, 3)), iterations=RING_WIDTH)
-            ring &= source[rows, cols]
+        for rows, cols, region, ring in bounce_light.fill_regions(
+            target, known & ~port & ~target, RING_WIDTH
+        ):
             ring_rows, ring_cols = np.nonzero(ring)
             flat_ring = (ring_rows + rows.start) * width + ring_cols + cols.start
             self.regions.append((float(omega[rows, cols][region].sum()), where[flat_ring]))

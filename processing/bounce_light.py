@@ -171,6 +171,23 @@ def subtract_bounce_light(frame: ArrayLike, rho: ArrayLike, l_avg: ArrayLike) ->
     return values - albedo * level
 
 
+def fill_regions(
+    target: BoolArray, source: BoolArray, ring_width: int
+) -> list[tuple[slice, slice, BoolArray, BoolArray]]:
+    """Each connected region (8-neighbour) of ``target``, (H, W) bool, with the ring of ``source`` pixels
+    within ``ring_width`` px of it: ``(rows, cols, region, ring)``, the two masks within the region's
+    bounding box ``[rows, cols]`` grown by the ring (one box per region keeps the dilation local)."""
+    labels, _ = ndimage.label(target, structure=np.ones((3, 3)))
+    regions = []
+    for index, box in enumerate(ndimage.find_objects(labels), start=1):
+        rows = slice(max(box[0].start - ring_width, 0), box[0].stop + ring_width)
+        cols = slice(max(box[1].start - ring_width, 0), box[1].stop + ring_width)
+        region = labels[rows, cols] == index
+        ring = ndimage.binary_dilation(region, structure=np.ones((3, 3)), iterations=ring_width)
+        regions.append((rows, cols, region, ring & source[rows, cols]))
+    return regions
+
+
 def _fill_from_rings(
     values: FloatArray,
     omega: FloatArray,
@@ -188,14 +205,9 @@ def _fill_from_rings(
     if not target.any():
         return out
     source = known & ~port & ~target & (omega > 0)
-    labels, count = ndimage.label(target, structure=np.ones((3, 3)))
-    # One bounding box per region keeps the dilation local instead of whole-frame per region.
-    for index, box in enumerate(ndimage.find_objects(labels), start=1):
-        rows = slice(max(box[0].start - ring_width, 0), box[0].stop + ring_width)
-        cols = slice(max(box[1].start - ring_width, 0), box[1].stop + ring_width)
-        region = labels[rows, cols] == index
-        ring = ndimage.binary_dilation(region, structure=np.ones((3, 3)), iterations=ring_width)
-        ring &= source[rows, cols]
+    regions = fill_regions(target, source, ring_width)
+    count = len(regions)
+    for index, (rows, cols, region, ring) in enumerate(regions, start=1):
         w = omega[rows, cols][ring]
         if w.sum() <= 0:
             raise InputError(

@@ -18,7 +18,7 @@ XVFB_RUN := xvfb-run -a -s "-screen 0 1600x1000x24 +extension GLX +render -nores
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	PYTHONWARNINGS="ignore:Editable installation" $(BIN)/python -m pip install --quiet -c constraints.txt -e ".[test]"
+	PYTHONWARNINGS="ignore:Editable installation" $(BIN)/python -m pip install --quiet -c constraints.txt -e ".[test,basler]"
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -30,6 +30,8 @@ from dualstage.processing import bounce_light
 from dualstage.processing.errors import InputError
 from dualstage.processing.hdr_fast import merge_linear_elements
 
+from .stage_clock import StageClock
+
 Chain = tuple[NDArray[np.float32], NDArray[np.bool_], NDArray[np.float64]]
 
 
@@ -51,7 +53,11 @@ class KernelMaps(Protocol):
     read_noise: float
 
     def reference_pixel(
-        self, frames: NDArray[Any], exposure_times: NDArray[np.float64], dark: NDArray[np.float32] | None
+        self,
+        frames: NDArray[Any],
+        exposure_times: NDArray[np.float64],
+        dark: NDArray[np.float32] | None,
+        clock: StageClock | None = None,
     ) -> Chain: ...
 
 
@@ -94,9 +100,14 @@ class FusedPixel:
             raise InputError("calibration: a valid fisheye texel has no solid angle")
 
     def pixel(
-        self, frames: NDArray[Any], exposure_times: NDArray[np.float64], dark: NDArray[np.float32] | None
+        self,
+        frames: NDArray[Any],
+        exposure_times: NDArray[np.float64],
+        dark: NDArray[np.float32] | None,
+        clock: StageClock | None = None,
     ) -> Chain:
-        """As ``FieldKernel.pixel``: reflectance ``(N, 3)`` float32 1/sr, clipped ``(N,)``, ``L_avg`` (3,)."""
+        """As ``FieldKernel.pixel``: reflectance ``(N, 3)`` float32 1/sr, clipped ``(N,)``, ``L_avg`` (3,);
+        each stage's time goes on ``clock`` (``stage_clock``) when given."""
         k = self.kernel
         count = frames.shape[0]
         raw = frames.reshape(count, -1)  # a view when each frame is contiguous (a block's are)
@@ -112,6 +123,8 @@ class FusedPixel:
             read_noise=k.read_noise,
         )
         merged = merged.reshape(-1, 3)
+        if clock is not None:
+            clock.lap("merge")
         l_avg = _known_sum(merged, self.flat, self.known_weight)
         for weight, ring in self.regions:
             l_avg += weight * np.median(merged[ring] / self.flat[ring, None], axis=0)
@@ -119,6 +132,8 @@ class FusedPixel:
         if not np.all(np.isfinite(l_avg)):
             return k.reference_pixel(frames, exposure_times, dark)  # its error names what is wrong
         floor = k.albedo * np.maximum(l_avg, 0.0)
+        if clock is not None:
+            clock.lap("bounce_light")
         reflectance = np.empty((self.texels.size, 3), np.float32)
         clipped = np.empty(self.texels.size, np.bool_)
         _texels(
@@ -132,6 +147,8 @@ class FusedPixel:
             reflectance,
             clipped,
         )
+        if clock is not None:
+            clock.lap("map")
         return reflectance, clipped, l_avg
 
 

@@ -1,11 +1,12 @@
 """The Dask graph of ``process`` and where it runs: threads here, or a ``dask.distributed`` cluster.
 
-``block_graph`` reads ``raw/frames`` and ``telemetry/exposure`` with ``dask.array.from_zarr`` in chunks of
-every exposure of one block of scan pixels, ``(E, br, bc, H, W, 3)`` (one task reads the E storage chunks
-of a block: no rechunk tasks, and on a cluster no frames travel between workers), and maps
-:func:`.field_kernel.process_block` over the blocks with ``blockwise``; the mean dark frame of each
-exposure, where the dataset has dark frames, is one more (small) input every block task shares. Each task
-stores its own block of ``field/`` and returns the per-pixel summary, so the result is small. ``Scheduler``
+``block_graph`` maps :func:`.field_kernel.process_block` over the blocks of scan pixels with ``blockwise``:
+one task a block, which reads every exposure of its block of ``raw/frames`` ``(E, br, bc, H, W, 3)`` (the
+E storage chunks) where it runs (no read tasks, and on a cluster no frames
+travel between workers or through the scheduler); the mean dark frame of each exposure, where the dataset
+has dark frames, is one more (small) input every block task shares, and ``telemetry/exposure`` (4 bytes
+a frame) is read once and each task's block of it goes with the task. Each task stores its own block of
+``field/`` and returns the per-pixel summary and its stages' seconds, so the result is small. ``Scheduler``
 computes the blocks asked for (a continued ``process`` asks only for those not done), here or on a
 cluster, reports each finished block, and stops when cancelled.
 
@@ -29,6 +30,7 @@ from dualstage.processing.errors import InputError
 
 from .dataset import Dataset
 from .field_kernel import SUMMARY, FieldRecipe, FieldTarget, process_block
+from .stage_clock import STAGES
 
 Progress = Callable[[int, int], None]
 Summary = np.ndarray[Any, np.dtype[np.float64]]
@@ -50,12 +52,13 @@ LOCAL_SCHEDULERS = {None: "threads", "threads": "threads", "sync": "synchronous"
 
 
 def block_graph(dataset: Dataset, recipe: FieldRecipe, target: FieldTarget) -> Any:
-    """The Dask array ``(R, C, len(SUMMARY))`` whose block tasks process and store the field."""
+    """The Dask array ``(R, C, len(SUMMARY) + len(STAGES))`` whose block tasks read, process and store
+    the field (``field_kernel.process_block``)."""
     layout = dataset.layout
-    e = int(layout.exposures)
     br, bc = (int(b) for b in layout.block)
-    frames = da.from_zarr(dataset.frames, chunks=(e, br, bc, layout.height, layout.width, 3))
-    exposure = da.from_zarr(dataset.telemetry("exposure"), chunks=(e, br, bc))
+    # the exposures are small (4 bytes a frame): read here once, each task gets its block's with its task
+    times = np.asarray(dataset.telemetry("exposure")[...], dtype=np.float32)
+    exposure = da.from_array(times, chunks=(int(layout.exposures), br, bc))
     index = da.from_array(
         np.arange(layout.rows * layout.cols, dtype=np.int64).reshape(layout.rows, layout.cols),
         chunks=(br, bc),
@@ -67,14 +70,12 @@ def block_graph(dataset: Dataset, recipe: FieldRecipe, target: FieldTarget) -> A
     return da.blockwise(
         process_block,
         "ijs",
-        frames,
-        "eijhwc",
+        index,
+        "ij",
         exposure,
         "eij",
         *dark_args,
-        index,
-        "ij",
-        new_axes={"s": len(SUMMARY)},
+        new_axes={"s": len(SUMMARY) + len(STAGES)},
         concatenate=True,
         dtype=np.float64,
         meta=np.empty((0, 0, 0)),

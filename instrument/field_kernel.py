@@ -22,6 +22,7 @@ from __future__ import annotations
 import functools
 import json
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -34,6 +35,7 @@ from dualstage.processing.errors import InputError
 from .calibration import Calibration, calibration_from_dict
 from .dataset_arrays import WRITE_ALL
 from .field_fast import FusedPixel
+from .stage_clock import STAGES, StageClock
 
 #: Per-scan-pixel summary columns a block task returns: the largest |R| (1/sr), the clipped texels,
 #: and L_avg per channel (DN/s after the flat field).
@@ -123,19 +125,30 @@ class FieldKernel:
         )
 
     def pixel(
-        self, frames: NDArray[Any], exposure_times: NDArray[np.float64], dark: NDArray[np.float32] | None
+        self,
+        frames: NDArray[Any],
+        exposure_times: NDArray[np.float64],
+        dark: NDArray[np.float32] | None,
+        clock: StageClock | None = None,
     ) -> tuple[NDArray[np.float32], NDArray[np.bool_], NDArray[np.float64]]:
         """One scan pixel: reflectance ``(N, 3)`` float32 1/sr, clipped ``(N,)``, ``L_avg`` ``(3,)`` DN/s;
-        through the fused chain where there is one (``field_fast``), else ``reference_pixel``."""
+        through the fused chain where there is one (``field_fast``), else ``reference_pixel``. Each
+        stage's time goes on ``clock`` when given."""
         if self.fused is not None:
-            return self.fused.pixel(frames, exposure_times, dark)
-        return self.reference_pixel(frames, exposure_times, dark)
+            return self.fused.pixel(frames, exposure_times, dark, clock)
+        return self.reference_pixel(frames, exposure_times, dark, clock)
 
     def reference_pixel(
-        self, frames: NDArray[Any], exposure_times: NDArray[np.float64], dark: NDArray[np.float32] | None
+        self,
+        frames: NDArray[Any],
+        exposure_times: NDArray[np.float64],
+        dark: NDArray[np.float32] | None,
+        clock: StageClock | None = None,
     ) -> tuple[NDArray[np.float32], NDArray[np.bool_], NDArray[np.float64]]:
         """The chain of the module docstring in numpy, step by step: what the fused one is tested against."""
         merged = self.merge(frames, exposure_times, dark)
+        if clock is not None:
+            clock.lap("merge")
         radiance = merged.radiance / self.flat[..., None]
         l_avg = bounce_light.average_radiance(
             radiance, self.solid_angle, port_mask=self.port, fill_mask=self.hidden
@@ -144,9 +157,13 @@ class FieldKernel:
         # then zero, not negative (the difference is at the noise level of L_avg itself).
         floor = np.maximum(l_avg, 0.0)
         corrected = bounce_light.subtract_bounce_light(radiance, self.albedo, floor)
+        if clock is not None:
+            clock.lap("bounce_light")
         reflectance = (corrected[self.valid] / self.scale).astype(np.float32)
         reflectance[~self.measured] = 0.0
         clipped = merged.clipped[self.valid].any(axis=-1) & self.measured
+        if clock is not None:
+            clock.lap("map")
         return reflectance, clipped, l_avg
 
 
@@ -165,53 +182,78 @@ class FieldTarget:
 
 
 def process_block(
-    frames: NDArray[Any],
+    index: NDArray[np.int64],
     exposure: NDArray[np.float32],
     dark: NDArray[np.float32] | None,
-    index: NDArray[np.int64],
     *,
     recipe: FieldRecipe,
     target: FieldTarget,
     cols: int,
 ) -> NDArray[np.float64]:
-    """Process and store one block; returns its per-pixel summary ``(br, bc, len(SUMMARY))``.
+    """Read, process and store one block; returns ``(br, bc, len(SUMMARY) + len(STAGES))``: each pixel's
+    summary, then the seconds of each stage (``stage_clock``; a block's reading and writing shared
+    evenly by its pixels).
+
+    The task reads its own block of ``raw/frames`` ``(E, br, bc, H, W, 3)`` from the dataset at
+    ``target.path``: each raw chunk is read and decompressed once, where the task runs, and no frames
+    travel through the scheduler.
 
     Parameters
     ----------
-    frames : ndarray, shape (E, br, bc, H, W, 3)
-        Raw values of every exposure of the block.
+    index : ndarray of int, shape (br, bc)
+        Flat scan-pixel index ``row * cols + col`` of each pixel of the block (where to read and write it).
     exposure : ndarray, shape (E, br, bc)
         Exposure of each frame, seconds (``telemetry/exposure``).
     dark : ndarray, shape (E, H, W, 3), or None
         Mean dark frame of each exposure, DN.
-    index : ndarray of int, shape (br, bc)
-        Flat scan-pixel index ``row * cols + col`` of each pixel of the block (where to write it).
     """
+    clock = StageClock()
     kernel = kernel_for(recipe)
-    _, br, bc = exposure.shape
+    br, bc = index.shape
+    row0, col0 = divmod(int(index[0, 0]), cols)
+    where = (slice(row0, row0 + br), slice(col0, col0 + bc))
+    frames = np.asarray(_opened(target.path, "raw/frames", "r")[(slice(None), *where)])
+    clock.lap("read")
     n = kernel.texels
     values = np.zeros((br, bc, n, 3), dtype=np.float32)
     clipped = np.zeros((br, bc, n), dtype=bool)
-    summary = np.zeros((br, bc, len(SUMMARY)))
+    summary = np.zeros((br, bc, len(SUMMARY) + len(STAGES)))
     for i in range(br):
         for j in range(bc):
             times = np.asarray(exposure[:, i, j], dtype=np.float64)
             try:
-                r, c, l_avg = kernel.pixel(frames[:, i, j], times, dark)
+                r, c, l_avg = kernel.pixel(frames[:, i, j], times, dark, clock)
             except InputError as exc:
                 row, col = divmod(int(index[i, j]), cols)
                 raise InputError(f"scan pixel ({row}, {col}): {exc}") from None
             values[i, j], clipped[i, j] = r, c
             finite = r[np.isfinite(r)]
-            summary[i, j] = (np.abs(finite).max(initial=0.0), c.sum(), *l_avg)
-    row0, col0 = divmod(int(index[0, 0]), cols)
-    where = (slice(row0, row0 + br), slice(col0, col0 + bc))
+            summary[i, j, : len(SUMMARY)] = (np.abs(finite).max(initial=0.0), c.sum(), *l_avg)
+    clock.start()
     with np.errstate(over="ignore"):  # an overflow of float16 shows in the peak; the caller redoes it
         # every chunk written, zeros too: a chunk file missing later is damage (dataset_info)
-        reflectance = field_array(target.path, "reflectance", mode="r+").with_config(WRITE_ALL)
-        reflectance[where] = values.astype(target.dtype)
-    field_array(target.path, "clipped", mode="r+").with_config(WRITE_ALL)[where] = clipped
+        _opened(target.path, "field/reflectance", "r+")[where] = values.astype(target.dtype)
+    _opened(target.path, "field/clipped", "r+")[where] = clipped
+    clock.lap("write")
+    summary[..., len(SUMMARY) :] = [clock.seconds[stage] / (br * bc) for stage in STAGES]
     return summary
+
+
+def _opened(store: str, name: str, mode: Literal["r", "r+"]) -> zarr.Array[Any]:
+    """The array ``name`` of the dataset at ``store``, every chunk written (``WRITE_ALL``), opened once
+    per process and array version (1-2 ms a time saved a block): the key holds the inode, modification
+    time and size of its ``zarr.json``, so an array made again at the same path (a dataset processed
+    again, or written anew) is opened anew."""
+    meta = (Path(store) / name / "zarr.json").stat()
+    return _open_array(store, name, mode, (meta.st_ino, meta.st_mtime_ns, meta.st_size))
+
+
+@functools.lru_cache(maxsize=32)
+def _open_array(
+    store: str, name: str, mode: Literal["r", "r+"], version: tuple[int, int, int]
+) -> zarr.Array[Any]:
+    del version  # the cache key only
+    return zarr.open_array(store, path=name, mode=mode).with_config(WRITE_ALL)
 
 
 def field_array(store: str, name: str, *, mode: Literal["r", "r+"] = "r") -> zarr.Array[Any]:

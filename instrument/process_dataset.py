@@ -42,9 +42,10 @@ from .dataset_info import field_state
 from .dataset_lock import WriterLock
 from .dataset_verify import RAW_ARRAYS, journal_problems, reading, refuse_damaged
 from .field_graph import ProcessingStopped, Progress, Scheduler, Summary, block_graph
-from .field_kernel import FieldKernel, FieldRecipe, FieldTarget, kernel_for
+from .field_kernel import SUMMARY, FieldKernel, FieldRecipe, FieldTarget, kernel_for
 from .field_resume import create_record, fingerprint, record_of, resumable
 from .preview_cache import write_preview
+from .stage_clock import STAGES
 
 #: Called in order with the (reopened) dataset after its field is written: the extension point for
 #: representations derived from the field, such as the preview cache (``preview_cache.write_preview``).
@@ -101,7 +102,9 @@ def process_dataset(
     dict
         Blocks, blocks continued from a stopped run (``resumed_blocks``), scan pixels, texels, raw
         bytes, seconds, raw MB/s (of the blocks this run processed), the reflectance dtype, the largest
-        value, clipped texels, and L_avg statistics.
+        value, clipped texels, and L_avg statistics; ``stage_seconds``, the task seconds of each stage
+        (``stage_clock.STAGES``) summed over the threads or workers; ``preview_seconds``, the wall time of
+        the ``PREVIEW_WRITERS`` after the field (not in ``seconds`` nor ``raw_mb_per_s``).
 
     Raises
     ------
@@ -146,14 +149,18 @@ def process_dataset(
         raw_bytes = raw_bytes * (blocks - resumed) // blocks
         result = _summary(dataset, kernel, summary, dtype=dtype, seconds=seconds, raw_bytes=raw_bytes)
         result["resumed_blocks"] = resumed
+        # task seconds, summed over the threads or workers (docs/processing.md, "Where the time goes")
+        result["stage_seconds"] = {stage: round(t, 6) for stage, t in run.stage_seconds.items()}
         result["notes"] = [*lock.notes, *runner.notes]
         attrs = _field_attrs(
             dataset, kernel, scheduler=runner.name, dtype=dtype, reason=reason, result=result
         )
         zarr.open_group(store, mode="r+")["field"].attrs.update(attrs)
         reopened = Dataset.open(Path(path))
+        started = time.perf_counter()
         for writer in PREVIEW_WRITERS:
             writer(reopened)
+        result["preview_seconds"] = round(time.perf_counter() - started, 3)
         return result
 
 
@@ -262,6 +269,8 @@ class _Run:
         self.dataset, self.recipe, self.mark = dataset, recipe, mark
         self.progress, self.cancelled = progress, cancelled
         self.resumed = 0  # blocks an earlier, stopped run had stored
+        #: Task seconds of each stage (``stage_clock.STAGES``) over the blocks this run processed.
+        self.stage_seconds = dict.fromkeys(STAGES, 0.0)
 
     def __call__(self, target: FieldTarget, runner: Scheduler, *, fresh: bool) -> Summary:
         """The per-pixel summary ``(R, C, S)`` of every block, once all are stored."""
@@ -281,7 +290,9 @@ class _Run:
             nonlocal count
             if not (Path(dataset.path) / "zarr.json").is_file():  # marking would make a folder there
                 raise InputError(f"{dataset.path}: the dataset was removed while it was being processed")
-            record.mark(i, j, summary)
+            record.mark(i, j, summary[..., : len(SUMMARY)])
+            for k, stage in enumerate(STAGES):
+                self.stage_seconds[stage] += float(summary[..., len(SUMMARY) + k].sum())
             count += 1
             if self.progress is not None:
                 self.progress(count, total)

@@ -26,9 +26,9 @@ Each pixel's support bits (``preview_support``) are kept on the same pass.
 The measurements behind the defaults are in docs/preview.md.
 
 A field is far larger than memory (40 000 pixels of 51 000 texels is 12 GB), so ``TransportCompressor``
-takes it a block at a time and holds only candidate terms: for the global rules the best ``2 T`` seen so
-far (the ``T``-th largest key of a subset can only be below the final threshold, so nothing pruned by it
-is ever needed again).
+takes it a block at a time and holds only candidate terms: for the global rules the best ``PRUNE_AT T``
+seen so far (the ``T``-th largest key of a subset can only be below the final threshold, so nothing
+pruned by it is ever needed again).
 """
 
 from __future__ import annotations
@@ -55,6 +55,9 @@ DEFAULT_CAP = 4
 FLOAT16_MAX = float(np.finfo(np.float16).max)
 #: ``level_weight`` when not given: a coefficient of fisheye level ``j`` competes with ``|c|^2 2^(-j)``.
 LEVEL_WEIGHT = 1.0
+#: A global rule's candidates are pruned back to the ``T`` best once there are this many times ``T``: the
+#: pool of a scheme holds at most about ``PRUNE_AT * T`` terms of 24 bytes (docs/processing.md, memory).
+PRUNE_AT = 1.5
 #: Bound on the float32 Haar images of one batch of pixels, bytes.
 BATCH_BYTES = 48 * 2**20
 
@@ -240,7 +243,7 @@ class TransportCompressor:
             key[:, self._coarse] = np.where(forced > 0, np.inf, 0.0)
         chosen = self._selections[scheme]
         chosen.offer(coefficients, key, pixel)
-        if self.selection != "count" and self.total is not None and chosen.pooled > 2 * self.total:
+        if self.selection != "count" and self.total is not None and chosen.pooled > PRUNE_AT * self.total:
             chosen.prune(self.total)
 
     def finish(self) -> PreviewTransport:
@@ -259,7 +262,7 @@ class TransportCompressor:
         results = {}
         for scheme, chosen in self._selections.items():
             every = self.total is None or self.selection == "count"
-            results[scheme] = chosen.prune(chosen.pooled if every or self.total is None else self.total)
+            results[scheme] = chosen.take(None if every else self.total)
             self.kept_energy["across pixels" if scheme else "per pixel"] = float(
                 results[scheme][3].astype(np.float64).sum()
             )
@@ -320,17 +323,32 @@ class _Selection:
         self.pool.append((row[which].astype(np.int32), index.astype(np.uint32), values, keys))
         self.pooled += int(index.size)
 
-    def prune(self, total: int) -> tuple[NDArray[Any], ...]:
-        """Keep the ``total`` largest; returns ``(row, index, values, key)``."""
+    def prune(self, total: int) -> None:
+        """Drop every candidate below the ``total``-th largest key (ties stay), part by part: the pool
+        is never copied whole, so pruning needs the keys' copy and one part at most beside it."""
+        if self.pooled <= total:
+            return
+        keys = np.concatenate([part[3] for part in self.pool])
+        floor = float(np.partition(keys, keys.size - total)[keys.size - total])
+        del keys
+        self.floor = max(self.floor, floor)
+        for k, part in enumerate(self.pool):
+            keep = part[3] >= self.floor
+            self.pool[k] = tuple(array[keep] for array in part)
+        self.pooled = sum(int(part[3].size) for part in self.pool)
+
+    def take(self, total: int | None) -> tuple[NDArray[Any], ...]:
+        """The ``total`` largest (every candidate when None); returns ``(row, index, values, key)``."""
         if not self.pool:
             return np.zeros(0, np.int32), np.zeros(0, np.uint32), np.zeros((0, 3), np.float32), np.zeros(0)
+        if total is not None:
+            self.prune(total)
         row, index, values, key = (np.concatenate(part) for part in zip(*self.pool, strict=True))
-        if key.size > total:
+        self.pool = []
+        if total is not None and key.size > total:
             best = np.argpartition(-key, total - 1)[:total]
-            self.floor = max(self.floor, float(key[best].min()))
             row, index, values, key = row[best], index[best], values[best], key[best]
-        self.pool = [(row, index, values, key)]
-        self.pooled = int(key.size)
+        self.pooled = 0
         return row, index, values, key
 
 

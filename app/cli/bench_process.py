@@ -8,13 +8,17 @@ simulator. Both schedulers process the same datasets, after one untimed pass ove
 pools, the workers' imports and per-process maps); the JSON has raw MB/s for each size and scheduler. The
 cluster's workers start without dask's default ``MALLOC_TRIM_THRESHOLD_`` (docs/processing.md).
 
-``--workers 1,2`` runs the cluster once per count: ``cluster_by_workers`` and ``scaling`` (each count's
-rate over one worker's); ``cluster`` is the last count's. Beside each ``raw_mb_per_s``:
+``one_thread`` is the same processing on one thread (Dask's synchronous scheduler) and ``thread_scaling``
+the threaded rate over it: what the machine's cores give the threads, the ceiling of a cluster's scaling on
+the same machine. ``--workers 1,2`` runs the cluster once per count: ``cluster_by_workers`` and ``scaling``
+(each count's rate over one worker's); ``cluster`` is the last count's. Beside each ``raw_mb_per_s``:
 ``read_raw_mb_per_s``, the same scheduler reading and decompressing ``raw/frames`` alone (a sum of every
-chunk, in the same run), and ``ratio_to_read``, process over read: how near the disk and the
-decompressor processing runs. ``--reference`` also times the numpy reference chain on threads
-(``reference_to_fused``). ``paper_scan_minutes``: a 200 x 200 scan of 4 exposures at the benchmark's
-frame size, at the largest dataset's threaded rate.
+chunk, in the same run), and ``ratio_to_read``, process over read: how near the disk and the decompressor
+processing runs. ``stage_seconds``: the task seconds of each stage (read, merge, bounce light, map, write),
+summed over the threads or workers; ``preview_seconds``: the preview cache written after the field (part of
+``process``, not of ``seconds`` nor ``raw_mb_per_s``). ``--reference`` also times the numpy reference chain
+on threads (``reference_to_fused``). ``paper_scan_minutes``: a 200 x 200 scan of 4 exposures at the
+benchmark's frame size, at the largest dataset's threaded rate.
 """
 
 from __future__ import annotations
@@ -147,7 +151,12 @@ def _timed(
 
     with progress_bar(label, "block", leave=False) as progress, _PeakRss() as rss:
         summary = process_dataset(path, scheduler=scheduler, progress=progress, reference=reference)
-    timed = {"seconds": summary["seconds"], "raw_mb_per_s": summary["raw_mb_per_s"]}
+    timed = {
+        "seconds": summary["seconds"],
+        "raw_mb_per_s": summary["raw_mb_per_s"],
+        "stage_seconds": summary["stage_seconds"],
+        "preview_seconds": summary["preview_seconds"],
+    }
     if scheduler is None:  # the threads run in this process; a cluster's workers are other processes
         timed["peak_rss_mb"] = rss.peak_mb
     if not reference:
@@ -183,13 +192,14 @@ class _PeakRss:
 
 
 def _read_rate(path: Path, scheduler: str | None) -> float:
-    """MB/s of reading and decompressing ``raw/frames`` (summing every chunk) on ``scheduler``."""
+    """MB/s of reading and decompressing ``raw/frames`` (summing every chunk) on ``scheduler`` (None:
+    threads, ``"sync"``: one thread, else a cluster's address)."""
     import dask.array as da  # noqa: PLC0415
 
     frames = da.from_zarr(str(path / "raw" / "frames"))  # type: ignore[no-untyped-call]
     started = time.perf_counter()
-    if scheduler is None:
-        frames.sum(dtype=np.uint64).compute()
+    if scheduler in {None, "sync"}:
+        frames.sum(dtype=np.uint64).compute(scheduler="threads" if scheduler is None else "synchronous")
     else:
         from distributed import Client  # noqa: PLC0415
 
@@ -246,6 +256,11 @@ def run(args: argparse.Namespace) -> int:
         warm: Path | None = paths[0]
         for path, row in zip(paths, results, strict=True):
             row["threads"] = _timed(path, None, f"threads {row['grid']}x{row['grid']}", warm_up=warm)
+            # one thread: what two threads gain on this machine, the ceiling of the cluster's scaling
+            row["one_thread"] = _timed(path, "sync", f"one thread {row['grid']}x{row['grid']}")
+            row["thread_scaling"] = round(
+                row["threads"]["raw_mb_per_s"] / row["one_thread"]["raw_mb_per_s"], 3
+            )
             if args.reference:
                 label = f"reference {row['grid']}x{row['grid']}"
                 row["threads_reference"] = _timed(path, None, label, warm_up=warm, reference=True)

@@ -178,10 +178,17 @@ def test_bench_process_prints_one_json_object() -> None:
     for row in summary["datasets"]:
         assert row["frames"] == row["grid"] ** 2 * 3
         assert row["threads"]["raw_mb_per_s"] > 0 and row["cluster"]["raw_mb_per_s"] > 0
-        for scheduler in ("threads", "cluster"):
+        assert row["one_thread"]["raw_mb_per_s"] > 0 and row["thread_scaling"] > 0
+        for scheduler in ("threads", "one_thread", "cluster"):
             timed = row[scheduler]
             assert timed["read_raw_mb_per_s"] > 0
             assert timed["ratio_to_read"] == round(timed["raw_mb_per_s"] / timed["read_raw_mb_per_s"], 3)
+            # every stage took time, and the tasks' seconds are at most the workers' wall time
+            stages = timed["stage_seconds"]
+            assert list(stages) == ["read", "merge", "bounce_light", "map", "write"]
+            assert all(t > 0 for t in stages.values()), stages
+            assert sum(stages.values()) <= 2 * timed["seconds"], (stages, timed["seconds"])
+            assert timed["preview_seconds"] > 0
         assert row["threads_reference"]["raw_mb_per_s"] > 0 and row["reference_to_fused"] > 0
         assert (
             set(row["cluster_by_workers"]) == {"1", "2"} and row["cluster"] == row["cluster_by_workers"]["2"]

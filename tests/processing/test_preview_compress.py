@@ -12,6 +12,7 @@ from dualstage.processing.haar import haar2, level_of
 from dualstage.processing.preview_compress import (
     FLOAT16_MAX,
     LEVEL_WEIGHT,
+    PRUNE_AT,
     TransportCompressor,
     compress_transport,
     field_blocks,
@@ -112,9 +113,13 @@ def test_the_global_rule_keeps_the_largest_coefficients_of_the_field_up_to_each_
     compressor = TransportCompressor(
         3, 4, texels, SIZE, budget=budget, max_terms=cap, across_pixels=False, level_weight=level_weight
     )
-    for i in range(3):  # one pixel at a time: the candidate pool (2 T at most) is pruned twice
+    pooled = []
+    for i in range(3):  # one pixel at a time: the candidate pool (PRUNE_AT T at most) is pruned
         for j in range(4):
             compressor.add(field[i : i + 1, j : j + 1], i, j)
+            pooled.append(compressor._selections[0].pooled)
+    # the memory bound: never more than PRUNE_AT T candidates kept, and pruning ran
+    assert max(pooled) <= PRUNE_AT * budget * 12 and any(b < a for a, b in zip(pooled, pooled[1:]))
     transport = compressor.finish()
     assert transport.terms == budget * 12
     key = _rank(_coefficients(field), level_weight)

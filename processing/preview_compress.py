@@ -42,7 +42,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from .errors import InputError
 from .haar import haar2, haar_size, level_of
+from .haar_fast import haar2_inplace
 from .pixel_tiles import tile_positions, tile_side
+from .preview_rank import weighted_energy
 from .preview_support import support_bits, support_words, texel_cells
 from .preview_transport import PreviewTransport
 from .relight import FieldLike
@@ -200,7 +202,7 @@ class TransportCompressor:
         s = self.size
         image = np.zeros((rows.shape[0], s, s, 3), dtype=np.float32)
         image[:, self._texels[:, 0], self._texels[:, 1]] = rows
-        return haar2(image, axes=(1, 2), dtype=np.float32).reshape(rows.shape[0], s * s, 3)
+        return haar2_inplace(image, axes=(1, 2)).reshape(rows.shape[0], s * s, 3)
 
     def _into_tiles(self, coefficients: NDArray[np.float32], pixel: NDArray[np.int64]) -> None:
         """Put pixels' coefficients in their tiles; transform each tile that is complete."""
@@ -222,7 +224,8 @@ class TransportCompressor:
 
     def _finish_tile(self, data: NDArray[np.float32], key: tuple[int, int], q: int) -> None:
         b, grid = self.tile, self._grid
-        local = haar2(data, axes=(0, 1), dtype=np.float32).reshape(b * b, *data.shape[2:])
+        # the tile is this method's to overwrite: transformed where it is (haar_fast)
+        local = haar2_inplace(data, axes=(0, 1)).reshape(b * b, *data.shape[2:])
         if self._coarse_image is None:
             self._coarse_image = np.zeros((grid, grid, *data.shape[2:]), np.float32)
         self._coarse_image[key] = local[0]
@@ -232,7 +235,7 @@ class TransportCompressor:
     def _candidates(self, scheme: int, coefficients: NDArray[np.float32], pixel: NDArray[np.int64]) -> None:
         """Offer scheme ``scheme``'s selection (0: per pixel, else Q) the rows ``pixel`` (pixels, or flat
         pixel-domain indices), whose coefficients are ``(b, S * S, 3)``."""
-        key = np.einsum("bkc,bkc->bk", coefficients, coefficients) * self._weight
+        key = weighted_energy(coefficients, self._weight)  # einsum("bkc,bkc->bk") * weight, bit for bit
         if scheme == 0:
             self._energy += float(key.sum(dtype=np.float64))
         if self.selection == "relative":

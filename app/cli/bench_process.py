@@ -18,7 +18,8 @@ processing runs. ``stage_seconds``: the task seconds of each stage (read, merge,
 summed over the threads or workers; ``preview_seconds``: the preview cache written after the field (part of
 ``process``, not of ``seconds`` nor ``raw_mb_per_s``). ``--reference`` also times the numpy reference chain
 on threads (``reference_to_fused``). ``paper_scan_minutes``: a 200 x 200 scan of 4 exposures at the
-benchmark's frame size, at the largest dataset's threaded rate.
+benchmark's frame size, at the largest dataset's threaded rate; ``paper_scan_minutes_with_preview`` adds
+the preview cache at the largest dataset's ``preview_ms_per_scan_pixel``.
 """
 
 from __future__ import annotations
@@ -303,6 +304,7 @@ def run(args: argparse.Namespace) -> int:
         if args.keep is None:
             shutil.rmtree(root, ignore_errors=True)
     paper = 200 * 200 * 4 * size * size * 3 * 2  # bytes: 200 x 200 points, 4 exposures, 16-bit RGB
+    preview_ms = 1e3 * results[-1]["threads"]["preview_seconds"] / results[-1]["grid"] ** 2
     print(
         json.dumps(
             {
@@ -319,6 +321,13 @@ def run(args: argparse.Namespace) -> int:
                     round(r["cluster"]["raw_mb_per_s"] / r["threads"]["raw_mb_per_s"], 3) for r in results
                 ],
                 "paper_scan_minutes": round(paper / 1e6 / results[-1]["threads"]["raw_mb_per_s"] / 60, 1),
+                # the preview's time grows with the scan pixels (two Haar transforms a pixel, whatever
+                # the budget): the largest dataset's per pixel, times 40 000
+                "preview_ms_per_scan_pixel": round(preview_ms, 2),
+                "paper_scan_minutes_with_preview": round(
+                    paper / 1e6 / results[-1]["threads"]["raw_mb_per_s"] / 60 + preview_ms * 200 * 200 / 6e4,
+                    1,
+                ),
                 "paper_scan_gb": round(paper / 1e9, 1),
             }
         )

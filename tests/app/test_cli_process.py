@@ -195,4 +195,6 @@ def test_bench_process_prints_one_json_object() -> None:
         )
         assert row["scaling"]["1"] == 1.0 and row["scaling"]["2"] > 0
         assert row["threads"]["peak_rss_mb"] > 0 and "peak_rss_mb" not in row["cluster"]
+    assert summary["preview_ms_per_scan_pixel"] > 0
+    assert summary["paper_scan_minutes_with_preview"] >= summary["paper_scan_minutes"]
     assert summary["paper_scan_gb"] == round(200 * 200 * 4 * 48 * 48 * 3 * 2 / 1e9, 1)

@@ -3,6 +3,7 @@
 
 pylon enumerates cameras on every call, so a camera plugged in (or, with ``PYLON_CAMEMU=N``, an emulated
 one) is found without restarting the application.
+
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from pypylon import pylon
+from pypylon import genicam, pylon
 
 from dualstage.instrument.errors import DeviceDisconnected, DeviceTimeout
 
@@ -53,6 +54,17 @@ def listing(devices: Sequence[Any]) -> str:
     return "found: " + ", ".join(shown)
 
 
+def release(camera: Any) -> None:
+    """Close ``camera`` (not grabbing) and release its device; pylon's errors from a removed camera are
+    ignored, the device is released all the same."""
+    try:
+        camera.Close()
+    except genicam.GenericException:
+        pass
+    finally:
+        camera.DestroyDevice()
+
+
 def choose(devices: Sequence[Any], selector: Selector, device: str) -> Any:
     """The ``pylon.DeviceInfo`` among ``devices`` that ``selector`` names; ``DeviceDisconnected`` naming
     what was found when none (or, for a user-defined name, more than one) matches."""
@@ -85,15 +97,18 @@ def open_camera(selector: Selector, device: str, timeout: float) -> Any:
             factory = pylon.TlFactory.GetInstance()
             info = choose(factory.EnumerateDevices(), selector, device)
             camera = pylon.InstantCamera(factory.CreateDevice(info))
-            camera.Open()
+            try:
+                camera.Open()
+            except BaseException:
+                release(camera)
+                raise
         except Exception as exc:  # handed to the caller below
             outcome["error"] = exc
             done.set()
             return
         with lock:
             if outcome.get("abandoned"):
-                camera.Close()
-                camera.DestroyDevice()
+                release(camera)
                 return
             outcome["camera"] = camera
             done.set()

@@ -26,7 +26,6 @@ import time
 from collections.abc import Iterator
 from typing import Any
 
-import numpy as np
 from pypylon import genicam, pylon
 
 from dualstage.instrument.devices import DEFAULT_TIMEOUT, Frame, FrameMetadata, TriggerMode
@@ -34,8 +33,9 @@ from dualstage.instrument.errors import DeviceDisconnected, DeviceError, DeviceT
 from dualstage.instrument.limits import CameraLimits
 
 from . import configuration, nodes
-from .discovery import open_camera
+from .discovery import open_camera, release
 from .frame_counter import BlockIds, FrameCounter
+from .grab_result import Grabbed, retrieve
 from .pixel_formats import PixelFormat, saturated_fraction, to_rgb
 from .settings import BaslerSettings
 
@@ -66,8 +66,9 @@ class BaslerCamera:
         self._limits = UNKNOWN_LIMITS
         self._exposure = math.nan if settings.exposure is None else settings.exposure
         self._gain = math.nan if settings.gain is None else settings.gain
-        self._exposure_node: Any = None
-        self._gain_node: Any = None
+        # Features by name, looked up at each use: a node object must not outlive its camera's node map.
+        self._exposure_name = configuration.EXPOSURE_NODES[0]
+        self._gain_name: str | None = None  # None: the camera has no gain in dB
         self._black_level: float | None = settings.black_level
         self._trigger = TriggerMode.SOFTWARE
         self._identity: dict[str, Any] = {}
@@ -169,15 +170,18 @@ class BaslerCamera:
         self._format = configuration.apply_format(camera, name, settings.pixel_format)
         self._size = configuration.apply_roi(camera, name, settings.roi)
         self._black_level = configuration.apply_black_level(camera, name, settings.black_level)
-        self._exposure_node, low, high = configuration.exposure_range(camera, name)
-        self._gain_node, gain_low, gain_high = configuration.gain_range(camera)
+        exposure, low, high = configuration.exposure_range(camera, name)
+        self._exposure_name = nodes.node_name(exposure)
+        gain, gain_low, gain_high = configuration.gain_range(camera)
+        self._gain_name = None if gain is None else nodes.node_name(gain)
+        del exposure, gain
         self._limits = CameraLimits(low, high, gain_low, gain_high)
         with nodes.pylon_errors(name, "connect"):
             camera.MaxNumBuffer.SetValue(settings.buffers)
         # What to set: the option, or the last value set before a reconnect (NaN: keep the camera's).
         if math.isfinite(self._exposure):
             self.set_exposure(self._exposure)
-        self._exposure = nodes.read(self._exposure_node) * configuration.MICROSECOND
+        self._exposure = self._read_exposure()
         if math.isfinite(self._gain):
             self.set_gain(self._gain)
         self._gain = self._read_gain()
@@ -193,11 +197,10 @@ class BaslerCamera:
             try:
                 if camera.IsGrabbing():
                     camera.StopGrabbing()
-                camera.Close()
             except genicam.GenericException:
-                pass  # a removed camera cannot be stopped; releasing it below is what matters
+                pass  # a removed camera cannot be stopped; releasing it is what matters
             finally:
-                camera.DestroyDevice()
+                release(camera)
 
     def describe(self) -> dict[str, Any]:
         def number(value: float | None) -> float | None:
@@ -220,7 +223,7 @@ class BaslerCamera:
             "gain": number(self._gain),
             "gain_range": [number(self._limits.gain_min), number(self._limits.gain_max)],
             "gain_unit": "multiplier (the camera's Gain in dB is 20 log10 of it)"
-            if self._gain_node is not None or self._camera is None
+            if self._gain_name is not None or self._camera is None
             else "fixed at 1: the camera has no Gain in dB",
             "trigger": self._trigger.value,
             "trigger_line": settings.trigger_line,
@@ -243,7 +246,10 @@ class BaslerCamera:
             value = self._limits.check_exposure(self.name, seconds)
             with self._device_errors(operation):
                 read_back = nodes.write(
-                    self.name, self._exposure_node, value / configuration.MICROSECOND, what="exposure"
+                    self.name,
+                    self._node(self._exposure_name),
+                    value / configuration.MICROSECOND,
+                    what="exposure",
                 )
             self._exposure = float(read_back) * configuration.MICROSECOND
             return self._exposure
@@ -255,18 +261,24 @@ class BaslerCamera:
         with self._io:
             self._require(operation)
             value = self._limits.check_gain(self.name, gain)
-            if self._gain_node is None:  # limits [1, 1]: nothing to set
+            if self._gain_name is None:  # limits [1, 1]: nothing to set
                 self._gain = value
                 return value
             with self._device_errors(operation):
-                nodes.write(self.name, self._gain_node, configuration.to_db(value), what="gain")
+                nodes.write(self.name, self._node(self._gain_name), configuration.to_db(value), what="gain")
             self._gain = self._read_gain()
             return self._gain
 
     def _read_gain(self) -> float:
-        if self._gain_node is None:
+        if self._gain_name is None:
             return 1.0
-        return configuration.from_db(float(nodes.read(self._gain_node)))
+        return configuration.from_db(float(nodes.read(self._node(self._gain_name))))
+
+    def _read_exposure(self) -> float:
+        return float(nodes.read(self._node(self._exposure_name))) * configuration.MICROSECOND
+
+    def _node(self, name: str) -> Any:
+        return nodes.feature(self._camera, name)
 
     def set_trigger(self, mode: TriggerMode, *, timeout: float = DEFAULT_TIMEOUT) -> None:
         """Switch between the software trigger and the hardware one (``trigger_line``, ``trigger_edge``).
@@ -310,82 +322,52 @@ class BaslerCamera:
     def _software_frame(self, deadline: float, timeout: float) -> Frame:
         camera = self._camera
         self._discard_late()
-        if not camera.WaitForFrameTriggerReady(
-            _ms(deadline - time.monotonic()), pylon.TimeoutHandling_Return
-        ):
-            raise DeviceTimeout(
-                self.name, "grab", f"the camera was not ready for a trigger within {timeout:g} s"
-            )
+        ready_ms = _ms(deadline - time.monotonic())
+        if not camera.WaitForFrameTriggerReady(ready_ms, pylon.TimeoutHandling_Return):
+            reason = f"the camera was not ready for a trigger within {timeout:g} s"
+            raise DeviceTimeout(self.name, "grab", reason)
         started = time.monotonic()
         camera.ExecuteSoftwareTrigger()
-        result = self._retrieve(deadline)
-        if result is None:
+        grabbed = retrieve(camera, _ms(deadline - time.monotonic()))
+        if grabbed is None:
             raise DeviceTimeout(self.name, "grab", f"no frame within {timeout:g} s of the trigger")
-        try:
-            index = self._count(result)
-            if not result.GrabSucceeded():
-                self._lost += 1
-                reason = f"frame {index} lost on the way ({result.GetErrorDescription()})"
-                raise DeviceTimeout(self.name, "grab", reason)
-            return self._frame(result, index, started)
-        finally:
-            result.Release()
+        index = self._count(grabbed)
+        if not grabbed.succeeded:
+            self._lost += 1
+            raise DeviceTimeout(self.name, "grab", f"frame {index} lost on the way ({grabbed.error})")
+        return self._frame(grabbed, index, started)
 
     def _triggered_frame(self, deadline: float, timeout: float) -> Frame:
         while True:
-            result = self._retrieve(deadline)
-            if result is None:
+            grabbed = retrieve(self._camera, _ms(deadline - time.monotonic()))
+            if grabbed is None:
                 raise DeviceTimeout(self.name, "grab", f"no triggered frame within {timeout:g} s")
-            try:
-                index = self._count(result)
-                if not result.GrabSucceeded():
-                    self._lost += 1  # its index stays a gap: the plan takes that point again
-                    continue
-                arrived = time.monotonic()
-                return self._frame(result, index, arrived - self._exposure)
-            finally:
-                result.Release()
-
-    def _retrieve(self, deadline: float) -> Any | None:
-        """The next grab result within the deadline, or None (pylon's ``TimeoutException``)."""
-        camera = self._camera
-        try:
-            result = camera.RetrieveResult(
-                _ms(deadline - time.monotonic()), pylon.TimeoutHandling_ThrowException
-            )
-        except genicam.TimeoutException:
-            return None
-        return result if result.IsValid() else None
+            index = self._count(grabbed)
+            if grabbed.succeeded:
+                return self._frame(grabbed, index, grabbed.arrived - self._exposure)
+            self._lost += 1  # its index stays a gap: the plan takes that point again
 
     def _discard_late(self) -> None:
-        """Release frames still queued from grabs that gave up (a late frame), counting them."""
-        camera = self._camera
-        while True:
-            result = camera.RetrieveResult(0, pylon.TimeoutHandling_Return)
-            if not result.IsValid():
-                return
-            try:
-                self._count(result)
-                self._late += 1
-            finally:
-                result.Release()
+        """Drop frames still queued from grabs that gave up (a late frame), counting them."""
+        while (grabbed := retrieve(self._camera, 0)) is not None:
+            self._count(grabbed)
+            self._late += 1
 
-    def _count(self, result: Any) -> int:
+    def _count(self, grabbed: Grabbed) -> int:
         """The frame's index: its number in the session, plus (software trigger) the frames before it."""
-        number = self._counter.advance(int(result.GetBlockID()))
+        number = self._counter.advance(grabbed.block_id)
         self._since_connect = self._base + self._counter.expected
         return number if self._trigger is TriggerMode.HARDWARE else self._base + number
 
-    def _frame(self, result: Any, index: int, host_start: float) -> Frame:
-        fmt = self._format
+    def _frame(self, grabbed: Grabbed, index: int, host_start: float) -> Frame:
+        fmt, raw = self._format, grabbed.raw
         assert fmt is not None
-        raw = result.GetArray()
+        assert raw is not None
         image = to_rgb(raw, fmt)
         if image.shape != self.shape:
             raise DeviceError(self.name, "grab", f"frame of shape {image.shape}, expected {self.shape}")
-        ticks = int(result.GetTimeStamp())
-        if ticks:  # the camera's clock
-            timestamp, source = ticks / self._tick_hz, "camera"
+        if grabbed.ticks:  # the camera's clock
+            timestamp, source = grabbed.ticks / self._tick_hz, "camera"
         else:  # none (pylon's emulator): the host's, at the trigger or the arrival less the exposure
             timestamp, source = host_start - self._t0, "host"
         meta = FrameMetadata(
@@ -395,13 +377,9 @@ class BaslerCamera:
             gain=self._gain,
             saturated_fraction=saturated_fraction(raw, fmt),
             trigger=self._trigger,
-            extra={
-                "block_id": int(result.GetBlockID()),
-                "timestamp_source": source,
-                "pixel_format": fmt.name,
-            },
+            extra={"block_id": grabbed.block_id, "timestamp_source": source, "pixel_format": fmt.name},
         )
-        return Frame(image=np.asarray(image), meta=meta)
+        return Frame(image=image, meta=meta)
 
     # -- plumbing ---------------------------------------------------------------------------------------
 

@@ -47,16 +47,21 @@ def _open(camera: BaslerCamera) -> pylon.InstantCamera:
 
 def serve_images(camera: BaslerCamera, path: Path | None) -> None:
     """Serve frames from the image file ``path`` (or each file of a folder in turn) instead of the
-    emulator's test pattern; None goes back to the test pattern. Colour files are mosaiced for Bayer
-    formats and converted for mono ones; 8-bit samples are shifted up for deeper formats (x16 for Mono12)."""
+    emulator's test pattern; None goes back to the test pattern (Testimage1). Colour files are mosaiced for
+    Bayer formats and converted for mono ones; 8-bit samples are shifted up for deeper formats (x16 for
+    Mono12). The file can only change while the camera is not grabbing: grabbing restarts, through the
+    driver, so that its frame numbers go on."""
     instant = _open(camera)
+    if instant.IsGrabbing():
+        instant.StopGrabbing()
     if path is None:
         instant.ImageFileMode.SetValue("Off")
         instant.TestImageSelector.SetValue("Testimage1")
-        return
-    instant.TestImageSelector.SetValue("Off")
-    instant.ImageFilename.SetValue(str(path))
-    instant.ImageFileMode.SetValue("On")
+    else:
+        instant.TestImageSelector.SetValue("Off")
+        instant.ImageFilename.SetValue(str(path))
+        instant.ImageFileMode.SetValue("On")
+    camera.set_trigger(camera.trigger_mode)
 
 
 def pulse(camera: BaslerCamera) -> None:

@@ -14,7 +14,13 @@ import cv2
 import numpy as np
 import pytest
 
-pytest.importorskip("pypylon", reason="the basler extra is not installed (make install installs it)")
+# The plugin's package loads pypylon (with the SWIG warnings it gives at import silenced: under the suite's
+# warnings-as-errors they crash the interpreter), so it is imported before pypylon itself.
+pytest.importorskip(
+    "dualstage.plugins.basler_camera",
+    reason="pypylon is not installed (the basler extra: make install installs it)",
+    exc_type=ImportError,
+)
 
 from dualstage.instrument.devices import Camera, TriggerMode
 from dualstage.instrument.errors import (

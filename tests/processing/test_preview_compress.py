@@ -3,6 +3,8 @@ brute force, streaming by blocks, quantisation, and bad input."""
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 import zarr
@@ -119,7 +121,7 @@ def test_the_global_rule_keeps_the_largest_coefficients_of_the_field_up_to_each_
             compressor.add(field[i : i + 1, j : j + 1], i, j)
             pooled.append(compressor._selections[0].pooled)
     # the memory bound: never more than PRUNE_AT T candidates kept, and pruning ran
-    assert max(pooled) <= PRUNE_AT * budget * 12 and any(b < a for a, b in zip(pooled, pooled[1:]))
+    assert max(pooled) <= PRUNE_AT * budget * 12 and any(b < a for a, b in itertools.pairwise(pooled))
     transport = compressor.finish()
     assert transport.terms == budget * 12
     key = _rank(_coefficients(field), level_weight)

@@ -1,6 +1,8 @@
 """dualstage scan: run a scan plan on an instrument (default: the virtual stage) into a dataset.
 
     dualstage scan [PLAN.toml] [--scene NAME] [--grid WxH] [--seed N] [--calibration FILE] --out DATASET
+    dualstage scan [PLAN.toml] --galvo PLUGIN --camera PLUGIN --laser PLUGIN
+                   [--option DEVICE.KEY=VALUE ...] --calibration FILE --out DATASET
     dualstage scan --resume DATASET
 
 The plan, the calibration and the instrument's limits are checked before anything moves; a bad file or
@@ -8,6 +10,11 @@ field is refused with one line naming it. Ctrl-C stops after the current point a
 so does a device error the runner could not retry past. Either way `dualstage scan --resume DATASET`
 acquires exactly what is missing. The virtual stage is scanned with its true calibration unless
 --calibration is given; real instruments need --calibration.
+
+--galvo, --camera and --laser build the instrument from three plugins, as the window's device chooser
+does, each with its own options (--option camera.serial=40012345); the dataset records the three plugins
+and their options, so --resume builds the same instrument again. Such an instrument is connected before
+the checks (nothing moves): a real camera reports its frame size, bit depth and exposure range only then.
 """
 
 from __future__ import annotations
@@ -23,7 +30,7 @@ from dualstage.instrument.engine.events import RunEvent
 from dualstage.instrument.engine.states import RunState
 from dualstage.instrument.instrument import Instrument
 from dualstage.instrument.registry import PluginRegistry
-from dualstage.instrument.scan_plan import load_plan, plan_from_dict
+from dualstage.instrument.scan_plan import ScanPlan, load_plan, plan_from_dict
 from dualstage.instrument.scan_runner import ScanRunner
 from dualstage.instrument.scan_setup import (
     ScanSetup,
@@ -39,7 +46,7 @@ from dualstage.instrument.scan_setup import (
     scan_estimate,
 )
 
-from .instrument_options import add_instrument_arguments, instrument_options
+from .instrument_options import DEVICE_ROLES, InstrumentChoice, add_instrument_arguments, instrument_choice
 
 EXIT_DEVICE = 3
 EXIT_INTERRUPTED = 130
@@ -56,7 +63,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument("plan", nargs="?", type=Path, help="scan plan (TOML); default: the built-in plan")
     parser.add_argument("--out", type=Path, help="new dataset directory")
     parser.add_argument("--resume", type=Path, metavar="DATASET", help="finish an interrupted scan")
-    add_instrument_arguments(parser)
+    add_instrument_arguments(parser, devices=True)
     parser.add_argument("--grid", help="scan pixels, WIDTHxHEIGHT (overrides the plan)")
     parser.add_argument("--calibration", type=Path, help="calibration file (.toml or .json)")
     parser.add_argument(
@@ -78,11 +85,16 @@ def _grid(text: str) -> dict[str, int]:
 
 
 def _calibration(
-    registry: PluginRegistry, name: str, instrument: Instrument, path: Path | None
+    registry: PluginRegistry, choice: InstrumentChoice, instrument: Instrument, path: Path | None
 ) -> Calibration:
     if path is not None:
         return load_calibration(path)
-    return default_calibration(registry, name, instrument)
+    if choice.instrument is None:
+        raise ValueError(
+            "--calibration: an instrument built from --galvo, --camera and --laser has no built-in "
+            "calibration; give the rig's calibration file (dualstage calibrate makes one)"
+        )
+    return default_calibration(registry, choice.instrument, instrument)
 
 
 def _new_setup(args: argparse.Namespace) -> ScanSetup | None:
@@ -93,9 +105,25 @@ def _new_setup(args: argparse.Namespace) -> ScanSetup | None:
     overrides = _grid(args.grid) if args.grid else {}
     plan = load_plan(args.plan, overrides) if args.plan else plan_from_dict(overrides)
     registry = PluginRegistry()
-    options = instrument_options(args)
-    instrument = registry.build_instrument(args.instrument, options={args.instrument: options})
-    calibration = _calibration(registry, args.instrument, instrument, args.calibration)
+    choice = instrument_choice(args)
+    instrument = choice.build(registry)
+    if choice.instrument is None:
+        instrument.connect()  # the devices' shapes and ranges are known once connected
+    try:
+        return _checked_setup(args, plan, registry, choice, instrument)
+    except BaseException:
+        instrument.close()
+        raise
+
+
+def _checked_setup(
+    args: argparse.Namespace,
+    plan: ScanPlan,
+    registry: PluginRegistry,
+    choice: InstrumentChoice,
+    instrument: Instrument,
+) -> ScanSetup | None:
+    calibration = _calibration(registry, choice, instrument, args.calibration)
     check_scan(plan, instrument, calibration, source=str(args.plan) if args.plan else "plan")
     free = free_bytes(args.out if args.out is not None else Path.cwd())
     # --dry-run walks the scan on the engine's dry run (every move and setting checked; seconds for a
@@ -110,16 +138,23 @@ def _new_setup(args: argparse.Namespace) -> ScanSetup | None:
         print(
             "scan: dry run: the plan fits the instrument and the calibration; nothing moved", file=sys.stderr
         )
+        instrument.close()
         return None
     return create_scan_dataset(
-        args.out, plan, instrument, calibration, instrument_name=args.instrument, options=options
+        args.out,
+        plan,
+        instrument,
+        calibration,
+        instrument_name=choice.instrument,
+        options=choice.instrument_options,
     )
 
 
 def run(args: argparse.Namespace) -> int:
     """Create or reopen the dataset, connect, scan with a progress bar; see the module docstring."""
     if args.resume is not None:
-        if args.out is not None or args.plan is not None or args.grid is not None:
+        chosen = [args.instrument, *(getattr(args, role) for role in DEVICE_ROLES)]
+        if args.out is not None or args.plan is not None or args.grid is not None or any(chosen):
             raise ValueError("--resume: give only the dataset (its plan and instrument are recorded in it)")
         setup = reopen_scan(args.resume)
         if setup.dataset.is_complete():
@@ -155,7 +190,8 @@ def run(args: argparse.Namespace) -> int:
             runner.abort()
 
     runner = ScanRunner(instrument, plan, dataset, calibration, listener=listen)
-    instrument.connect()
+    if not all(device.connected for device in instrument.devices()):
+        instrument.connect()
     try:
         runner.start()  # DatasetLocked when another writer holds the dataset: nothing has moved
     except BaseException:

@@ -59,10 +59,9 @@ class BaslerCamera:
         self._settings = settings
         self._camera: Any = None
         self._io = threading.RLock()
-        fmt = settings.pixel_format
-        self._format: PixelFormat | None = fmt
+        self._format: PixelFormat | None = settings.pixel_format
         roi = settings.roi
-        self._size = (roi.height or 0, roi.width or 0) if roi.height and roi.width else (0, 0)
+        self._size = (roi.height, roi.width) if roi.height and roi.width else (0, 0)
         self._limits = UNKNOWN_LIMITS
         self._exposure = math.nan if settings.exposure is None else settings.exposure
         self._gain = math.nan if settings.gain is None else settings.gain
@@ -233,6 +232,7 @@ class BaslerCamera:
             "frame_counter": "block ID",
             "frames_lost": self.frames_lost,
             "frames_late": self._late,
+            "removals": self._removed,
         }
 
     # -- settings ---------------------------------------------------------------------------------------

@@ -248,6 +248,7 @@ def test_a_removed_camera_is_disconnected_then_reconnects_with_its_settings(came
         camera.grab()
     assert error.value.kind == "disconnected"
     assert not camera.connected and camera.instant_camera is None
+    assert camera.describe()["removals"] == 1
     with pytest.raises(DeviceDisconnected, match="not connected"):
         camera.set_exposure(0.01)
     camera.connect()  # what the engine does on resume

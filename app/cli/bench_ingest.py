@@ -45,6 +45,8 @@ from dualstage.instrument.dataset_arrays import WRITE_ALL, frame_codecs
 from dualstage.instrument.dataset_info import disk_bytes
 from dualstage.instrument.dataset_layout import DEFAULT_BLOCK
 
+from .bench_camera_ingest import camera_ingest_run
+
 #: The issue's target: 384 x 384 RGB 8-bit frames, durably, with none lost.
 TARGET_FPS = 1000
 MB = 1e6
@@ -316,6 +318,22 @@ def add_parser(names: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     parser.add_argument(
         "--quick", action="store_true", help="a tiny run that only checks the benchmark works"
     )
+    parser.add_argument(
+        "--camera",
+        metavar="PLUGIN",
+        help="grab the frames from this camera plugin instead (e.g. basler-camera, with PYLON_CAMEMU=2 "
+        "for pylon's emulator): frames/s of the grabs and writes, and dropped_frames",
+    )
+    parser.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="an option of the --camera plugin (repeatable), e.g. pixel_format=Mono12",
+    )
+    parser.add_argument(
+        "--frames", type=int, default=512, help="with --camera: frames to grab (default 512; --quick 32)"
+    )
     parser.set_defaults(func=run_ingest)
 
 
@@ -343,6 +361,10 @@ def _block(text: str | None) -> tuple[int, int]:
 
 def run_ingest(args: argparse.Namespace) -> int:
     """Run every (depth, size) combination and print the JSON summary; exit status 1 if a frame was lost."""
+    if args.camera is not None:
+        return _run_camera(args)
+    if args.option:
+        raise ValueError("--option: give --camera too (the options are the camera plugin's)")
     sizes, frame, block = _sizes(args.sizes), args.frame, _block(args.block)
     if args.quick:
         sizes, frame, block = [4, 6], 48, (4, 4)
@@ -377,3 +399,41 @@ def run_ingest(args: argparse.Namespace) -> int:
     }
     print(json.dumps(result))
     return 1 if lost else 0
+
+
+def _run_camera(args: argparse.Namespace) -> int:
+    """``--camera``: one run of ``bench_camera_ingest``; exit status 1 if a frame was lost."""
+    frames = 32 if args.quick else int(args.frames)
+    if not 1 <= frames <= 1_000_000:
+        raise ValueError(f"--frames must be between 1 and 1000000, got {frames}")
+    block = (4, 4) if args.quick and args.block is None else _block(args.block)
+    directory = Path(args.dir) if args.dir is not None else Path(tempfile.gettempdir())
+    if not directory.is_dir():
+        raise ValueError(f"--dir: {directory} is not a directory")
+    options = dict(_option(item) for item in args.option)
+    work = Path(tempfile.mkdtemp(prefix="dualstage-bench-ingest-", dir=directory))
+    try:
+        run = camera_ingest_run(args.camera, options, frames=frames, block=block, directory=work)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    result = {
+        "benchmark": "ingest",
+        "source": "camera",
+        "block": list(block),
+        "durability": "per block: every chunk file and its directories fsync'ed, then one journal line",
+        "directory": str(directory),
+        "cpu_count": os.cpu_count(),
+        **run,
+    }
+    print(json.dumps(result))
+    return 1 if run["frames_lost"] else 0
+
+
+def _option(item: str) -> tuple[str, Any]:
+    key, sep, text = item.partition("=")
+    if not sep or not key:
+        raise ValueError(f"--option: expected KEY=VALUE, got {item!r}")
+    try:
+        return key, json.loads(text)
+    except json.JSONDecodeError:
+        return key, text  # a plain word is a string value (as scan's --option)

@@ -84,7 +84,13 @@ def _journal(journal: dict[str, Any]) -> str:
 
 
 def _instrument(instrument: dict[str, Any]) -> str:
-    name = instrument.get("plugins", {}).get("instrument", {}).get("name") or "unrecorded instrument"
+    """The plugin that made the instrument, or its galvo, camera and laser plugins (``galvo + camera +
+    laser``), with the devices' models."""
+    plugins = instrument.get("plugins", {})
+    devices = [
+        str(plugins[d]["name"]) for d in ("galvo", "camera", "laser") if plugins.get(d, {}).get("name")
+    ]
+    name = plugins.get("instrument", {}).get("name") or " + ".join(devices) or "unrecorded instrument"
     models = [
         str(instrument[d]["model"])
         for d in ("camera", "galvo", "laser")

@@ -18,7 +18,10 @@ from ..virtual_datasets import record
 DUALSTAGE = Path(sys.executable).with_name("dualstage")
 
 
-def _dataset(path, *, complete):
+VIRTUAL = {"plugins": {"instrument": {"name": "virtual-stage"}}, "camera": {"model": "fisheye"}}
+
+
+def _dataset(path, *, complete, instrument=VIRTUAL):
     layout = Layout(
         exposures=2,
         rows=4,
@@ -31,7 +34,6 @@ def _dataset(path, *, complete):
         dtype="uint16",
     )
     direction = np.broadcast_to([0.0, 0.0, -1.0], (4, 3, 3))
-    instrument = {"plugins": {"instrument": {"name": "virtual-stage"}}, "camera": {"model": "fisheye"}}
     dataset = Dataset.create(
         path,
         layout,
@@ -75,6 +77,18 @@ def test_info_summarises_a_partial_dataset_and_says_how_to_resume(tmp_path, caps
     assert "1 pause (operator), 0 errors; last event: pause" in text["journal"]
     assert text["instrument"] == "virtual-stage (fisheye)"
     assert text["resume"] == f"dualstage scan --resume {path}"
+
+
+def test_info_names_the_three_plugins_of_an_instrument_built_from_devices(tmp_path, capsys):
+    plugins = {
+        role: {"name": name, "version": "1", "options": {}}
+        for role, name in (("galvo", "serial-galvo"), ("camera", "basler-camera"), ("laser", "serial-laser"))
+    }
+    instrument = {"plugins": plugins, "camera": {"model": "acA640-750um"}, "galvo": {"model": "XY2"}}
+    path = _dataset(tmp_path / "scan", complete=False, instrument=instrument)
+    assert cli.main(["info", str(path)]) == 0
+    text = dict(line.split(maxsplit=1) for line in capsys.readouterr().out.strip().splitlines()[1:])
+    assert text["instrument"] == "serial-galvo + basler-camera + serial-laser (acA640-750um, XY2)"
 
 
 def test_info_of_a_complete_dataset_says_so_and_what_comes_next(tmp_path, capsys):

@@ -109,7 +109,7 @@ class OpticsServedCamera:
         self._folder = folder
         self._seed = seed
         self._late = late
-        self._positions: list[tuple[int, int]] = [(0, 0)]  # distinct positions, in the order reached
+        self.positions: list[tuple[int, int]] = [(0, 0)]  # distinct positions, in the order reached
         self.served = 0
 
     def __getattr__(self, name: str) -> Any:
@@ -118,9 +118,9 @@ class OpticsServedCamera:
     def grab(self, *, timeout: float = DEFAULT_TIMEOUT) -> Frame:
         controller, camera = self._controller, self._camera
         position = controller.position()
-        if position != self._positions[-1]:
-            self._positions.append(position)
-        where = self._positions[-2] if self._late and len(self._positions) > 1 else position
+        if position != self.positions[-1]:
+            self.positions.append(position)
+        where = self.positions[-2] if self._late and len(self.positions) > 1 else position
         on = controller.laser_on and controller.interlock_closed
         watts = float(controller.power) if on else 0.0
         radiance = self._optics.frame_radiance((float(where[0]), float(where[1])), watts)
@@ -205,6 +205,9 @@ def stage(tmp_path, monkeypatch):
         assert audit.frames == len(plan.exposures) * plan.rows * plan.cols and audit.lost == 0
         if served is not None:
             assert served.served == audit.frames + len(plan.exposures) * plan.dark_frames
+            # the frames were rendered where the controller put the mirrors: at every point of the plan
+            points = {(int(x), int(y)) for x, y in plan.commands().reshape(-1, 2)}
+            assert set(served.positions) - {(0, 0)} == points
         process_dataset(out)
         relit = relight_dataset(out, ENVIRONMENT)[..., GREEN]
         field = np.asarray(field_array(str(out), "reflectance")[..., GREEN], dtype=np.float64)

@@ -20,15 +20,19 @@ be demosaiced (bilinear, across a spot a few pixels wide): errors far above the 
 the drivers. A mono camera sees one band: the green channel is served, and the green channel compared
 (processing and relighting treat channels apart: HDR, flat field, ``L - rho L_avg``, ``k``).
 
-**The tolerance** is not chosen: it is the relative L2 difference between two virtual-stage scans that
+**The tolerance** comes from the noise: the relative L2 difference between two virtual-stage scans that
 differ only in their noise seed (the served frames draw their noise from a third seed), times
-``NOISE_MARGIN`` for the spread of that statistic between draws (``_relative_l2``). A negative control
+``NOISE_MARGIN``, the spread of that figure between draws as measured. A negative control
 serves each frame for the point the mirrors just left (one frame late, the bug such a harness could have)
 and must fail by far.
 
 **What the emulator cannot do** is tested elsewhere with stand-ins (test_basler_scan.py): a trigger line
 driven by the controller (a thread gives one emulator pulse per controller trigger) and a frame lost on
 the way (the emulator's failed buffer). This scan is software-triggered and loses nothing.
+
+Approximated: the served frames are rendered at the controller's integer read-back, where the virtual
+stage's own galvo adds its repeatability jitter (0.3 units rms; its share is inside the noise figure);
+the emulator does not wait for the exposure, so timing is not compared.
 """
 
 from __future__ import annotations

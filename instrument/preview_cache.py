@@ -12,9 +12,11 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import itertools
 import json
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -25,7 +27,7 @@ from numpy.typing import NDArray
 from dualstage.processing.errors import InputError
 from dualstage.processing.fisheye import FisheyeCalibration
 from dualstage.processing.haar import haar_size
-from dualstage.processing.preview_compress import LEVEL_WEIGHT, TransportCompressor, field_blocks
+from dualstage.processing.preview_compress import LEVEL_WEIGHT, Prepared, TransportCompressor, field_blocks
 from dualstage.processing.preview_quality import quality
 from dualstage.processing.preview_transport import PreviewTransport, relight_transport
 from dualstage.processing.relight import relight_with_lighting
@@ -136,13 +138,30 @@ def write_preview(
         CHECK_ENVIRONMENT: env.fisheye_radiance(calib)[texels[:, 0], texels[:, 1]] * omega[:, None],
     }
     exact = {name: np.zeros((rows, cols, 3)) for name in checks}
-    for r, c, h, w in field_blocks(field.shape, field.chunks, tile=compressor.tile):
-        # One chunk, decompressed and converted once (float16 to float32 is exact).
+
+    def prepared(r: int, c: int, h: int, w: int) -> tuple[Prepared, dict[str, NDArray[np.float64]]]:
+        # One chunk, decompressed and converted once (float16 to float32 is exact); its per-pixel work
+        # and its exact relights change nothing shared, so they run ahead on the reader thread.
         block = np.asarray(field[r : r + h, c : c + w], dtype=np.float32)
-        compressor.add(block, r, c)
         flat = block.reshape(h * w, n, 3)
-        for name, lighting in checks.items():
-            exact[name][r : r + h, c : c + w] = relight_with_lighting(flat, lighting).reshape(h, w, 3)
+        relit = {
+            name: relight_with_lighting(flat, lighting).reshape(h, w, 3) for name, lighting in checks.items()
+        }
+        return compressor.prepare(block, r, c), relit
+
+    # The next chunk is read and prepared (compiled, GIL-free transforms) while this one is absorbed
+    # into the selections: the two cores share the work. At most two chunks are in memory.
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="preview-reader") as reader:
+        blocks = iter(field_blocks(field.shape, field.chunks, tile=compressor.tile))
+        ahead = [reader.submit(prepared, *first) for first in itertools.islice(blocks, 1)]
+        while ahead:
+            done, relit = ahead.pop().result()
+            following = next(blocks, None)
+            if following is not None:
+                ahead.append(reader.submit(prepared, *following))
+            compressor.absorb(done)
+            for name, image in relit.items():
+                exact[name][done.row : done.row + done.height, done.col : done.col + done.width] = image
     transport = compressor.finish()
     compressed = time.perf_counter() - started
     figures = {

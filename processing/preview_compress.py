@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -162,7 +163,14 @@ class TransportCompressor:
 
     def add(self, block: ArrayLike, row: int, col: int) -> None:
         """Compress scan pixels ``[row:row + h, col:col + w]``: ``block`` (h, w, N, 3), 1/sr (worked on
-        as float32: a float16 field converts exactly)."""
+        as float32: a float16 field converts exactly). The same as ``absorb(prepare(block, row, col))``."""
+        self.absorb(self.prepare(block, row, col))
+
+    def prepare(self, block: ArrayLike, row: int, col: int) -> Prepared:
+        """The per-pixel work on a block, which changes nothing of the compressor's: its checks, each
+        pixel's Haar coefficients, support bits and ranking keys. It may run in another thread while
+        ``absorb`` takes the block before (``preview_cache.write_preview`` does so); ``absorb`` must then
+        take the blocks in the order prepared."""
         data = np.asarray(block, dtype=np.float32)
         n = self._texels.shape[0]
         if data.ndim != 4 or data.shape[2:] != (n, 3):
@@ -172,24 +180,33 @@ class TransportCompressor:
             raise InputError(
                 f"field block at ({row}, {col}) of {h} x {w} is outside the {self.rows} x {self.cols} scan"
             )
-        if self._seen[row : row + h, col : col + w].any():
-            raise InputError(f"field block at ({row}, {col}): some of its pixels were added before")
         if not np.isfinite(data).all():
             raise InputError(f"field block at ({row}, {col}): reflectance must be finite")
-        self._seen[row : row + h, col : col + w] = True
-        self._nonnegative = self._nonnegative and not (data < 0).any()
         pixel = ((row + np.arange(h))[:, None] * self.cols + (col + np.arange(w))[None, :]).ravel()
         flat = data.reshape(h * w, n, 3)
         batch = max(1, BATCH_BYTES // (self.size * self.size * 3 * 4))
+        batches = []
         for start in range(0, h * w, batch):
-            coefficients = self._fisheye_transform(flat[start : start + batch])
-            self._support[pixel[start : start + batch]] = support_bits(
-                flat[start : start + batch], self._cells, self._support.shape[1]
-            )
-            if 0 in self._selections:
-                self._candidates(0, coefficients, pixel[start : start + batch])
+            rows = flat[start : start + batch]
+            coefficients = self._fisheye_transform(rows)
+            support = support_bits(rows, self._cells, self._support.shape[1])
+            key = self._key(coefficients) if 0 in self._selections else None
+            batches.append((pixel[start : start + batch], coefficients, support, key))
+        return Prepared(row, col, h, w, bool((data < 0).any()), batches)
+
+    def absorb(self, prepared: Prepared) -> None:
+        """Take a prepared block into the selections (and the tiles across pixels)."""
+        row, col, h, w = prepared.row, prepared.col, prepared.height, prepared.width
+        if self._seen[row : row + h, col : col + w].any():
+            raise InputError(f"field block at ({row}, {col}): some of its pixels were added before")
+        self._seen[row : row + h, col : col + w] = True
+        self._nonnegative = self._nonnegative and not prepared.negative
+        for pixel, coefficients, support, key in prepared.batches:
+            self._support[pixel] = support
+            if key is not None:
+                self._offer(0, coefficients, key, pixel)
             if self.tile:
-                self._into_tiles(coefficients, pixel[start : start + batch])
+                self._into_tiles(coefficients, pixel)
 
     @property
     def energy(self) -> float:
@@ -235,15 +252,31 @@ class TransportCompressor:
     def _candidates(self, scheme: int, coefficients: NDArray[np.float32], pixel: NDArray[np.int64]) -> None:
         """Offer scheme ``scheme``'s selection (0: per pixel, else Q) the rows ``pixel`` (pixels, or flat
         pixel-domain indices), whose coefficients are ``(b, S * S, 3)``."""
+        self._offer(scheme, coefficients, self._key(coefficients), pixel)
+
+    def _key(self, coefficients: NDArray[np.float32]) -> tuple[NDArray[np.float32], float]:
+        """What the rule ranks each coefficient of ``(b, S * S, 3)`` rows by ``(b, S * S)``, and the rows'
+        level-weighted energy (the key before the rule's changes). Changes nothing of the compressor's."""
         key = weighted_energy(coefficients, self._weight)  # einsum("bkc,bkc->bk") * weight, bit for bit
-        if scheme == 0:
-            self._energy += float(key.sum(dtype=np.float64))
+        energy = float(key.sum(dtype=np.float64))
         if self.selection == "relative":
-            energy = key.sum(axis=1, keepdims=True)
-            key = np.divide(key, energy, out=np.zeros_like(key), where=energy > 0)
+            rows = key.sum(axis=1, keepdims=True)
+            key = np.divide(key, rows, out=np.zeros_like(key), where=rows > 0)
         if self._coarse.size:
             forced = key[:, self._coarse]
             key[:, self._coarse] = np.where(forced > 0, np.inf, 0.0)
+        return key, energy
+
+    def _offer(
+        self,
+        scheme: int,
+        coefficients: NDArray[np.float32],
+        ranked: tuple[NDArray[np.float32], float],
+        pixel: NDArray[np.int64],
+    ) -> None:
+        key, energy = ranked
+        if scheme == 0:
+            self._energy += energy
         chosen = self._selections[scheme]
         chosen.offer(coefficients, key, pixel)
         if self.selection != "count" and self.total is not None and chosen.pooled > PRUNE_AT * self.total:
@@ -297,6 +330,21 @@ class TransportCompressor:
             support=self._support,
             nonnegative=self._nonnegative,
         )
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """A block of scan pixels ``[row:row + height, col:col + width]`` after ``TransportCompressor.prepare``:
+    whether any value is negative, and per batch of pixels their flat indices ``(b,)``, Haar coefficients
+    ``(b, S * S, 3)`` float32, support bits ``(b, words)`` and ranking keys (None when only the scheme
+    across pixels is tried)."""
+
+    row: int
+    col: int
+    height: int
+    width: int
+    negative: bool
+    batches: list[tuple[Any, ...]]
 
 
 class _Selection:

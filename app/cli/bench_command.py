@@ -5,11 +5,12 @@ every point through the same device interfaces a scan uses (move, wait until set
 on the virtual-stage plugin from the registry, and reports the median frames per second over the rows,
 and the time a 64 x 64 scan with 3 exposures would take at that rate.
 
-``process``: raw MB/s through ``dualstage process`` at two dataset sizes, on the threaded scheduler and on a
-local ``dask.distributed`` cluster (bench_process.py).
+``process``: raw MB/s through ``dualstage process`` at each dataset size, on threads, on one thread and on a
+local ``dask.distributed`` cluster, with the seconds of each stage and of the preview (bench_process.py).
 
 ``ingest``: frames per second written durably into a dataset (``Dataset.write_block``), 8-bit and 12-bit,
-beside the machine's plain write speed and the peak memory (bench_ingest.py).
+beside the machine's plain write speed and the peak memory (bench_ingest.py); with ``--camera PLUGIN``,
+frames grabbed from that camera plugin and written, with the frames it dropped (bench_camera_ingest.py).
 """
 
 from __future__ import annotations

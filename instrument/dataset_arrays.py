@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
+import os
 from typing import Any
 
+import numcodecs.blosc
 import numpy as np
 import zarr
 from numpy.typing import NDArray
@@ -33,6 +35,18 @@ TELEMETRY: dict[str, tuple[str, tuple[int, ...], float | int]] = {
 #: Blosc's own block size for level 1 is tens of KiB; 256 KiB blocks compress noisy frames 2.4 times
 #: (8-bit) or 1.2 times (16-bit) faster at the same ratio, and decompress faster too.
 RAW_CODEC = BloscCodec(cname="lz4", clevel=1, shuffle="shuffle", blocksize=256 * 1024)
+#: 12/16-bit frames: bit-shuffled, so that a 12-bit sample's four zero bits compress away (1.97 : 1 against
+#: 1.7 : 1 byte-shuffled at the same speed; decompressing is about a fifth slower, measured: processing
+#: reads each chunk once, in 8 % of its time).
+FRAMES_16_CODEC = BloscCodec(cname="lz4", clevel=1, shuffle="bitshuffle", blocksize=256 * 1024)
+
+# A block of frames is one chunk, which Zarr hands to Blosc whole, and Zarr turns Blosc's own threads off
+# at import (it compresses many small chunks at once instead): a 57 MB chunk of 12-bit frames then
+# compresses on one core. Blosc's threads on (its calls made one at a time through numcodecs' lock):
+# 12-bit blocks to a RAM disk at 870-1010 frames/s against 600-650; processing's reads and rate unchanged
+# (measured side by side; docs/dataset.md).
+numcodecs.blosc.use_threads = True
+numcodecs.blosc.set_nthreads(max(1, min(4, os.cpu_count() or 1)))
 
 
 #: The checksum every chunk of a dataset ends with (4 bytes): Zarr v3's own ``crc32c`` codec, so it is written
@@ -50,9 +64,9 @@ def checksummed(*codecs: BytesBytesCodec | None) -> list[BytesBytesCodec]:
 
 def frame_codecs(dtype: str) -> list[BytesBytesCodec]:
     """The codecs of raw frames: no compression for 8-bit cameras, whose noisy frames lz4 shrinks by only
-    7 % (measured) for a quarter of the write time (``dualstage bench ingest``); lz4 for 12/16-bit data
-    (ratio 1.7); the checksum after either."""
-    return checksummed(None if dtype == "uint8" else RAW_CODEC)
+    7 % (measured) for a quarter of the write time (``dualstage bench ingest``); bit-shuffled lz4 for
+    12/16-bit data (ratio 1.97 for 12-bit); the checksum after either."""
+    return checksummed(None if dtype == "uint8" else FRAMES_16_CODEC)
 
 
 #: Every chunk is written even when it equals the fill value, so a block's chunk files always exist.

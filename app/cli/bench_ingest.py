@@ -34,6 +34,7 @@ import tracemalloc
 from pathlib import Path
 from typing import Any
 
+import numcodecs.blosc
 import numpy as np
 import zarr
 from numpy.typing import NDArray
@@ -388,7 +389,10 @@ def run_ingest(args: argparse.Namespace) -> int:
         "benchmark": "ingest",
         "frame_shape": [frame, frame, 3],
         "block": list(block),
-        "codec": "8-bit frames raw; 12-bit frames and telemetry blosc lz4, shuffle, level 1, 256 KiB blocks",
+        "codec": (
+            "8-bit frames raw; 12-bit frames blosc lz4, bitshuffle, level 1, 256 KiB blocks; telemetry "
+            f"the same with byte shuffle; {numcodecs.blosc.get_nthreads()} Blosc threads"
+        ),
         "durability": "per block: every chunk file and its directories fsync'ed, then one journal line",
         "directory": str(directory),
         "cpu_count": os.cpu_count(),

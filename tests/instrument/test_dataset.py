@@ -144,8 +144,9 @@ def test_create_lays_out_every_array_of_the_contract(tmp_path):
         array = group[name]
         assert (array.shape, str(array.dtype), array.chunks) == (shape, dtype, chunks), name
     for name in ("raw/frames", "raw/dark"):
+        # 16-bit frames: bit-shuffled lz4 (dataset_arrays.FRAMES_16_CODEC)
         (blosc,) = [c for c in group[name].metadata.to_dict()["codecs"] if c["name"] == "blosc"]
-        expected_codec = {"cname": "lz4", "shuffle": "shuffle", "clevel": 1}
+        expected_codec = {"cname": "lz4", "shuffle": "bitshuffle", "clevel": 1}
         assert blosc["configuration"].items() >= expected_codec.items(), name
     marker = group.attrs["dualstage"]
     assert marker["format"] == 1 and marker["software_version"] and marker["created"].endswith("+00:00")

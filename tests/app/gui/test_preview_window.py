@@ -228,7 +228,7 @@ def test_exposure_tone_curve_background_and_environment(qtbot, window, tmp_path)
     window.background_box.setChecked(True)
     # the environment chooser, then a map file dropped on the window
     window.env_combo.setCurrentIndex(window.env_combo.findData("builtin:studio"))
-    # the map is made and the preview relit for its EV in a worker: seconds on llvmpipe, more on a busy machine
+    # made and relit for its EV in a worker: seconds on llvmpipe, more on a busy machine
     qtbot.waitUntil(lambda: window.environment_spec == "builtin:studio", timeout=30_000)
     assert not window.auto_exposure_button.isEnabled()  # the old map's exact image is gone
     qtbot.waitUntil(lambda: window.view.showing_exact, timeout=30_000)

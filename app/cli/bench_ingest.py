@@ -47,6 +47,7 @@ from dualstage.instrument.dataset_info import disk_bytes
 from dualstage.instrument.dataset_layout import DEFAULT_BLOCK
 
 from .bench_camera_ingest import camera_ingest_run
+from .instrument_options import option_pairs
 
 #: The issue's target: 384 x 384 RGB 8-bit frames, durably, with none lost.
 TARGET_FPS = 1000
@@ -414,7 +415,7 @@ def _run_camera(args: argparse.Namespace) -> int:
     directory = Path(args.dir) if args.dir is not None else Path(tempfile.gettempdir())
     if not directory.is_dir():
         raise ValueError(f"--dir: {directory} is not a directory")
-    options = dict(_option(item) for item in args.option)
+    options = dict(option_pairs(args))  # as scan --option reads them
     work = Path(tempfile.mkdtemp(prefix="dualstage-bench-ingest-", dir=directory))
     try:
         run = camera_ingest_run(args.camera, options, frames=frames, block=block, directory=work)
@@ -431,13 +432,3 @@ def _run_camera(args: argparse.Namespace) -> int:
     }
     print(json.dumps(result))
     return 1 if run["frames_lost"] else 0
-
-
-def _option(item: str) -> tuple[str, Any]:
-    key, sep, text = item.partition("=")
-    if not sep or not key:
-        raise ValueError(f"--option: expected KEY=VALUE, got {item!r}")
-    try:
-        return key, json.loads(text)
-    except json.JSONDecodeError:
-        return key, text  # a plain word is a string value (as scan's --option)

@@ -85,7 +85,8 @@ def _value(key: str, text: str) -> Any:
         return text
 
 
-def _pairs(args: argparse.Namespace) -> list[tuple[str, Any]]:
+def option_pairs(args: argparse.Namespace) -> list[tuple[str, Any]]:
+    """Each ``--option KEY=VALUE`` as ``(KEY, value)``: JSON where it parses, else the text."""
     pairs = []
     for item in args.option:
         key, sep, value = item.partition("=")
@@ -97,7 +98,7 @@ def _pairs(args: argparse.Namespace) -> list[tuple[str, Any]]:
 
 def instrument_options(args: argparse.Namespace) -> dict[str, Any]:
     """The instrument plugin's options the arguments give; ``ValueError`` for a malformed ``--option``."""
-    options = dict(_pairs(args))
+    options = dict(option_pairs(args))
     if args.scene is not None:
         options["scene"] = args.scene
     if args.seed is not None:
@@ -130,7 +131,7 @@ def instrument_choice(args: argparse.Namespace) -> InstrumentChoice:
                 f"--{flag}: an option of the virtual stage, not of --galvo, --camera and --laser"
             )
     options: dict[str, dict[str, Any]] = {name: {} for name in devices.values()}
-    for key, value in _pairs(args):
+    for key, value in option_pairs(args):
         role, dot, name = key.partition(".")
         if not dot or role not in devices or not name:
             raise ValueError(

@@ -1,11 +1,10 @@
-"""Relit images of a processed dataset, and the simulator's ground truth along the same rays.
+"""Relit images of a processed dataset.
 
 ``relight_dataset`` sums every reflectance function of ``field/`` against the environment resampled into the
 calibration's fisheye (docs/radiometry.md, "Relighting"), block by block of scan pixels, so a field larger
-than memory streams through once. ``truth_dataset`` asks the instrument plugin that made a simulated dataset
-for its ground truth (``PluginSpec.extras["truth"]``) and renders the scene along the dataset's rays.
-Both return the view along the rays, ``(R, C, 3)`` in the environment's radiance units, times
-``2 ** exposure_ev``.
+than memory streams through once. It returns the view along the rays, ``(R, C, 3)`` in the environment's
+radiance units, times ``2 ** exposure_ev``; ``truth_dataset`` (``truth_dataset.py``) renders the same view
+from a simulator's ground truth.
 """
 
 from __future__ import annotations
@@ -14,7 +13,7 @@ import math
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import zarr
@@ -28,10 +27,8 @@ from .calibration import calibration_from_dict
 from .dataset import Dataset
 from .dataset_info import field_state, missing_field_error
 from .dataset_verify import reading, refuse_damaged
-from .environment import Environment, EnvironmentMap
+from .environment import EnvironmentMap
 from .field_kernel import field_array
-from .plugin import PluginKind
-from .registry import PluginRegistry
 
 FloatArray = NDArray[np.float64]
 Progress = Callable[[int, int], None]
@@ -40,15 +37,7 @@ Progress = Callable[[int, int], None]
 FIELD = ("field/reflectance", "field/texels", "field/solid_angle")
 
 
-class TruthRenderer(Protocol):
-    """What ``extras["truth"](description)`` returns."""
-
-    def render(self, origins: FloatArray, directions: FloatArray, environment: Environment) -> FloatArray:
-        """Radiance ``(P, 3)`` seen along rays ``(P, 3)`` under ``environment``."""
-        ...
-
-
-def _environment(environment: str | os.PathLike[str] | EnvironmentMap, rotation: ArrayLike | None) -> Any:
+def environment_of(environment: str | os.PathLike[str] | EnvironmentMap, rotation: ArrayLike | None) -> Any:
     if isinstance(environment, EnvironmentMap):
         if rotation is not None:
             raise InputError("rotation: give it to the EnvironmentMap, or give a file or builtin:NAME")
@@ -56,7 +45,7 @@ def _environment(environment: str | os.PathLike[str] | EnvironmentMap, rotation:
     return EnvironmentMap.load(environment, rotation=rotation)
 
 
-def _check_exposure(exposure_ev: float) -> float:
+def exposure_scale(exposure_ev: float) -> float:
     if not math.isfinite(exposure_ev):
         raise InputError(f"exposure: must be a finite number of EV, got {exposure_ev!r}")
     return float(2.0**exposure_ev)
@@ -91,7 +80,7 @@ def relight_dataset(
     ndarray of float64, shape (R, C, 3)
         Relit pixels, row 0 at the top, in the environment's radiance units times ``2 ** exposure_ev``.
     """
-    env = _environment(environment, rotation)  # a map given as an object carries its own rotation
+    env = environment_of(environment, rotation)  # a map given as an object carries its own rotation
     frames = relight_dataset_frames(path, env, [None], exposure_ev=exposure_ev, progress=progress)
     return np.asarray(frames[0])
 
@@ -108,12 +97,12 @@ def relight_dataset_frames(
     composed after a map's own rotation), shape (E, R, C, 3), as ``relight_dataset`` for each; the field is
     read once for all of them (an animation's batch). ``progress(done, total)`` counts field blocks.
     """
-    scale = _check_exposure(exposure_ev)
+    scale = exposure_scale(exposure_ev)
     if not rotations:
         raise InputError("rotations: at least one is needed")
     dataset = Dataset.open(Path(path))
     calib = field_fisheye(dataset)
-    base = _environment(environment, None)
+    base = environment_of(environment, None)
     store = os.fspath(dataset.path)
     with reading(dataset.path, FIELD):
         texels = np.asarray(field_array(store, "texels")[:])
@@ -139,51 +128,4 @@ def relight_dataset_frames(
             out[:, r : r + h, c : c + w] = relit.reshape(len(rotations), h, w, 3)
             if progress is not None:
                 progress(done, len(blocks))
-    return out * scale
-
-
-def truth_renderer(dataset: Dataset, registry: PluginRegistry | None = None) -> TruthRenderer:
-    """The ground truth of a simulated dataset from its instrument plugin; InputError for a real one."""
-    recorded = dataset.instrument.get("plugins", {}).get("instrument", {})
-    name = recorded.get("name") if isinstance(recorded, dict) else None
-    if not name:
-        raise InputError(
-            f"{dataset.path}: not a simulated dataset (it names no instrument plugin): it has no ground truth"
-        )
-    spec = (registry or PluginRegistry()).spec(str(name), PluginKind.INSTRUMENT)
-    truth = spec.extras.get("truth")
-    if truth is None:
-        raise InputError(
-            f"{dataset.path}: instrument plugin {name!r} offers no ground truth (only simulators do)"
-        )
-    renderer: TruthRenderer = truth(dataset.instrument)
-    return renderer
-
-
-def truth_dataset(
-    path: str | os.PathLike[str],
-    environment: str | os.PathLike[str] | EnvironmentMap,
-    *,
-    rotation: ArrayLike | None = None,
-    exposure_ev: float = 0.0,
-    progress: Progress | None = None,
-    registry: PluginRegistry | None = None,
-) -> FloatArray:
-    """The simulator's ground truth along the dataset's rays under ``environment``, shape (R, C, 3).
-
-    Rendered row by row of scan pixels (``progress(done, total)`` in rows), times ``2 ** exposure_ev``.
-    """
-    scale = _check_exposure(exposure_ev)
-    dataset = Dataset.open(Path(path))
-    renderer = truth_renderer(dataset, registry)
-    env = _environment(environment, rotation)
-    refuse_damaged(dataset.path, ("rays/",), quick=True)  # a deleted chunk would read as zeros
-    with reading(dataset.path, ("rays/",)):
-        origins, directions = (np.asarray(a, dtype=np.float64) for a in dataset.rays())
-    rows, cols = origins.shape[:2]
-    out = np.zeros((rows, cols, 3))
-    for r in range(rows):
-        out[r] = renderer.render(origins[r], directions[r], env)
-        if progress is not None:
-            progress(r + 1, rows)
     return out * scale

@@ -25,6 +25,6 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def run(args: argparse.Namespace) -> int:
-    from dualstage.instrument.relight_dataset import truth_dataset  # noqa: PLC0415 (dask: 1 s to load)
+    from dualstage.instrument.truth_dataset import truth_dataset  # noqa: PLC0415 (dask: 1 s to load)
 
     return render_image(args, truth_dataset, unit="row", desc="rendering the truth", what="ground truth")

@@ -14,7 +14,8 @@ from dualstage.instrument.dataset import Dataset
 from dualstage.instrument.environment import EnvironmentMap
 from dualstage.instrument.field_kernel import FieldKernel, FieldRecipe
 from dualstage.instrument.process_dataset import process_dataset
-from dualstage.instrument.relight_dataset import relight_dataset, truth_dataset, truth_renderer
+from dualstage.instrument.relight_dataset import relight_dataset
+from dualstage.instrument.truth_dataset import truth_dataset, truth_renderer
 from dualstage.plugins.virtual_stage.truth_service import truth
 from dualstage.processing import envmap
 from dualstage.processing.errors import InputError

@@ -13,7 +13,7 @@ from ..tonemap import srgb_decode as srgb_to_linear
 from ..tonemap import srgb_encode as linear_to_srgb
 from .builtin import LoadedEnvmap, builtin_envmap, builtin_names, disc_coverage, load_envmap, parse_builtin
 from .domains import Domain, fisheye_domain, layout_domain
-from .io import read_envmap, write_envmap
+from .io import read_alpha, read_envmap, write_envmap
 from .layouts import (
     ANGULAR,
     CUBE,
@@ -58,6 +58,7 @@ __all__ = [
     "matching_size",
     "parse_builtin",
     "pixel_to_direction",
+    "read_alpha",
     "read_envmap",
     "resample",
     "resample_to_domain",

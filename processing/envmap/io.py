@@ -149,21 +149,54 @@ def _read_exr(path: Path) -> NDArray[np.float32]:
     return np.stack(planes, axis=-1)
 
 
-def write_envmap(path: str | Path, image: ArrayLike) -> Path:
+def read_alpha(path: str | Path) -> NDArray[np.float32] | None:
+    """The A channel ``(H, W)`` of an ``.exr`` or the alpha of an RGBA ``.png`` (0..1), or None if it has
+    none; InputError naming ``path`` for an unreadable file."""
+    p = Path(path)
+    if p.suffix.lower() == ".exr":
+        try:
+            with _quiet_library_output(), OpenEXR.File(str(p), separate_channels=True) as exr:
+                channels = exr.channels()
+                return np.asarray(channels["A"].pixels, dtype=np.float32) if "A" in channels else None
+        except Exception:  # as _read_exr: the binding's messages do not help a user
+            raise InputError(f"{p}: unreadable or truncated OpenEXR file") from None
+    raw = _cv2_read(p, cv2.IMREAD_UNCHANGED)
+    if raw.ndim != 3 or raw.shape[2] != 4:
+        return None
+    return np.asarray(raw[..., 3], dtype=np.float32) / float(np.iinfo(raw.dtype).max)
+
+
+def check_alpha(alpha: ArrayLike, shape: tuple[int, ...], *, source: str) -> NDArray[np.float32]:
+    """``alpha`` as float32 of ``shape`` (H, W), every value finite and in [0, 1]; InputError naming
+    ``source`` if not."""
+    a = np.asarray(alpha, dtype=np.float32)
+    if a.shape != tuple(shape):
+        raise InputError(f"{source}: alpha has shape {a.shape}, expected {tuple(shape)}")
+    if not np.all(np.isfinite(a)) or (a.size and (a.min() < 0.0 or a.max() > 1.0)):
+        raise InputError(f"{source}: alpha must be finite and within [0, 1]")
+    return a
+
+
+def write_envmap(path: str | Path, image: ArrayLike, *, alpha: ArrayLike | None = None) -> Path:
     """Write ``image`` (``(H, W, 3)`` linear radiance) to ``.exr`` (float32, ZIP), ``.hdr`` or ``.png``.
 
     Refuses NaN/Inf and negative radiance. PNG is an 8-bit sRGB preview clipped to [0, 1].
-    Returns the path written.
+    ``alpha`` (``(H, W)``, 0..1; EXR only): written as the A channel. OpenEXR's colour is premultiplied by
+    it, so ``image`` should be too. Returns the path written.
     """
     p = Path(path)
     suffix = _suffix(p, WRITE_SUFFIXES, "write")
     a = check_radiance(image, source=f"{p} (image to write)")
     if not p.parent.is_dir():
         raise InputError(f"{p}: the folder {p.parent} does not exist")
+    if alpha is not None and suffix != ".exr":
+        raise InputError(f"{p}: an alpha channel is written to .exr only")
     if suffix == ".exr":
         header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
         pixels = np.ascontiguousarray(a, dtype=np.float32)
         channels = {c: np.ascontiguousarray(pixels[..., i]) for i, c in enumerate("RGB")}
+        if alpha is not None:
+            channels["A"] = np.ascontiguousarray(check_alpha(alpha, a.shape[:2], source=str(p)))
         try:
             with OpenEXR.File(header, channels) as exr:
                 exr.write(str(p))

@@ -1,15 +1,30 @@
-"""``dualstage truth DATASET --env FILE|builtin:NAME [--rotate Y,P,R] [--exposure EV] --out FILE``.
+"""``dualstage truth DATASET --env FILE|builtin:NAME [--rotate Y,P,R] [--exposure EV] [--resolution
+stage|full] [--alpha] --out FILE``.
 
 For a simulated dataset: the ground truth of the virtual scene along the dataset's own rays, with the
 environment on the sphere wall as the stage measures it, rendered by the instrument plugin that recorded it
 (no camera, noise or bounce light). Compare it with ``dualstage render``'s image under the same options.
+
+--resolution stage (the default) takes the environment, where light leaves the scene (the background,
+mirror and glass paths), as the stage's fisheye resolves it: what ``render`` can reproduce. --resolution
+full takes it at the map's own resolution, averaged over the true laser beam (its footprint and
+divergence, fractional at the object's edges): the target of a sharp background and sharp mirror and
+glass paths. --alpha adds the true beam coverage (the share of each scan point's beam that meets the
+object) as the image's alpha (EXR: an A channel; PNG: RGBA), with the object alone over black as the
+colour (premultiplied by the coverage, the background left out), ready to composite.
 """
 
 from __future__ import annotations
 
 import argparse
 
-from .relight_options import add_relight_options, render_image
+from dualstage.instrument.image_files import write_image
+from dualstage.processing import tonemap
+
+from .progress_bar import progress_bar
+from .relight_options import AUTO, add_relight_options, check_output, exposure_choice, rotation_matrix
+
+RESOLUTIONS = ("stage", "full")
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -21,10 +36,50 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_relight_options(parser)
+    parser.add_argument(
+        "--resolution",
+        choices=RESOLUTIONS,
+        default="stage",
+        help="where light leaves the scene, the environment as the stage's fisheye resolves it (stage, "
+        "the default) or at the map's own resolution over the true laser beam (full)",
+    )
+    parser.add_argument(
+        "--alpha",
+        action="store_true",
+        help="write the true beam coverage as the alpha channel, with the object alone over black "
+        "(premultiplied) as the colour",
+    )
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from dualstage.instrument.truth_dataset import truth_dataset  # noqa: PLC0415 (dask: 1 s to load)
+    # dask: 1 s to load
+    from dualstage.instrument.truth_dataset import truth_coverage, truth_dataset  # noqa: PLC0415
 
-    return render_image(args, truth_dataset, unit="row", desc="rendering the truth", what="ground truth")
+    out = check_output(args.out)
+    rotation = rotation_matrix(args)
+    choice = exposure_choice(args)
+    auto = choice == AUTO
+    with progress_bar("rendering the truth", "row") as progress:
+        image = truth_dataset(
+            args.dataset,
+            args.env,
+            rotation=rotation,
+            exposure_ev=0.0 if auto else float(choice),
+            progress=progress,
+            resolution=args.resolution,
+            background=not args.alpha,
+        )
+    alpha = None
+    if args.alpha:
+        with progress_bar("measuring the beam coverage", "row") as progress:
+            alpha = truth_coverage(args.dataset, progress=progress)
+    exposure = ""
+    if auto:
+        ev = tonemap.auto_exposure_ev(image)
+        image = image * 2.0**ev
+        exposure = f" at {ev:+.2f} EV (auto{'' if args.exposure == AUTO else '; --exposure EV fixes it'})"
+    note = write_image(out, image, alpha=alpha)
+    what = f"ground truth ({args.resolution} resolution{', alpha = beam coverage' if args.alpha else ''})"
+    print(f"{out}: {image.shape[1]} x {image.shape[0]} {what} under {args.env}{exposure}{note}")
+    return 0

@@ -6,7 +6,9 @@
   hits integrate ``f_r cos`` times the environment over a fine direction grid; mirror and glass paths look the
   environment up where they leave. ``at="wall"`` (default) puts the environment on the sphere wall, as the
   stage measures it (the lighting direction of a wall point is its direction from the centre, parallax
-  included); ``at="infinity"`` is the ideal distant environment.
+  included); ``at="infinity"`` is the ideal distant environment. ``footprint=True`` follows the true laser
+  beam (``footprint.FOOTPRINT_SAMPLES`` rays) wherever a mirror or glass spreads it or an edge splits it.
+- ``coverage``: the true share of each scan point's laser beam that meets an object (``footprint.py``).
 - ``direct_scale``, ``flat_field``, ``average_radiance``: the constants that turn camera values into
   reflectance (DESIGN "Units": ``k``), for tests that check the processing chain.
 """
@@ -23,8 +25,8 @@ from numpy.typing import ArrayLike, NDArray
 from dualstage.processing import fisheye
 from dualstage.processing.fisheye import FisheyeCalibration
 
-from .beam import beam_rays
 from .config import StageConfig
+from .footprint import FOOTPRINT_SAMPLES, beam_bundle, beam_first_objects, coverage, first_objects
 from .materials import Glass, Mirror
 from .reflectance import PixelGeometry, ReflectanceRenderer, merge_events
 from .scenes import Scene
@@ -108,6 +110,8 @@ class StageTruth:
         grid: int = 384,
         grid_environment: GridEnvironment | None = None,
         beam: bool = False,
+        footprint: bool = False,
+        background: bool = True,
     ) -> FloatArray:
         """Radiance (P, 3) seen along each ray (origins, directions of shape (P, 3)) under ``environment``.
 
@@ -122,6 +126,16 @@ class StageTruth:
         profile and divergence, ``laser.beam_samples`` rays) rather than one thin ray, and the radiance is
         averaged over it, as the stage's renderer records it: a curved mirror spreads the beam widely at
         its rim. Elsewhere the beam, 1 mm across, is far below a pixel and its axis stands for it.
+
+        ``footprint``: the truth at the beam's own footprint: the true beam (``footprint_samples`` rays,
+        each an equal share of the power) wherever one of its rays first meets a mirror or glass, and also
+        wherever its rays first meet different things (an object's edge, where the beam is only partly
+        covered, or the boundary between two objects): the pixel is then the power-weighted mix of what
+        its rays see. Elsewhere (the whole beam on one diffuse or glossy surface, or on the wall) the axis,
+        as with ``beam``. Overrides ``beam``.
+
+        ``background=False`` leaves out the light of the beam's rays that meet no object (they light the
+        wall directly): the object alone over black, premultiplied by its coverage (``coverage``).
         """
         o = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
         d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
@@ -136,19 +150,22 @@ class StageTruth:
             env_grid = np.asarray(grid_environment(pixels.calib), dtype=np.float64)[pixels.valid]
         lit = env_grid * pixels.solid_angle[:, None]
         out = np.zeros((o.shape[0], 3))
-        laser = self.config.laser
         for p in range(o.shape[0]):
-            # As the stage's renderer does: the whole beam where a mirror or glass spreads it, else its axis.
-            first = renderer.first_material(o[p], d[p])
-            samples = laser.beam_samples if beam and isinstance(first, Mirror | Glass) else 1
-            bo, bd = beam_rays(
-                o[p],
-                d[p],
-                radius=0.5 * laser.beam_diameter_m / self.config.sphere.radius_m,
-                divergence=laser.divergence_mrad * 1e-3,
-                count=samples,
-            )
-            events, escapes = trace(scene, bo, bd, np.full((samples, 3), 1.0 / samples))
+            if footprint:
+                bo, bd, first = self._footprint_beam(o[p], d[p])
+            else:
+                # As the stage's renderer does: the beam where a mirror or glass spreads it, else its axis.
+                material = renderer.first_material(o[p], d[p])
+                samples = (
+                    self.config.laser.beam_samples if beam and isinstance(material, Mirror | Glass) else 1
+                )
+                bo, bd = beam_bundle(self.config, o[p], d[p], samples)
+                first = first_objects(scene, bo, bd) if not background else np.zeros(samples, dtype=np.intp)
+            weights = np.full((bo.shape[0], 3), 1.0 / bo.shape[0])
+            if not background:
+                covered = first >= 0
+                bo, bd, weights = bo[covered], bd[covered], weights[covered]
+            events, escapes = trace(scene, bo, bd, weights)
             events = merge_events(events)
             if escapes.walls.shape[0]:
                 where = escapes.walls if at == "wall" else escapes.directions
@@ -160,6 +177,36 @@ class StageTruth:
                 else:
                     out[p] += self._gather_at_infinity(renderer, events, k, pixels, env_grid)
         return out
+
+    @property
+    def footprint_samples(self) -> int:
+        """Rays per beam for ``coverage`` and ``render(footprint=True)``: ``FOOTPRINT_SAMPLES``, or the
+        stage's own ``laser.beam_samples`` if that is more."""
+        return max(self.config.laser.beam_samples, FOOTPRINT_SAMPLES)
+
+    def coverage(self, origins: ArrayLike, directions: ArrayLike) -> FloatArray:
+        """The true beam coverage (P,) of rays (P, 3): the share of the laser beam's power (its Gaussian
+        profile and divergence, ``footprint_samples`` rays) whose first hit is an object; 0 where the whole
+        beam reaches the wall directly, 1 where the object takes all of it (glass included)."""
+        o = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
+        d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+        return coverage(self.config, self.optics.scene, o, d, count=self.footprint_samples)
+
+    def _footprint_beam(
+        self, origin: FloatArray, direction: FloatArray
+    ) -> tuple[FloatArray, FloatArray, NDArray[np.intp]]:
+        """The rays ``render(footprint=True)`` traces for one scan point, with each one's first object."""
+        scene = self.optics.scene
+        bo, bd, first = beam_first_objects(
+            self.config, scene, origin[None, :], direction[None, :], self.footprint_samples
+        )
+        met = np.unique(first[0])
+        specular = any(isinstance(scene.objects[k].material, Mirror | Glass) for k in met if k >= 0)
+        if specular or met.size > 1:
+            return bo[0], bd[0], first[0]
+        # One diffuse or glossy surface (or the wall) takes the whole beam: its axis stands for it.
+        axis_o, axis_d = beam_bundle(self.config, origin, direction, 1)
+        return axis_o, axis_d, first[0, :1]
 
     @staticmethod
     def _gather_at_infinity(

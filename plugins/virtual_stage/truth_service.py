@@ -9,12 +9,21 @@ leave the scene, the environment is looked up as the stage resolves it: its mean
 of the stage's own fisheye there (bilinear between texel centres). A stage records lighting no finer than
 its fisheye's texels, so a sun smaller than a texel is a texel-sized light in any relit scan; the truth
 puts it there too, instead of hitting or missing a 0.5-degree disc with a thin ray.
+
+``render(..., resolution="full")`` is the truth without the camera's resolution, the target of relighting
+that resolves more than the fisheye does (a sharp background, sharp mirror and glass paths): wherever light
+leaves the scene (rays that miss the object, mirror and glass paths) the environment is looked up at the
+map's own resolution (``Environment.radiance``, bilinear on its lat-long), on the wall or at infinity, and
+averaged over the true laser beam wherever a mirror or glass spreads it or the beam is only partly covered
+(``StageTruth.render(footprint=True)``): the beam's footprint and divergence, no camera blur. Diffuse and
+glossy light is the same quadrature in both. ``coverage`` is the true share of each beam that meets an
+object: the alpha matte a relit scan should recover.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -28,6 +37,9 @@ from .config import StageConfig
 from .truth import StageTruth
 
 FloatArray = NDArray[np.float64]
+#: ``"stage"``: escapes seen as the stage's fisheye resolves them; ``"full"``: at the map's own resolution.
+Resolution = Literal["stage", "full"]
+RESOLUTIONS: tuple[Resolution, ...] = ("stage", "full")
 
 
 class DatasetTruth:
@@ -43,8 +55,41 @@ class DatasetTruth:
         fisheye, as a noiseless scan would record it (``StageTruth.reflectance_function``)."""
         return self.truth.reflectance_function(x, y)
 
-    def render(self, origins: ArrayLike, directions: ArrayLike, environment: Environment) -> FloatArray:
-        """Radiance (P, 3) along rays (P, 3) in world coordinates, in the environment's units."""
+    def coverage(self, origins: ArrayLike, directions: ArrayLike) -> FloatArray:
+        """The true beam coverage (P,) of rays (P, 3), 0..1 (``StageTruth.coverage``)."""
+        return self.truth.coverage(origins, directions)
+
+    def render(
+        self,
+        origins: ArrayLike,
+        directions: ArrayLike,
+        environment: Environment,
+        *,
+        resolution: Resolution = "stage",
+        at: Literal["wall", "infinity"] = "wall",
+        background: bool = True,
+    ) -> FloatArray:
+        """Radiance (P, 3) along rays (P, 3) in world coordinates, in the environment's units.
+
+        ``resolution``: ``"stage"`` (the environment where light leaves the scene as the stage's fisheye
+        resolves it) or ``"full"`` (at the map's own resolution, over the true beam's footprint); see the
+        module. ``at``: the environment on the sphere wall (as the stage measures it) or at infinity.
+        ``background=False``: the object alone over black, premultiplied by its coverage (the light of
+        beam rays that meet no object left out).
+        """
+        if resolution not in RESOLUTIONS:
+            raise ValueError(f"resolution: expected 'stage' or 'full', got {resolution!r}")
+        if resolution == "full":
+            return self.truth.render(
+                origins,
+                directions,
+                environment.radiance,
+                at=at,
+                grid=self.grid,
+                grid_environment=environment.fisheye_radiance,
+                footprint=True,
+                background=background,
+            )
         texels = environment.fisheye_radiance(self.calib)
 
         def at_stage_resolution(d: FloatArray) -> FloatArray:
@@ -60,10 +105,11 @@ class DatasetTruth:
             origins,
             directions,
             at_stage_resolution,
-            at="wall",
+            at=at,
             grid=self.grid,
             grid_environment=environment.fisheye_radiance,
             beam=True,
+            background=background,
         )
 
 

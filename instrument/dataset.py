@@ -4,7 +4,9 @@
 ``write_block`` (and ``write_dark``), each of which makes the block's chunk files durable before it journals
 the block, so the journal alone says what is complete (``done_blocks``, ``missing_blocks``). A block written
 again on resume replaces its chunks whole (zarr writes a chunk to a temporary file and renames it over the
-old one), so a chunk torn by a crash is never merged with.
+old one), so a chunk torn by a crash is never merged with. Each write is three steps (``StagedWrite``:
+store, make durable, journal), which ``dataset_write_behind.WriteBehind`` runs on two threads so that the
+scan's next block compresses while the last one is fsync'ed.
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ import json
 import math
 import shutil
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
@@ -34,7 +37,7 @@ from .dataset_layout import DEFAULT_BLOCK, Layout, done_from_events
 from .durable import DurableTree, fsync_tree
 from .journal import JOURNAL_NAME, Journal, utc_now
 
-__all__ = ["DEFAULT_BLOCK", "FORMAT", "TELEMETRY", "Dataset", "DatasetWriteError", "Layout"]
+__all__ = ["DEFAULT_BLOCK", "FORMAT", "TELEMETRY", "Dataset", "DatasetWriteError", "Layout", "StagedWrite"]
 
 #: The dataset format this version reads and writes (the ``dualstage.format`` attribute).
 FORMAT = 1
@@ -54,6 +57,18 @@ def damaged_metadata(file: Path, exc: json.JSONDecodeError) -> InputError:
 
 class DatasetWriteError(OSError):
     """Writing or syncing a dataset's files failed; nothing was journaled for what was being written."""
+
+
+@dataclass(frozen=True, eq=False)
+class StagedWrite:
+    """One checked write of a dataset, not yet done (``Dataset.stage_block``, ``stage_dark``): done by
+    ``Dataset.store``, ``make_durable`` and ``journal_written``, in that order (``write_staged`` does all
+    three in one thread; ``WriteBehind`` pipelines them over two)."""
+
+    what: str  # names it in errors: "block (1, 2) of exposure 0"
+    writes: tuple[tuple[zarr.Array[Any], tuple[Any, ...], NDArray[Any]], ...]  # (array, selection, value)
+    event: str  # its journal line: event and fields
+    fields: Mapping[str, Any]
 
 
 def software_version() -> str:
@@ -292,8 +307,20 @@ class Dataset:
         ``frames`` shape (rb, cb, H, W, 3) of the layout's dtype, ``telemetry`` every key of ``TELEMETRY``
         with shape (rb, cb, ...); (rb, cb) is the block's own size (edge blocks are smaller). Raises
         ``ValueError`` naming a bad argument before anything is written, ``DatasetWriteError`` when a
-        write or fsync fails (nothing journaled; the block stays missing).
+        write or fsync fails (nothing journaled; the block stays missing). ``WriteBehind`` does the same
+        in the background, the next block compressed while this one is fsync'ed.
         """
+        self.write_staged(self.stage_block(exposure, bi, bj, frames, telemetry))
+
+    def write_dark(self, exposure: int, frames: NDArray[Any]) -> None:
+        """Store the dark frames of one exposure, shape (D, H, W, 3), durably, then journal ``dark``."""
+        self.write_staged(self.stage_dark(exposure, frames))
+
+    def stage_block(
+        self, exposure: int, bi: int, bj: int, frames: NDArray[Any], telemetry: Mapping[str, NDArray[Any]]
+    ) -> StagedWrite:
+        """``write_block``'s checks (``ValueError``), nothing written: the write, for ``write_staged``.
+        The staged write holds ``frames`` and ``telemetry`` themselves, not copies."""
         self._check_writable()
         layout = self._layout
         self._check_exposure(exposure)
@@ -310,14 +337,19 @@ class Dataset:
             if name in self._telemetry:  # an older dataset has no array for what was added since
                 values[name] = check_telemetry(name, telemetry[name], (*shape, *tail), dtype)
         arrays = {"frames": self._frames, **self._telemetry}
-        what = f"block ({bi}, {bj}) of exposure {exposure}"
-        self._write_durably(
-            what, [(arrays[name], (exposure, rows, cols), value) for name, value in values.items()]
+        # The exposure as a slice of one and each value with that axis (a view): the value then has the
+        # chunk's own shape, which Zarr stores as it is; with an integer index Zarr first fills a new
+        # chunk-sized array and copies the block into it (two passes over 57 MB of 12-bit frames).
+        selection = (slice(exposure, exposure + 1), rows, cols)
+        return StagedWrite(
+            f"block ({bi}, {bj}) of exposure {exposure}",
+            tuple((arrays[name], selection, value[np.newaxis]) for name, value in values.items()),
+            "block",
+            {"exposure": exposure, "block": [bi, bj]},
         )
-        self._journal_written(what, "block", exposure=exposure, block=[bi, bj])
 
-    def write_dark(self, exposure: int, frames: NDArray[Any]) -> None:
-        """Store the dark frames of one exposure, shape (D, H, W, 3), durably, then journal ``dark``."""
+    def stage_dark(self, exposure: int, frames: NDArray[Any]) -> StagedWrite:
+        """``write_dark``'s checks (``ValueError``), nothing written: the write, for ``write_staged``."""
         self._check_writable()
         self._check_exposure(exposure)
         if self._dark is None:
@@ -325,30 +357,49 @@ class Dataset:
         layout = self._layout
         value = check_frames("frames", frames, (layout.dark_frames, *layout.frame_shape), layout.dtype)
         what = f"dark frames of exposure {exposure}"
-        self._write_durably(what, [(self._dark, (exposure,), value)])
-        self._journal_written(what, "dark", exposure=exposure)
+        return StagedWrite(what, ((self._dark, (exposure,), value),), "dark", {"exposure": exposure})
 
-    def _write_durably(
-        self, what: str, writes: list[tuple[zarr.Array[Any], tuple[Any, ...], NDArray[Any]]]
-    ) -> None:
-        """Write every array's chunks at once (the frames compress while the telemetry is written), check
-        that each chunk file is there, fsync them and their directories; ``DatasetWriteError`` if not."""
+    def write_staged(self, staged: StagedWrite) -> None:
+        """Do ``staged`` whole: ``store``, ``make_durable``, ``journal_written``, in this thread."""
+        self.store(staged)
+        self.make_durable(staged)
+        self.journal_written(staged)
+
+    def store(self, staged: StagedWrite) -> None:
+        """Write (compress) every array's chunks of ``staged`` at once (the frames compress while the
+        telemetry is written): in the page cache, not yet durable. ``DatasetWriteError`` if one fails."""
+        writes = staged.writes
         results = sync(_store_all(writes))
         for (array, _, _), result in zip(writes, results, strict=True):
             if isinstance(result, OSError):
                 raise DatasetWriteError(
-                    f"{self._path}: {what}: writing {array.path} failed: {result}"
+                    f"{self._path}: {staged.what}: writing {array.path} failed: {result}"
                 ) from result
             if isinstance(result, BaseException):
                 raise result
-        files = [file for array, selection, _ in writes for file in self._chunk_files(array, selection)]
+
+    def make_durable(self, staged: StagedWrite) -> None:
+        """Check that each chunk file ``store`` wrote is there, fsync them and their directories;
+        ``DatasetWriteError`` if not."""
+        files = [
+            file for array, selection, _ in staged.writes for file in self._chunk_files(array, selection)
+        ]
         try:
             for file in files:
                 if not file.is_file():
                     raise FileNotFoundError(errno.ENOENT, "chunk file missing after the write", str(file))
             self._durable.sync(files)
         except OSError as exc:
-            raise DatasetWriteError(f"{self._path}: {what}: making it durable failed: {exc}") from exc
+            raise DatasetWriteError(f"{self._path}: {staged.what}: making it durable failed: {exc}") from exc
+
+    def journal_written(self, staged: StagedWrite) -> None:
+        """Journal ``staged`` as written (after ``make_durable``: the journal lists only durable work)."""
+        try:
+            self._journal.append(staged.event, **staged.fields)
+        except OSError as exc:
+            raise DatasetWriteError(
+                f"{self._path}: {staged.what}: written, but journaling it failed: {exc}"
+            ) from exc
 
     def _chunk_files(self, array: zarr.Array[Any], selection: tuple[Any, ...]) -> list[Path]:
         """The files of the chunks that ``array[selection] = value`` wrote, by zarr's own key encoding."""
@@ -364,14 +415,6 @@ class Dataset:
         ]
         root = self._durable.root / array.path
         return [root / array.metadata.encode_chunk_key(coords) for coords in itertools.product(*ranges)]
-
-    def _journal_written(self, what: str, event: str, **fields: Any) -> None:
-        try:
-            self._journal.append(event, **fields)
-        except OSError as exc:
-            raise DatasetWriteError(
-                f"{self._path}: {what}: written, but journaling it failed: {exc}"
-            ) from exc
 
     def _check_writable(self) -> None:
         if not self._writable:
@@ -441,7 +484,7 @@ class Dataset:
 
 
 async def _store_all(
-    writes: list[tuple[zarr.Array[Any], tuple[Any, ...], NDArray[Any]]],
+    writes: Sequence[tuple[zarr.Array[Any], tuple[Any, ...], NDArray[Any]]],
 ) -> list[BaseException | None]:
     """Run every ``array[selection] = value`` concurrently; wait for all, returning each one's exception."""
     return await asyncio.gather(

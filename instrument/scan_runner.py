@@ -22,6 +22,7 @@ from dualstage.processing import fisheye
 from .calibration import Calibration
 from .dataset import Dataset
 from .dataset_lock import WriterLock, remove_partial_chunks
+from .engine import messages as m
 from .engine.engine import RunAborted, RunEngine
 from .engine.events import RunEvent
 from .engine.plan import Messages, Plan
@@ -122,7 +123,8 @@ class ScanRunner:
 
     def _locked(self, plan: Plan[None]) -> Plan[None]:
         """``plan`` run under the dataset's writer lock (taken now, released when the plan ends); chunk
-        files a killed writer left half-written (zarr's ``*.partial``) are removed once it is held."""
+        files a killed writer left half-written (zarr's ``*.partial``) are removed once it is held. The
+        blocks still being written behind the plan are waited for (``Flush``) before the lock goes."""
         self._lock.acquire()
         self.notes = [*self._lock.notes, *remove_partial_chunks(self.dataset.path)]
         lock, messages = self._lock, plan.messages
@@ -130,6 +132,7 @@ class ScanRunner:
         def held() -> Messages[None]:
             try:
                 yield from messages
+                yield m.Flush()
             finally:
                 lock.release()
 

@@ -1,8 +1,14 @@
-"""``dualstage bench ingest``: how fast raw frames reach disk durably through ``Dataset.write_block``.
+"""``dualstage bench ingest``: how fast raw frames reach disk durably, written as the scan engine writes them.
 
 For 8-bit and 12-bit (uint16) RGB frames and two scan sizes it writes every block of a one-exposure scan into
-a temporary dataset and reports, per run: frames/s and MB/s (raw, uncompressed bytes) of ``write_block``
-(over the whole run, and of the median block), what reached the disk, the same blocks written to an
+a temporary dataset through the engine's write-behind writer (``WriteBehind``: a block is compressed and
+written while the one before is fsync'ed, then journaled, in order), and reports, per run: frames/s and MB/s
+(raw, uncompressed bytes) over the whole pass, from the first frame made to the last block journaled (making
+the frames overlaps the writing, so it is counted in, not subtracted), and of the median block (making its
+frames and handing it over: the steady rate), the seconds spent making frames and waiting in the writer,
+the process's CPU time over the pass (every thread; per block too: on a machine of few cores, what bounds it),
+the writer's median seconds per block of each step (store: compress and write to the page cache; sync:
+fsync; journal), what reached the disk, the same blocks written to an
 in-memory Zarr store (compression and Zarr alone, no disk), the machine's plain sequential write speed
 measured right after (the same bytes, one fsync and page-cache drop per block, as the dataset writer does),
 and peak memory: the RSS high-water mark of the run's process (a fresh one per run) and the ``tracemalloc``
@@ -13,8 +19,7 @@ written, byte for byte. Each run's dataset is deleted when it is done.
 
 The frame source is synthetic and cheap: a few noisy frames made once, each frame a window into them at a
 different offset, so that no two frames are alike and compression sees camera-like noise (shot and read
-noise over a fisheye image circle of dim bounce light, black outside), never repeats.
-"""
+noise over a fisheye image circle of dim bounce light, black outside), never repeats."""
 
 from __future__ import annotations
 
@@ -31,6 +36,7 @@ import sys
 import tempfile
 import time
 import tracemalloc
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -45,11 +51,12 @@ from dualstage.instrument.dataset import TELEMETRY, Dataset, Layout
 from dualstage.instrument.dataset_arrays import WRITE_ALL, frame_codecs
 from dualstage.instrument.dataset_info import disk_bytes
 from dualstage.instrument.dataset_layout import DEFAULT_BLOCK
+from dualstage.instrument.dataset_write_behind import WRITE_DEPTH, WriteBehind
 
 from .bench_camera_ingest import camera_ingest_run
 from .instrument_options import option_pairs
 
-#: The issue's target: 384 x 384 RGB 8-bit frames, durably, with none lost.
+#: The issues' target: 384 x 384 RGB frames, 8-bit and (issue 22) 12-bit, durably, with none lost.
 TARGET_FPS = 1000
 MB = 1e6
 
@@ -166,31 +173,69 @@ def _rss_high_water_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * scale / MB
 
 
+@dataclass
+class _Pass:
+    """What one pass over every block measured, in seconds."""
+
+    cycles: list[float]  # per block: making its frames and handing it over (waiting for room included)
+    source_s: float  # making frames, all blocks
+    wall_s: float  # the whole pass, from the first frame made to the last block journaled
+    waited_s: float  # in the writer: handing blocks over and the final flush
+    cpu_s: float  # CPU time of the process over the pass, every thread (Blosc's, the writer's) included
+    steps_s: tuple[float, float, float]  # the writer's median store, make-durable and journal step
+    digests: dict[tuple[int, int, int], str]  # of the frames of the blocks checked
+
+
 def _write_all(
     dataset: Dataset, source: SyntheticFrames, *, label: str, checked: set[tuple[int, int, int]]
-) -> tuple[list[float], float, dict[tuple[int, int, int], str]]:
-    """Write every block of ``dataset`` from ``source``: seconds of each ``write_block``, seconds spent
-    making frames, and the digest of the frames of the ``checked`` blocks."""
+) -> _Pass:
+    """Write every block of ``dataset`` from ``source`` as the scan engine does, through ``WriteBehind``.
+
+    The writer holds the frames of the blocks in flight, so they cycle through ``WRITE_DEPTH + 1`` buffers:
+    when ``submit`` returns, at most ``WRITE_DEPTH`` blocks are in flight, the one handed over included,
+    so the buffer used ``WRITE_DEPTH + 1`` blocks ago is free again."""
     layout = dataset.layout
-    full = np.empty((*layout.block, *source.shape), dtype=layout.dtype)
+    ring = [np.empty((*layout.block, *source.shape), dtype=layout.dtype) for _ in range(WRITE_DEPTH + 1)]
     digests: dict[tuple[int, int, int], str] = {}
-    times: list[float] = []
-    source_s = 0.0
+    cycles: list[float] = []
+    source_s = waited_s = 0.0
     first = 0
-    for e, bi, bj in tqdm(dataset.all_blocks(), desc=label, unit="block", file=sys.stderr):
-        started = time.perf_counter()
-        rb, cb = layout.block_shape(bi, bj)
-        frames = full if (rb, cb) == layout.block else np.empty((rb, cb, *source.shape), dtype=layout.dtype)
-        source.fill(frames, first)
-        telemetry = _telemetry(layout, e, bi, bj, first)
-        if (e, bi, bj) in checked:
-            digests[e, bi, bj] = _digest(frames)
-        written = time.perf_counter()
-        dataset.write_block(e, bi, bj, frames, telemetry)
-        times.append(time.perf_counter() - written)
-        source_s += written - started
-        first += rb * cb
-    return times, source_s, digests
+    writer = WriteBehind(dataset, depth=WRITE_DEPTH)
+    cpu_began = _cpu_seconds()
+    began = time.perf_counter()
+    try:
+        for k, (e, bi, bj) in enumerate(
+            tqdm(dataset.all_blocks(), desc=label, unit="block", file=sys.stderr)
+        ):
+            started = time.perf_counter()
+            rb, cb = layout.block_shape(bi, bj)
+            frames = ring[k % len(ring)]
+            if (rb, cb) != layout.block:
+                frames = np.empty((rb, cb, *source.shape), dtype=layout.dtype)
+            source.fill(frames, first)
+            telemetry = _telemetry(layout, e, bi, bj, first)
+            if (e, bi, bj) in checked:
+                digests[e, bi, bj] = _digest(frames)
+            made = time.perf_counter()
+            writer.submit(dataset.stage_block(e, bi, bj, frames, telemetry))
+            done = time.perf_counter()
+            cycles.append(done - started)
+            source_s += made - started
+            waited_s += done - made
+            first += rb * cb
+        flushed = time.perf_counter()
+        writer.flush()
+        waited_s += time.perf_counter() - flushed
+        wall_s = time.perf_counter() - began
+        cpu_s = _cpu_seconds() - cpu_began
+    finally:
+        writer.close()
+    return _Pass(cycles, source_s, wall_s, waited_s, cpu_s, writer.median_seconds(), digests)
+
+
+def _cpu_seconds() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
 
 
 def ingest_run(
@@ -220,7 +265,8 @@ def ingest_run(
     checked = {blocks[0], blocks[len(blocks) // 2], blocks[-1]}
     label = f"{dtype} {size}x{size}"
     try:
-        times, source_s, digests = _write_all(dataset, source, label=label, checked=checked)
+        timed = _write_all(dataset, source, label=label, checked=checked)
+        digests = timed.digests
         rss = _rss_high_water_mb()
         on_disk = disk_bytes(path / "raw")
         key = dataset.frames.metadata.encode_chunk_key
@@ -231,7 +277,7 @@ def ingest_run(
         for traced in (False, True):
             if traced:
                 tracemalloc.start()
-                _, _, digests = _write_all(dataset, source, label=f"{label} traced", checked=checked)
+                digests = _write_all(dataset, source, label=f"{label} traced", checked=checked).digests
                 traced_peak = tracemalloc.get_traced_memory()[1]
                 tracemalloc.stop()
             reopened = Dataset.open(path)
@@ -247,10 +293,11 @@ def ingest_run(
     in_memory = _memory_store_fps(layout, source, min(len(blocks), 8))
     count = layout.frame_count
     raw = count * layout.frame_nbytes
-    write_s = sum(times)
+    write_s = timed.wall_s
     full_blocks = [
-        t for t, (_, bi, bj) in zip(times, blocks, strict=True) if layout.block_shape(bi, bj) == block
+        t for t, (_, bi, bj) in zip(timed.cycles, blocks, strict=True) if layout.block_shape(bi, bj) == block
     ]
+    store_s, durable_s, journal_s = timed.steps_s
     return {
         "dtype": dtype,
         "bits": 8 if dtype == "uint8" else 12,
@@ -258,11 +305,17 @@ def ingest_run(
         "frames": count,
         "blocks": len(blocks),
         "write_seconds": round(write_s, 3),
-        "source_seconds": round(source_s, 3),
+        "source_seconds": round(timed.source_s, 3),
+        "waited_seconds": round(timed.waited_s, 3),
+        "cpu_seconds": round(timed.cpu_s, 3),
+        "cpu_ms_per_block": round(timed.cpu_s / len(blocks) * 1e3, 1),
         "frames_per_second": round(count / write_s, 1),
         "frames_per_second_median_block": round(
-            math.prod(block) / statistics.median(full_blocks or times), 1
+            math.prod(block) / statistics.median(full_blocks or timed.cycles), 1
         ),
+        "median_store_ms": round(store_s * 1e3, 1),
+        "median_sync_ms": round(durable_s * 1e3, 1),
+        "median_journal_ms": round(journal_s * 1e3, 1),
         "raw_MB_per_second": round(raw / write_s / MB, 1),
         "disk_MB_per_second": round(on_disk / write_s / MB, 1),
         "compression_ratio": round(raw / on_disk, 3),
@@ -385,6 +438,7 @@ def run_ingest(args: argparse.Namespace) -> int:
     finally:
         shutil.rmtree(work, ignore_errors=True)
     eight_bit = [r for r in runs if r["dtype"] == "uint8"]
+    twelve_bit = [r for r in runs if r["dtype"] == "uint16"]
     lost = sum(r["frames_lost"] for r in runs)
     result = {
         "benchmark": "ingest",
@@ -395,12 +449,14 @@ def run_ingest(args: argparse.Namespace) -> int:
             f"the same with byte shuffle; {numcodecs.blosc.get_nthreads()} Blosc threads"
         ),
         "durability": "per block: every chunk file and its directories fsync'ed, then one journal line",
+        "writer": f"write-behind, {WRITE_DEPTH} blocks in flight: the next stored while the last is fsync'ed",
         "directory": str(directory),
         "cpu_count": os.cpu_count(),
         "runs": runs,
         "frames_lost": lost,
         "target_frames_per_second_8bit": TARGET_FPS,
         "meets_target_8bit": lost == 0 and all(r["frames_per_second"] >= TARGET_FPS for r in eight_bit),
+        "meets_target_12bit": lost == 0 and all(r["frames_per_second"] >= TARGET_FPS for r in twelve_bit),
     }
     print(json.dumps(result))
     return 1 if lost else 0

@@ -132,7 +132,7 @@ class _Walk:
             case m.Progress():
                 self.points += 1
                 return None
-            case m.Checkpoint() | m.SetTrigger() | m.Fault():
+            case m.Checkpoint() | m.SetTrigger() | m.Fault() | m.Flush():
                 return None
         raise TypeError(f"a dry run does not know the message {msg!r}")
 

@@ -8,6 +8,14 @@ checkpoints, the beam (the plan says which beam it wants with ``Beam``; after a 
 it, and on every exit, an error, an abort or the plan's end, it switches the laser off), and the run's
 state (``states.RunState``, every change checked against the transition table) and events.
 
+Blocks are written behind the plan (``dataset_write_behind.WriteBehind``): ``WriteBlock`` and ``WriteDark``
+hand the frames over and return while the last block is still being fsync'ed, and the dataset journals each
+one, in order, once it is durable. The engine waits for every write in flight (``flush``) before it pauses
+at a checkpoint, before ``ReadBlock`` and ``Flush``, and when the plan ends; a write that failed in the
+background pauses the run at the next checkpoint or write, like one that failed in the foreground, and the
+resume writes it (and those in flight after it, set aside) again. On an abort or a failure the writes in
+flight are waited for and what did not reach the journal stays missing, for a resume.
+
 A device fault that pauses the run may have cost the devices their state (a controller that reset and
 switched the laser off, a camera that came back after a disconnect with its settings lost), so frames
 taken around it are not trusted: ``BeamIntact``, which a plan yields before writing a block, answers False
@@ -30,7 +38,8 @@ import time
 from collections.abc import Callable
 from typing import Any, TypeVar
 
-from ..dataset import Dataset, DatasetWriteError
+from ..dataset import Dataset, DatasetWriteError, StagedWrite
+from ..dataset_write_behind import WriteBehind
 from ..devices import Frame, TriggerMode
 from ..errors import DeviceError, DeviceTimeout
 from ..instrument import Instrument
@@ -78,6 +87,7 @@ class RunEngine:
         self._beam: m.Beam | None = None  # the beam the plan wants; None: off
         self._hardware_trigger = False  # the camera was left on its hardware trigger by the plan
         self._disturbed = False  # a device fault paused the run since the last BeamIntact or Beam on
+        self._writer: WriteBehind | None = None  # the run's writes in flight; None without a dataset
         self._thread: threading.Thread | None = None
         self._finished = threading.Event()
         self._frame_times: collections.deque[float] = collections.deque(maxlen=64)
@@ -194,15 +204,18 @@ class RunEngine:
                     result: T = stop.value
                     break
                 reply = self._execute(msg)
+            self._flush("write the last blocks")
             self._leave_safe()
             self._journal("done")
         except RunAborted:
             self._leave_safe()
+            self._drain_writes()
             self._journal_if_possible("abort")
             self._end_aborted()
             raise
         except BaseException as exc:  # laser off on every exit, a KeyboardInterrupt included
             self._leave_safe()
+            self._drain_writes()
             with self._cond:
                 aborting = self._abort_requested
             if aborting and isinstance(exc, Exception):  # a failure while stopping is part of the abort
@@ -214,10 +227,40 @@ class RunEngine:
                 self._set(RunState.FAILED, Reason.FAILED, f"{type(exc).__name__}: {exc}")
             raise
         finally:
+            self._close_writes()
             gen.close()
         with self._cond:
             self._set(RunState.DONE, Reason.DONE, "complete")
         return result
+
+    # --- the writes in flight ---------------------------------------------------------------------
+    def _flush(self, what: str) -> None:
+        """Wait until every write handed over is durable and journaled; a failure pauses (and is redone)."""
+        if self._writer is not None:
+            self._retrying(what, self._writer.flush)
+
+    def _drain_writes(self) -> None:
+        """On the way out of an aborted or failed run: wait for the writes in flight, raising nothing (what
+        failed stays missing, for a resume), so that the journal's last line comes after them."""
+        if self._writer is not None:
+            self._writer.drain()
+
+    def _close_writes(self) -> None:
+        writer, self._writer = self._writer, None
+        if writer is None:
+            return
+        try:
+            writer.close()
+        except Exception:  # only on an aborted or failed run: a finished one was flushed before "done"
+            log.exception("a write in flight failed as the run ended; its block stays missing, for a resume")
+
+    def _submit(self, what: str, dataset: Dataset, staged: StagedWrite) -> None:
+        """Hand ``staged`` to the run's writer (made at the run's first write); a failure of an earlier
+        write pauses the run, and the resume writes it and this one."""
+        if self._writer is None:
+            self._writer = WriteBehind(dataset)
+        writer = self._writer
+        self._retrying(what, lambda: writer.submit(staged))
 
     def _journal_if_possible(self, event: str, **fields: Any) -> None:
         """Journal on the way out of a failed run: a journal that cannot be written (the disk that
@@ -310,13 +353,20 @@ class RunEngine:
                 return None
             case m.WriteBlock(exposure=e, bi=bi, bj=bj):
                 dataset = self._dataset(msg)
-                write = lambda: dataset.write_block(e, bi, bj, msg.frames, msg.telemetry)  # noqa: E731
-                return self._retrying(f"write block ({bi}, {bj}) of exposure {e}", write)
+                staged = dataset.stage_block(e, bi, bj, msg.frames, msg.telemetry)
+                self._submit(f"write block ({bi}, {bj}) of exposure {e}", dataset, staged)
+                return None
             case m.WriteDark(exposure=e, frames=frames):
                 dataset = self._dataset(msg)
-                return self._retrying("write dark frames", lambda: dataset.write_dark(e, frames))
+                self._submit("write dark frames", dataset, dataset.stage_dark(e, frames))
+                return None
             case m.ReadBlock(exposure=e, bi=bi, bj=bj):
-                return self._dataset(msg).read_block(e, bi, bj)
+                dataset = self._dataset(msg)
+                self._flush("write the blocks in flight")  # the block read may be one of them
+                return dataset.read_block(e, bi, bj)
+            case m.Flush():
+                self._flush("write the blocks in flight")
+                return None
             case m.Progress():
                 self._progress(msg)
                 return None
@@ -425,12 +475,15 @@ class RunEngine:
 
     # --- checkpoints, retries, pauses -------------------------------------------------------------
     def _checkpoint(self) -> None:
-        """Honour pause and abort requests."""
+        """Honour pause and abort requests; a write that failed in the background pauses the run here."""
+        if self._writer is not None:
+            self._retrying("write a block", self._writer.check)
         with self._cond:
             if self._abort_requested:
                 raise RunAborted
             if not self._pause_requested:
                 return
+        self._flush("write the blocks in flight")  # paused, the journal lists every block taken
         self._laser_off()  # no beam while nobody is scanning
         self._journal("pause", reason="operator")
         with self._cond:
@@ -455,6 +508,7 @@ class RunEngine:
         reason = Reason.WRITE_FAILURE if isinstance(exc, DatasetWriteError) else Reason.DEVICE_FAULT
         if reason is Reason.DEVICE_FAULT:
             self._disturbed = True  # the devices may have lost their state: the block's frames are suspect
+        self._drain_writes()  # the pause's journal line after the blocks in flight (a failure: raised later)
         while True:
             self._laser_off()
             with self._cond:

@@ -128,7 +128,9 @@ class Fault:
 
 @dataclass(frozen=True)
 class WriteBlock:
-    """Write one block of raw frames and its telemetry durably, then journal it. Reply: None."""
+    """Write one block of raw frames and its telemetry durably, then journal it. The write goes on behind
+    the plan (the reply comes once it is handed over; ``Flush`` waits for it): ``frames`` and
+    ``telemetry`` must not change after this. Reply: None."""
 
     exposure: int
     bi: int
@@ -139,10 +141,17 @@ class WriteBlock:
 
 @dataclass(frozen=True)
 class WriteDark:
-    """Write the dark frames (D, H, W, C) of one exposure durably, then journal them. Reply: None."""
+    """Write the dark frames (D, H, W, C) of one exposure durably, then journal them; behind the plan, as
+    ``WriteBlock``. Reply: None."""
 
     exposure: int
     frames: NDArray[Any]
+
+
+@dataclass(frozen=True)
+class Flush:
+    """Wait until every write handed over (``WriteBlock``, ``WriteDark``) is durable and journaled (a
+    failed one pauses the run and is written again on resume). Reply: None."""
 
 
 @dataclass(frozen=True)
@@ -180,6 +189,7 @@ Msg = (
     | Fault
     | WriteBlock
     | WriteDark
+    | Flush
     | ReadBlock
     | Progress
 )

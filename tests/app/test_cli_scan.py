@@ -183,7 +183,7 @@ def test_sigterm_stops_a_scan_as_ctrl_c_does_and_resume_finishes_it(tmp_path, re
 def test_a_disk_that_fills_mid_scan_stops_it_in_one_line_that_says_stopped(tmp_path, monkeypatch, capsys):
     from dualstage.instrument.dataset import Dataset, DatasetWriteError  # noqa: PLC0415
 
-    write_block = Dataset.write_block
+    store = Dataset.store  # the first step of every write (the engine's writer runs it behind the plan)
     written = []
 
     def fills_up(self, *args, **kwargs):
@@ -193,9 +193,9 @@ def test_a_disk_that_fills_mid_scan_stops_it_in_one_line_that_says_stopped(tmp_p
                 f"{self.path}: block: writing raw/frames failed: {full}"
             )  # as a full disk
         written.append(True)
-        return write_block(self, *args, **kwargs)
+        return store(self, *args, **kwargs)
 
-    monkeypatch.setattr(Dataset, "write_block", fills_up)
+    monkeypatch.setattr(Dataset, "store", fills_up)
     out = tmp_path / "full"
     assert cli.main(["scan", "--grid", "4x4", "--out", str(out)]) == cli.EXIT_DEVICE
     last = capsys.readouterr().err.strip().splitlines()[-1]

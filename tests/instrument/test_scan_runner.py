@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from dualstage.instrument.calibration import calibration_from_dict
-from dualstage.instrument.dataset import Dataset, DatasetWriteError, Layout
+from dualstage.instrument.dataset import Dataset, DatasetWriteError, Layout, StagedWrite
 from dualstage.instrument.engine.events import RunEvent
 from dualstage.instrument.engine.states import Reason, RunState
 from dualstage.instrument.errors import DeviceDisconnected
@@ -222,16 +222,16 @@ def test_a_laser_that_goes_off_mid_block_pauses_and_the_block_is_taken_again(tmp
 def test_a_failed_write_pauses_and_loses_nothing(tmp_path: Path, monkeypatch) -> None:
     reference = _reference(tmp_path)
     instrument, plan, dataset, calibration = _setup(tmp_path)
-    original = dataset.write_block
+    original = dataset.store  # the write-behind writer's first step, in its own thread
     calls = {"n": 0}
 
-    def failing(*args: Any, **kwargs: Any) -> None:
-        calls["n"] += 1
-        if calls["n"] == 3:
+    def failing(staged: StagedWrite) -> None:
+        calls["n"] += staged.event == "block"  # the dark frames' writes not counted
+        if calls["n"] == 3 and staged.event == "block":
             raise DatasetWriteError(f"{dataset.path}: no space left on device")
-        original(*args, **kwargs)
+        original(staged)
 
-    monkeypatch.setattr(dataset, "write_block", failing)
+    monkeypatch.setattr(dataset, "store", failing)
     paused = threading.Event()
 
     def listen(event: RunEvent) -> None:

@@ -11,8 +11,9 @@ to at least ``MIN_VIDEO_SIDE`` and padded to even sides, which the codec needs),
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -111,8 +112,11 @@ def write_turntable(
     fps: float = 24.0,
     batch: int = 12,
     progress: Progress | None = None,
+    spots: Mapping[str, Any] | None = None,
 ) -> Path:
-    """Render and write the turntable; returns ``out``. ``batch`` frames share one pass over the field."""
+    """Render and write the turntable; returns ``out``. ``batch`` frames share one pass over the field.
+    ``spots``: ``relight_dataset_frames``'s ``background``, ``background_at`` and ``delta`` (default:
+    blurred)."""
     check_animation_output(out)
     if not (math.isfinite(fps) and fps > 0):
         raise InputError(f"--fps: must be a positive number of frames per second, got {fps!r}")
@@ -123,7 +127,7 @@ def write_turntable(
     writer = _Writer(out, fps, exposure_ev)
     try:
         for first in range(0, frames, batch):
-            images = relight_dataset_frames(dataset, env, rotations[first : first + batch])
+            images = relight_dataset_frames(dataset, env, rotations[first : first + batch], **(spots or {}))
             for image in images:
                 writer.add(image)
                 if progress is not None:

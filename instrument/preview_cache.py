@@ -10,10 +10,7 @@ written, of another version, or older than the field. docs/preview.md describes 
 
 from __future__ import annotations
 
-import contextlib
-import hashlib
 import itertools
-import json
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -34,10 +31,10 @@ from dualstage.processing.relight import relight_with_lighting
 
 from .dataset import Dataset, software_version
 from .dataset_arrays import WRITE_ALL, checksummed
-from .dataset_info import missing_field_error
 from .dataset_verify import reading, refuse_damaged
 from .environment import EnvironmentMap
 from .field_kernel import field_array
+from .field_meta import field_fingerprint
 from .relight_dataset import field_fisheye
 
 #: The ``preview/`` layout this version writes and reads.
@@ -69,29 +66,6 @@ def default_budget(pixels: int) -> float:
     """Average terms a pixel: ``FRAME_TERMS`` shared by ``pixels``, within ``BUDGET_RANGE``."""
     low, high = BUDGET_RANGE
     return float(min(high, max(low, FRAME_TERMS / max(1, pixels))))
-
-
-def field_fingerprint(dataset: Dataset) -> str:
-    """A digest of ``field/``'s attributes, the reflectance array's metadata and its chunk files' sizes:
-    it changes whenever ``process`` writes the field again (the attributes hold the time), and copying
-    the dataset keeps it. Cheap: nothing is decompressed."""
-    root = zarr.open_group(os.fspath(dataset.path), mode="r")
-    field = root.get("field")
-    array = field.get("reflectance") if isinstance(field, zarr.Group) else None
-    if not isinstance(field, zarr.Group) or not isinstance(array, zarr.Array):
-        raise missing_field_error(dataset)
-    digest = hashlib.blake2b(digest_size=16)
-    digest.update(json.dumps(field.attrs.asdict(), sort_keys=True, default=str).encode())
-    digest.update(json.dumps([list(array.shape), str(array.dtype), list(array.chunks)]).encode())
-    folder = dataset.path / "field" / "reflectance"
-    sizes = []
-    for directory, _, files in os.walk(folder):
-        for name in files:
-            with contextlib.suppress(FileNotFoundError):
-                item = Path(directory) / name
-                sizes.append((item.relative_to(folder).as_posix(), item.stat().st_size))
-    digest.update(json.dumps(sorted(sizes)).encode())
-    return digest.hexdigest()
 
 
 def write_preview(

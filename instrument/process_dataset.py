@@ -12,7 +12,8 @@ below the sensor noise). If any value would overflow float16 (65504: a very smal
 field is processed again as float32 and the attributes say why.
 
 After the field is written, every function in :data:`PREVIEW_WRITERS` is called with the dataset: the
-preview cache (``preview_cache.write_preview``, docs/preview.md).
+matte and compact spots (``field_spots.write_spots``, docs/radiometry.md) and the preview cache
+(``preview_cache.write_preview``, docs/preview.md).
 
 A ``process`` stopped part way (``cancelled()``, a kill, an error) keeps the blocks it finished, and the
 next ``process`` of the same dataset with the same calibration continues with the others
@@ -44,13 +45,14 @@ from .dataset_verify import RAW_ARRAYS, journal_problems, reading, refuse_damage
 from .field_graph import ProcessingStopped, Progress, Scheduler, Summary, block_graph
 from .field_kernel import SUMMARY, FieldKernel, FieldRecipe, FieldTarget, kernel_for
 from .field_resume import create_record, fingerprint, record_of, resumable
+from .field_spots import write_spots
 from .preview_cache import write_preview
 from .stage_clock import STAGES
 
 #: Called in order with the (reopened) dataset after its field is written: the extension point for
 #: representations derived from the field, such as the preview cache (``preview_cache.write_preview``).
 #: A writer reads ``field/`` and writes its own group; an exception stops ``process`` with its message.
-PREVIEW_WRITERS: list[Callable[[Dataset], None]] = [write_preview]
+PREVIEW_WRITERS: list[Callable[[Dataset], None]] = [write_spots, write_preview]
 
 #: Largest finite float16.
 FLOAT16_MAX = float(np.finfo(np.float16).max)

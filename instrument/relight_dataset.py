@@ -29,6 +29,8 @@ from .dataset_info import field_state, missing_field_error
 from .dataset_verify import reading, refuse_damaged
 from .environment import EnvironmentMap
 from .field_kernel import field_array
+from .spot_choices import Background, BackgroundAt, Delta
+from .spot_lighting import SpotLighting
 
 FloatArray = NDArray[np.float64]
 Progress = Callable[[int, int], None]
@@ -72,8 +74,15 @@ def relight_dataset(
     rotation: ArrayLike | None = None,
     exposure_ev: float = 0.0,
     progress: Progress | None = None,
+    background: Background = "blurred",
+    background_at: BackgroundAt = "infinity",
+    delta: Delta = "blurred",
 ) -> FloatArray:
     """The dataset's field relit under ``environment`` (a file, ``builtin:NAME`` or an ``EnvironmentMap``).
+
+    ``background`` (``"blurred"``, ``"sharp"``, ``"none"``), ``background_at`` and ``delta``
+    (``"blurred"``, ``"sharp"``): what becomes of the transmitted beam and of mirror and glass spots
+    (``spot_lighting``; anything but blurred needs the ``spots/`` that ``process`` writes).
 
     Returns
     -------
@@ -81,7 +90,16 @@ def relight_dataset(
         Relit pixels, row 0 at the top, in the environment's radiance units times ``2 ** exposure_ev``.
     """
     env = environment_of(environment, rotation)  # a map given as an object carries its own rotation
-    frames = relight_dataset_frames(path, env, [None], exposure_ev=exposure_ev, progress=progress)
+    frames = relight_dataset_frames(
+        path,
+        env,
+        [None],
+        exposure_ev=exposure_ev,
+        progress=progress,
+        background=background,
+        background_at=background_at,
+        delta=delta,
+    )
     return np.asarray(frames[0])
 
 
@@ -92,6 +110,9 @@ def relight_dataset_frames(
     *,
     exposure_ev: float = 0.0,
     progress: Progress | None = None,
+    background: Background = "blurred",
+    background_at: BackgroundAt = "infinity",
+    delta: Delta = "blurred",
 ) -> FloatArray:
     """The field relit under ``environment`` turned by each of ``rotations`` (3 x 3, or None: as loaded,
     composed after a map's own rotation), shape (E, R, C, 3), as ``relight_dataset`` for each; the field is
@@ -104,17 +125,13 @@ def relight_dataset_frames(
     calib = field_fisheye(dataset)
     base = environment_of(environment, None)
     store = os.fspath(dataset.path)
+    spots = SpotLighting.load(dataset, calib, background=background, background_at=background_at, delta=delta)
     with reading(dataset.path, FIELD):
         texels = np.asarray(field_array(store, "texels")[:])
         omega = np.asarray(field_array(store, "solid_angle")[:], dtype=np.float64)
+        environments = [base if rotation is None else base.rotated(rotation) for rotation in rotations]
         lighting = np.stack(
-            [
-                (base if rotation is None else base.rotated(rotation)).fisheye_radiance(calib)[
-                    texels[:, 0], texels[:, 1]
-                ]
-                * omega[:, None]
-                for rotation in rotations
-            ]
+            [env.fisheye_radiance(calib)[texels[:, 0], texels[:, 1]] * omega[:, None] for env in environments]
         )
         field = field_array(store, "reflectance")
         rows, cols, n, _ = field.shape
@@ -124,7 +141,10 @@ def relight_dataset_frames(
         for done, (r, c) in enumerate(blocks, start=1):
             block = np.asarray(field[r : r + br, c : c + bc])  # one chunk: decompressed once for every frame
             h, w = block.shape[:2]
-            relit = relight_with_lighting(block.reshape(h * w, n, 3), lighting)
+            flat = block.reshape(h * w, n, 3)
+            relit = relight_with_lighting(flat, lighting)
+            if spots is not None:
+                spots.correct(relit, flat, lighting, environments, (slice(r, r + h), slice(c, c + w)))
             out[:, r : r + h, c : c + w] = relit.reshape(len(rotations), h, w, 3)
             if progress is not None:
                 progress(done, len(blocks))

@@ -14,6 +14,7 @@ import argparse
 import math
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -110,9 +111,19 @@ def check_output(path: Path) -> Path:
     return path
 
 
-def render_image(args: argparse.Namespace, render: Renderer, *, unit: str, desc: str, what: str) -> int:
-    """Run ``render(dataset, env, rotation=, exposure_ev=, progress=)`` with a progress bar and write the
-    image to ``args.out``; shared by ``render`` and ``truth``."""
+def render_image(
+    args: argparse.Namespace,
+    render: Renderer,
+    *,
+    unit: str,
+    desc: str,
+    what: str,
+    options: dict[str, Any] | None = None,
+    alpha: NDArray[np.floating] | None = None,
+) -> int:
+    """Run ``render(dataset, env, rotation=, exposure_ev=, progress=, **options)`` with a progress bar and
+    write the image to ``args.out``, with ``alpha`` (R, C) as its matte when given; shared by ``render``
+    and ``truth``."""
     out = check_output(args.out)
     rotation = rotation_matrix(args)
     choice = exposure_choice(args)
@@ -124,12 +135,15 @@ def render_image(args: argparse.Namespace, render: Renderer, *, unit: str, desc:
             rotation=rotation,
             exposure_ev=0.0 if auto else choice,
             progress=progress,
+            **(options or {}),
         )
     exposure = ""
     if auto:
         ev = tonemap.auto_exposure_ev(image)
         image = image * 2.0**ev
         exposure = f" at {ev:+.2f} EV (auto{'' if args.exposure == AUTO else '; --exposure EV fixes it'})"
-    note = write_image(out, image)
+    note = write_image(out, image, alpha=alpha)
+    if alpha is not None:
+        note += "; with the matte as alpha"
     print(f"{out}: {image.shape[1]} x {image.shape[0]} {what} under {args.env}{exposure}{note}")
     return 0

@@ -163,7 +163,8 @@ def read_alpha(path: str | Path) -> NDArray[np.float32] | None:
     raw = _cv2_read(p, cv2.IMREAD_UNCHANGED)
     if raw.ndim != 3 or raw.shape[2] != 4:
         return None
-    return np.asarray(raw[..., 3], dtype=np.float32) / float(np.iinfo(raw.dtype).max)
+    top = 65535.0 if raw.dtype == np.uint16 else 255.0  # PNG alpha: 8 or 16 bits
+    return np.asarray(raw[..., 3], dtype=np.float32) / np.float32(top)
 
 
 def check_alpha(alpha: ArrayLike, shape: tuple[int, ...], *, source: str) -> NDArray[np.float32]:

@@ -1,0 +1,178 @@
+"""The background and delta-path choices of a relit image, applied block by block from ``spots/``.
+
+``relight_dataset`` sums every reflectance function against the environment as the fisheye sees it;
+``SpotLighting.correct`` then changes, per block of scan points, what ``spots/`` (``field_spots``) found:
+
+- ``background``: ``"blurred"`` keeps the transmitted spot as the dot product relit it (the paper's
+  renderings, the background seen through the fisheye's pixels); ``"sharp"`` replaces it by ``(1 - alpha)``
+  times the environment looked up at full resolution along the laser ray, at infinity (``background_at
+  ="infinity"``: the ray's direction, what a compositor's background plate is) or on the wall
+  (``"wall"``: the direction of the point where the ray meets the wall, as the stage measures its
+  lighting); ``"none"`` removes it, leaving the object over black: with ``alpha`` as the matte, the
+  premultiplied image a compositor puts over its own background.
+- ``delta``: ``"sharp"`` relights each compact spot (mirror and glass paths) with the environment at full
+  resolution in its direction, filtered to its own spread (``processing.spot_relight``); ``"blurred"``
+  keeps the dot product's.
+
+Where ``alpha`` is unknown (NaN: the transmitted spot's place is not measured) nothing of the background
+is changed and the pixel counts as covered. Where it is 0 (the whole beam passed; ``beam_matte.SNAP``) the
+pixel is the background alone (``sharp``) or nothing (``none``): the rest of its dot product is noise.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import zarr
+from numpy.typing import NDArray
+
+from dualstage.processing.beam_matte import wall_exit
+from dualstage.processing.errors import InputError
+from dualstage.processing.fisheye import FisheyeCalibration
+from dualstage.processing.spot_relight import footprint_radiance, texel_index, window_light, window_texels
+
+from .dataset import Dataset
+from .environment import EnvironmentMap
+from .field_meta import field_fingerprint, measured_image_mask
+from .spot_choices import BACKGROUND_AT, BACKGROUNDS, DELTAS, Background, BackgroundAt, Delta
+
+FloatArray = NDArray[np.float64]
+
+SPOT_ARRAYS = ("alpha", "transmitted_background", "expected", "count", "centre", "position", "energy")
+
+
+def spots_state(dataset: Dataset) -> str:
+    """``"current"`` (``spots/`` made from this field), ``"stale"`` (from an earlier one) or ``"none"``."""
+    root = zarr.open_group(os.fspath(dataset.path), mode="r")
+    group = root.get("spots")
+    if not isinstance(group, zarr.Group) or "alpha" not in group:
+        return "none"
+    made_from = group.attrs.get("field_fingerprint")
+    return "current" if made_from == field_fingerprint(dataset) else "stale"
+
+
+def dataset_alpha(dataset: Dataset) -> NDArray[np.float32]:
+    """The matte ``(R, C)`` of a dataset, 0..1, unknown points as covered (1); InputError without one."""
+    _require(dataset, "the matte")
+    alpha = np.asarray(zarr.open_array(os.fspath(dataset.path), path="spots/alpha", mode="r")[:])
+    return np.where(np.isfinite(alpha), alpha, 1.0).astype(np.float32)
+
+
+def _require(dataset: Dataset, what: str) -> None:
+    state = spots_state(dataset)
+    if state != "current":
+        reason = "has no spots/ group" if state == "none" else "has a spots/ group from an earlier field"
+        raise InputError(
+            f"{dataset.path}: {what} needs the scan's matte and spots, and the dataset {reason}: "
+            f"run `dualstage process {dataset.path}` again"
+        )
+
+
+@dataclass
+class SpotLighting:
+    """``spots/`` of one dataset, loaded for relighting under given choices."""
+
+    calib: FisheyeCalibration
+    background: Background
+    background_at: BackgroundAt
+    delta: Delta
+    window_px: float
+    index: NDArray[np.intp]
+    arrays: dict[str, NDArray[Any]]
+    origins: FloatArray
+    directions: FloatArray
+
+    @classmethod
+    def load(
+        cls,
+        dataset: Dataset,
+        calib: FisheyeCalibration,
+        *,
+        background: Background,
+        background_at: BackgroundAt,
+        delta: Delta,
+    ) -> SpotLighting | None:
+        """The corrections to make, or None where there are none (blurred background and delta paths)."""
+        if background not in BACKGROUNDS:
+            raise InputError(f"background: expected one of {', '.join(BACKGROUNDS)}, got {background!r}")
+        if background_at not in BACKGROUND_AT:
+            raise InputError(
+                f"background_at: expected one of {', '.join(BACKGROUND_AT)}, got {background_at!r}"
+            )
+        if delta not in DELTAS:
+            raise InputError(f"delta: expected one of {', '.join(DELTAS)}, got {delta!r}")
+        if background == "blurred" and delta == "blurred":
+            return None
+        _require(dataset, f"background {background!r} and delta {delta!r}")
+        store = os.fspath(dataset.path)
+        arrays: dict[str, NDArray[Any]] = {
+            name: np.asarray(zarr.open_array(store, path=f"spots/{name}", mode="r")[...])
+            for name in (*SPOT_ARRAYS, "background", "spread")
+        }
+        texels = np.asarray(zarr.open_array(store, path="field/texels", mode="r")[:])
+        index = texel_index(calib.height, calib.width, texels, _texel_measured(dataset, texels))
+        origins, directions = (np.asarray(a, dtype=np.float64) for a in dataset.rays())
+        rules = zarr.open_group(store, path="spots", mode="r").attrs.get("rules")
+        if not isinstance(rules, dict) or not isinstance(rules.get("window_px"), int | float):
+            raise InputError(f"{dataset.path}: spots: the rules it was measured with are missing")
+        window = float(rules["window_px"])
+        return cls(calib, background, background_at, delta, window, index, arrays, origins, directions)
+
+    def correct(
+        self,
+        relit: FloatArray,
+        block: NDArray[np.floating],
+        lighting: FloatArray,
+        environments: list[EnvironmentMap],
+        where: tuple[slice, slice],
+    ) -> None:
+        """Apply the choices to ``relit`` ``(E, P, 3)`` in place: the block ``(P, N, 3)`` of scan points
+        ``where`` (rows, cols), relit under ``lighting`` ``(E, N, 3)`` of ``environments``."""
+        pick = {name: values[where] for name, values in self.arrays.items()}
+        points = block.shape[0]
+        if self.delta == "sharp":
+            count = pick["count"].reshape(points)
+            spots = pick["centre"].shape[2]
+            used = np.arange(spots)[None, :] < count[:, None]  # (P, S)
+            if used.any():
+                centres = pick["centre"].reshape(points, spots, 2)
+                windows = np.where(used[..., None], window_texels(self.index, centres, self.window_px), -1)
+                light = window_light(block, lighting, windows, pick["background"].reshape(points, spots, 3))
+                position = pick["position"].reshape(points, spots, 2)[used].astype(np.float64)
+                spread = pick["spread"].reshape(points, spots, 3)[used].astype(np.float64)
+                energy = pick["energy"].reshape(points, spots, 3)[used].astype(np.float64)
+                for e, env in enumerate(environments):
+                    sharp = np.zeros((points, spots, 3))
+                    sharp[used] = energy * footprint_radiance(env.radiance, self.calib, position, spread)
+                    relit[e] += (sharp - light[e]).sum(axis=1)
+        if self.background == "blurred":
+            return
+        alpha = pick["alpha"].reshape(points).astype(np.float64)
+        known = np.isfinite(alpha)
+        centres = np.floor(pick["expected"].reshape(points, 1, 2)).astype(np.intp)
+        windows = np.where(known[:, None, None], window_texels(self.index, centres, self.window_px), -1)
+        light = window_light(block, lighting, windows, pick["transmitted_background"].reshape(points, 1, 3))
+        relit -= light[:, :, 0]
+        # Where the whole beam passed (alpha 0), no object is there: what the dot product holds beyond the
+        # transmitted spot is the field's noise against the environment (1.4 % rms of the background under
+        # the sun-and-sky map on the virtual stage), not light, and the pixel is the background alone.
+        relit[:, alpha == 0.0] = 0.0
+        if self.background == "none":
+            return
+        o = self.origins[where].reshape(points, 3)
+        d = self.directions[where].reshape(points, 3)
+        if self.background_at == "infinity":
+            towards = d / np.linalg.norm(d, axis=1, keepdims=True)
+        else:
+            towards = wall_exit(o, d)
+        share = np.where(known, 1.0 - np.clip(alpha, 0.0, 1.0), 0.0)[:, None]
+        for e, env in enumerate(environments):
+            relit[e] += share * env.radiance(towards)
+
+
+def _texel_measured(dataset: Dataset, texels: NDArray[np.integer]) -> NDArray[np.bool_]:
+    mask = measured_image_mask(dataset)
+    return np.asarray(mask[texels[:, 0], texels[:, 1]], dtype=bool)

@@ -98,11 +98,22 @@ def dataset_info(dataset: Dataset) -> dict[str, Any]:
         "missing_field_chunks": missing_field_chunks(dataset.path),
         "field_state": field_state(dataset.path),
         "preview": (dataset.path / "preview" / "zarr.json").is_file(),
+        "matte": _matte_summary(dataset.path),
         "resume": None if complete else f"dualstage scan --resume {dataset.path}",
         "plan": dataset.plan,
         "instrument": dataset.instrument,
         "calibration": calibration_summary(dataset.calibration),
     }
+
+
+def _matte_summary(path: Path) -> dict[str, Any] | None:
+    """The summary ``field_spots.write_spots`` left in ``spots/``'s attributes, or None (not made)."""
+    try:
+        attributes = json.loads((path / "spots" / "zarr.json").read_text()).get("attributes", {})
+    except (OSError, ValueError):
+        return None
+    summary = attributes.get("summary")
+    return summary if isinstance(summary, dict) else None
 
 
 def field_state(path: Path) -> str:

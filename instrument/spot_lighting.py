@@ -151,9 +151,12 @@ class SpotLighting:
         if self.background == "blurred":
             return
         alpha = pick["alpha"].reshape(points).astype(np.float64)
+        # Where the object takes the whole beam (alpha 1) or alpha is unknown, there is no transmitted spot
+        # to replace: what the window holds is the object's own light, and it stays.
         known = np.isfinite(alpha)
+        passed = known & (alpha < 1.0)
         centres = np.floor(pick["expected"].reshape(points, 1, 2)).astype(np.intp)
-        windows = np.where(known[:, None, None], window_texels(self.index, centres, self.window_px), -1)
+        windows = np.where(passed[:, None, None], window_texels(self.index, centres, self.window_px), -1)
         light = window_light(block, lighting, windows, pick["transmitted_background"].reshape(points, 1, 3))
         relit -= light[:, :, 0]
         # Where the whole beam passed (alpha 0), no object is there: what the dot product holds beyond the

@@ -51,6 +51,19 @@ def _seconds(t: float) -> str:
     return f"{t * 1e3:g} ms" if t < 1 else f"{t:g} s"
 
 
+def _matte(summary: dict[str, Any]) -> str:
+    """One line of the matte and spots (``spots/``) summary."""
+    points = int(summary["scan_points"])
+    covered = int(summary["covered"])
+    text = (
+        f"object covers {covered} of {points} scan points ({100.0 * covered / max(points, 1):.0f} %, "
+        f"{summary['partly_covered']} partly)"
+    )
+    if summary.get("unknown"):
+        text += f", {summary['unknown']} unknown (the transmitted spot not seen)"
+    return text + f"; {summary['spots']} mirror/glass spots at {summary['with_spots']} points"
+
+
 def _plural(n: int, word: str) -> str:
     return f"{n} {word}" if n == 1 else f"{n} {word}s"
 
@@ -161,6 +174,8 @@ def format_summary(info: dict[str, Any]) -> str:
         )
     elif info["field"]:
         lines.append("field       processed (field/)")
+        if info.get("matte"):
+            lines.append(f"matte       {_matte(info['matte'])}")
     elif info.get("field_state") == "interrupted" and info["complete"]:
         lines.append(f"field       processing was interrupted: run dualstage process {path} again")
     elif info["complete"]:

@@ -71,14 +71,13 @@ def test_sharp_background_and_mirror_against_the_full_resolution_truth(mirror: P
     background = truth_coverage(mirror) == 0.0
     before, after = _l2(blurred[background], truth[background]), _l2(sharp[background], truth[background])
     whole_before, whole_after = _l2(blurred, truth), _l2(sharp, truth)
-    print(
-        f"yaw {yaw}: background {before:.4f} -> {after:.4f}; whole image {whole_before:.4f} -> {whole_after:.4f}"
-    )
+    print(f"yaw {yaw}: background {before:.4f} -> {after:.4f}; image {whole_before:.4f} -> {whole_after:.4f}")
     assert after <= 0.01 < before
     # Where the stage measures the reflected direction (the field holds the mirror's 0.9 of the beam: none
     # of it went into a port or onto the wall the ball hides), every pixel is within 10 %.
     seen = measured_directions(mirror) & ~background
-    worst = float(np.max(np.linalg.norm(sharp - truth, axis=-1)[seen] / np.linalg.norm(truth, axis=-1)[seen]))
+    off = np.linalg.norm(sharp - truth, axis=-1) / np.linalg.norm(truth, axis=-1)
+    worst = float(off[seen].max())
     print(
         f"  measured mirror pixels {int(seen.sum())}: L2 {_l2(sharp[seen], truth[seen]):.4f}, worst {worst:.3f}"
     )

@@ -79,7 +79,8 @@ def test_sharp_background_and_mirror_against_the_full_resolution_truth(mirror: P
     off = np.linalg.norm(sharp - truth, axis=-1) / np.linalg.norm(truth, axis=-1)
     worst = float(off[seen].max())
     print(
-        f"  measured mirror pixels {int(seen.sum())}: L2 {_l2(sharp[seen], truth[seen]):.4f}, worst {worst:.3f}"
+        f"  measured mirror pixels {int(seen.sum())}: "
+        f"L2 {_l2(sharp[seen], truth[seen]):.4f}, worst {worst:.3f}"
     )
     assert worst <= 0.10
 

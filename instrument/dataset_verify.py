@@ -293,6 +293,7 @@ def _chunks(dataset: Dataset, report: VerifyReport, only: tuple[str, ...] | None
     # a field made with the record of its blocks has every chunk written, zeros too
     record = (dataset.path / "field" / "blocks_done" / "zarr.json").is_file()
     preview = _finished_preview(dataset.path)
+    spots = _finished_group(dataset.path, "spots", "summary")
     for name, array in _arrays(dataset, report):
         if only is not None and not name.startswith(only):
             continue
@@ -301,18 +302,23 @@ def _chunks(dataset: Dataset, report: VerifyReport, only: tuple[str, ...] | None
         grid = [range(math.ceil(s / c)) for s, c in zip(array.shape, array.chunks, strict=True)]
         for coords in itertools.product(*grid):
             required, affects, remedy = _role(
-                name, coords, array, layout, done, darks, processed and record, preview
+                name, coords, array, layout, done, darks, processed and record, preview, spots
             )
             yield _Chunk(dataset.path, array, name, coords, required, affects, remedy)
 
 
 def _finished_preview(path: Path) -> bool:
     """Whether ``preview/`` has the attributes written last (a stopped writing has not)."""
+    return _finished_group(path, "preview", "version")
+
+
+def _finished_group(path: Path, group: str, key: str) -> bool:
+    """Whether the group's attributes hold ``key``, written last (a stopped writing has not)."""
     try:
-        attributes = json.loads((path / "preview" / "zarr.json").read_text()).get("attributes", {})
+        attributes = json.loads((path / group / "zarr.json").read_text()).get("attributes", {})
     except (OSError, ValueError, AttributeError):
         return False
-    return isinstance(attributes, dict) and "version" in attributes
+    return isinstance(attributes, dict) and key in attributes
 
 
 def _codecs(array: zarr.Array[Any]) -> tuple[Any, ...]:
@@ -345,10 +351,12 @@ def _role(  # noqa: PLR0917 - one chunk's facts, all needed
     darks: set[int],
     processed: bool,
     preview: bool,
+    spots: bool = False,
 ) -> tuple[bool, str, Remedy]:
     """Whether the chunk must be there, what it holds, and what mends it. ``processed``: a finished field
     made with the record of its blocks (``field_resume``), whose every reflectance chunk is written;
-    ``preview``: a finished preview cache."""
+    ``preview``: a finished preview cache; ``spots``: a finished ``spots/`` (the matte), every chunk
+    written."""
     if name == "raw/frames" or name.startswith("telemetry/"):
         e, bi, bj = coords[:3]
         what = "frames" if name == "raw/frames" else f"{name.split('/')[1]} telemetry"
@@ -370,6 +378,8 @@ def _role(  # noqa: PLR0917 - one chunk's facts, all needed
         return processed and every, affects, Remedy.REPROCESS
     if name.startswith("preview/"):
         return preview and _checksummed(array), f"the preview cache's {name.split('/')[1]}", Remedy.REPROCESS
+    if name.startswith("spots/"):
+        return spots and _checksummed(array), f"the matte's and spots' {name.split('/')[1]}", Remedy.REPROCESS
     return False, f"array {name}", Remedy.RESTORE
 
 

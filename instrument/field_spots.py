@@ -41,6 +41,7 @@ from dualstage.processing.compact_spots import SpotImage, SpotRules, find_compac
 
 from .dataset import Dataset
 from .dataset_arrays import WRITE_ALL, checksummed
+from .dataset_verify import reading, refuse_damaged
 from .field_kernel import field_array
 from .field_meta import field_fingerprint, measured_image_mask
 from .relight_dataset import field_fisheye
@@ -76,7 +77,9 @@ def write_spots(dataset: Dataset, *, rules: SpotRules | None = None) -> None:
     texels = np.asarray(field_array(store, "texels")[:])
     omega = fisheye.solid_angle_map(calib)
     measured = measured_image_mask(dataset)
-    origins, directions = (np.asarray(a, dtype=np.float64) for a in dataset.rays())
+    refuse_damaged(dataset.path, ("rays/",), quick=True)
+    with reading(dataset.path, ("rays/",)):
+        origins, directions = (np.asarray(a, dtype=np.float64) for a in dataset.rays())
     expected = expected_pixel(calib, origins, directions)
     rows, cols = int(field.shape[0]), int(field.shape[1])
     s = rules.max_spots

@@ -35,6 +35,7 @@ from dualstage.processing.fisheye import FisheyeCalibration
 from dualstage.processing.spot_relight import footprint_radiance, texel_index, window_light, window_texels
 
 from .dataset import Dataset
+from .dataset_verify import reading, refuse_damaged
 from .environment import EnvironmentMap
 from .field_meta import field_fingerprint, measured_image_mask
 from .spot_choices import BACKGROUND_AT, BACKGROUNDS, DELTAS, Background, BackgroundAt, Delta
@@ -57,7 +58,9 @@ def spots_state(dataset: Dataset) -> str:
 def dataset_alpha(dataset: Dataset) -> NDArray[np.float32]:
     """The matte ``(R, C)`` of a dataset, 0..1, unknown points as covered (1); InputError without one."""
     _require(dataset, "the matte")
-    alpha = np.asarray(zarr.open_array(os.fspath(dataset.path), path="spots/alpha", mode="r")[:])
+    refuse_damaged(dataset.path, ("spots/alpha",), quick=True)
+    with reading(dataset.path, ("spots/alpha",)):
+        alpha = np.asarray(zarr.open_array(os.fspath(dataset.path), path="spots/alpha", mode="r")[:])
     return np.where(np.isfinite(alpha), alpha, 1.0).astype(np.float32)
 
 
@@ -108,13 +111,16 @@ class SpotLighting:
             return None
         _require(dataset, f"background {background!r} and delta {delta!r}")
         store = os.fspath(dataset.path)
-        arrays: dict[str, NDArray[Any]] = {
-            name: np.asarray(zarr.open_array(store, path=f"spots/{name}", mode="r")[...])
-            for name in (*SPOT_ARRAYS, "background", "spread")
-        }
-        texels = np.asarray(zarr.open_array(store, path="field/texels", mode="r")[:])
+        read = ("rays/", "spots/", "field/texels")
+        refuse_damaged(dataset.path, read, quick=True)  # a deleted chunk would read as zeros
+        with reading(dataset.path, read):  # a changed byte: named when its chunk is read
+            arrays: dict[str, NDArray[Any]] = {
+                name: np.asarray(zarr.open_array(store, path=f"spots/{name}", mode="r")[...])
+                for name in (*SPOT_ARRAYS, "background", "spread")
+            }
+            texels = np.asarray(zarr.open_array(store, path="field/texels", mode="r")[:])
+            origins, directions = (np.asarray(a, dtype=np.float64) for a in dataset.rays())
         index = texel_index(calib.height, calib.width, texels, _texel_measured(dataset, texels))
-        origins, directions = (np.asarray(a, dtype=np.float64) for a in dataset.rays())
         rules = zarr.open_group(store, path="spots", mode="r").attrs.get("rules")
         if not isinstance(rules, dict) or not isinstance(rules.get("window_px"), int | float):
             raise InputError(f"{dataset.path}: spots: the rules it was measured with are missing")

@@ -3,8 +3,8 @@
 Run as ``python -m tests.damage_fuzz CLEAN WORK SEED [all]``, a subprocess of the test, so that a crash of
 the decompressor (a segmentation fault) fails the test rather than killing pytest. With ``all``: every
 array of the processed dataset CLEAN (25) with every kind of damage (``KINDS``), 100 cases, 6 minutes here;
-without: two kinds for each group of arrays (raw, telemetry, rays, field, preview), each on an array of the
-group chosen at random, 10 cases, for the suite. Each case's copy under WORK has one chunk file of its
+without: two kinds for each group of arrays (raw, telemetry, rays, field, spots, preview), each on an array
+of the group chosen at random, 12 cases, for the suite. Each case's copy under WORK has one chunk file of its
 array, chosen at random, damaged; then ``info``, ``verify``, ``render`` (exact, and the preview for damage
 to the preview), ``truth`` (for damage to the rays) and ``process`` run on it in this process through
 ``dualstage.app.cli.main``. Each case is printed as one JSON line as soon as it is

@@ -40,9 +40,12 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from dualstage.instrument.dataset import Dataset
 from dualstage.instrument.environment import EnvironmentMap
 from dualstage.instrument.image_files import write_image
 from dualstage.instrument.relight_dataset import relight_dataset
+from dualstage.instrument.spot_choices import BACKGROUNDS
+from dualstage.instrument.spot_lighting import dataset_alpha, spots_state
 from dualstage.instrument.units import format_seconds
 from dualstage.processing.envmap.io import READ_SUFFIXES
 from dualstage.processing.tonemap import auto_exposure_ev
@@ -68,6 +71,14 @@ BUILTINS = (
     ("Orientation test map", "builtin:orientation"),
 )
 ENVIRONMENT_SIZE = 512  # lat-long height of a built-in map: 0.35 degrees a pixel, finer than any texel
+
+
+#: Save still's background choices: label and ``relight_dataset``'s ``background`` (docs/radiometry.md).
+STILL_BACKGROUNDS = (
+    ("Sharp (full resolution)", "sharp"),
+    ("Blurred (as the fisheye saw it)", "blurred"),
+    ("None (object over black, alpha)", "none"),
+)
 
 
 class QtPreviewWindow(QMainWindow):
@@ -223,6 +234,16 @@ class QtPreviewWindow(QMainWindow):
         look.addRow("Exposure", exposure_row)
         look.addRow("Tone curve", self.tonemap_combo)
         look.addRow(self.background_box)
+        self.still_background_combo = QComboBox()
+        for label, value in STILL_BACKGROUNDS:
+            self.still_background_combo.addItem(label, value)
+        self.still_background_combo.setToolTip(
+            "What Save still writes behind the object: the environment at full resolution along each "
+            "laser ray (mirror and glass spots sharp too), the fisheye's blurred view of it, or nothing "
+            "(the object over black with its matte as alpha, for a compositor). Needs the matte that "
+            "dualstage process measures; a dataset processed before it existed is saved blurred."
+        )
+        look.addRow("Still's background", self.still_background_combo)
         layout.addWidget(look_box)
 
         state_box = QGroupBox("Rendering")
@@ -410,10 +431,24 @@ class QtPreviewWindow(QMainWindow):
             return
         env, exposure = self._posed_environment(self.view.rotation), self._export_exposure(path)
 
+        choice = next(b for b in BACKGROUNDS if b == self.still_background_combo.currentData())
+
         def work() -> str:
             with _logged_export(path):
-                image = relight_dataset(self.dataset, env, exposure_ev=exposure)
-                return write_image(path, image)
+                dataset = Dataset.open(self.dataset)
+                if spots_state(dataset) != "current":  # processed before the matte: as the fisheye saw it
+                    return write_image(path, relight_dataset(self.dataset, env, exposure_ev=exposure)) + (
+                        " (background blurred: this dataset has no matte; process it again for one)"
+                    )
+                image = relight_dataset(
+                    self.dataset,
+                    env,
+                    exposure_ev=exposure,
+                    background=choice,
+                    delta="sharp",
+                )
+                alpha = dataset_alpha(dataset) if choice == "none" else None
+                return write_image(path, image, alpha=alpha)
 
         self._export_started("still", path)
         self.tasks.submit(work, lambda note: self._export_done(f"{path} written{note}"), self._export_failed)

@@ -182,7 +182,7 @@ def test_every_command_on_chunks_damaged_every_way_answers_one_clear_line(clean,
         cwd=Path(__file__).parents[2],
     )
     cases = [json.loads(line) for line in result.stdout.splitlines()]
-    assert result.returncode == 0 and len(cases) == 5 * 2, result.stderr[-2000:]
+    assert result.returncode == 0 and len(cases) == 6 * 2, result.stderr[-2000:]
     assert {case["kind"] for case in cases} == set(KINDS)
     for case in cases:
         what = f"{case['array']} {case['kind']} ({case['file']})"
@@ -196,8 +196,10 @@ def test_every_command_on_chunks_damaged_every_way_answers_one_clear_line(clean,
         assert case["file"] in results["verify"]["stdout"], what
         group = case["array"].split("/")[0]
         reads_field = case["array"] in ("field/reflectance", "field/texels", "field/solid_angle")
+        # render's sharp background (the default) reads the rays and the matte and spots too
         if "render" in results:
-            assert results["render"]["status"] == (2 if reads_field else 0), what
+            reads = reads_field or group in ("rays", "spots")
+            assert results["render"]["status"] == (2 if reads else 0), what
         if group == "preview":
             assert results["render_preview"]["status"] == 2, what
         if group == "rays":

@@ -23,7 +23,7 @@ from dualstage.instrument.environment import EnvironmentMap
 from dualstage.instrument.process_dataset import process_dataset
 from dualstage.instrument.relight_dataset import relight_dataset
 from dualstage.processing import tonemap
-from dualstage.processing.envmap import builtin_envmap, read_envmap, write_envmap
+from dualstage.processing.envmap import builtin_envmap, read_alpha, read_envmap, write_envmap
 
 from ...virtual_datasets import record
 
@@ -280,8 +280,20 @@ def test_exports_are_exact(qtbot, window, tmp_path):
     window.save_still(still)
     qtbot.waitUntil(still.exists, timeout=30_000)
     qtbot.waitUntil(window.still_button.isEnabled, timeout=10_000)
-    expected = relight_dataset(window.dataset, window.environment.rotated(window.view.rotation))
+    posed = window.environment.rotated(window.view.rotation)
+    # the still's background is sharp by default (the dataset has its matte): render's default
+    expected = relight_dataset(window.dataset, posed, background="sharp", delta="sharp")
     np.testing.assert_allclose(read_envmap(still), np.maximum(expected, 0), rtol=1e-6, atol=1e-9)
+    window.still_background_combo.setCurrentIndex(
+        [window.still_background_combo.itemData(i) for i in range(3)].index("none")
+    )
+    alone = tmp_path / "alone.exr"
+    window.save_still(alone)
+    qtbot.waitUntil(alone.exists, timeout=30_000)
+    qtbot.waitUntil(window.still_button.isEnabled, timeout=10_000)
+    expected = relight_dataset(window.dataset, posed, background="none", delta="sharp")
+    np.testing.assert_allclose(read_envmap(alone), np.maximum(expected, 0), rtol=1e-6, atol=1e-9)
+    assert read_alpha(alone) is not None  # the matte, for a compositor
     frames = tmp_path / "turn_%02d.exr"
     window.save_turntable(frames, 3)
     assert window.export_progress.isVisible()

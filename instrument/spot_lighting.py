@@ -83,6 +83,7 @@ class SpotLighting:
     background_at: BackgroundAt
     delta: Delta
     window_px: float
+    matte_window_px: float
     index: NDArray[np.intp]
     arrays: dict[str, NDArray[Any]]
     origins: FloatArray
@@ -125,7 +126,10 @@ class SpotLighting:
         if not isinstance(rules, dict) or not isinstance(rules.get("window_px"), int | float):
             raise InputError(f"{dataset.path}: spots: the rules it was measured with are missing")
         window = float(rules["window_px"])
-        return cls(calib, background, background_at, delta, window, index, arrays, origins, directions)
+        matte_window = float(rules.get("matte_window_px", window))
+        return cls(
+            calib, background, background_at, delta, window, matte_window, index, arrays, origins, directions
+        )
 
     def correct(
         self,
@@ -162,7 +166,9 @@ class SpotLighting:
         known = np.isfinite(alpha)
         passed = known & (alpha < 1.0)
         centres = np.floor(pick["expected"].reshape(points, 1, 2)).astype(np.intp)
-        windows = np.where(passed[:, None, None], window_texels(self.index, centres, self.window_px), -1)
+        windows = np.where(
+            passed[:, None, None], window_texels(self.index, centres, self.matte_window_px), -1
+        )
         light = window_light(block, lighting, windows, pick["transmitted_background"].reshape(points, 1, 3))
         relit -= light[:, :, 0]
         # Where the whole beam passed (alpha 0), no object is there: what the dot product holds beyond the

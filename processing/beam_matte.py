@@ -5,7 +5,8 @@ intensity in the expected location of the directly transmitted laser for each la
 ``(o, d)`` that misses the object lights the wall where it leaves the unit sphere, ``wall_exit(o, d)``; the
 fisheye sees that wall point at ``expected_pixel``. Calibration scales reflectance so that an empty-sphere
 wall spot integrates to 1 (DESIGN "Units"), so the energy found in the spot's window there
-(``compact_spots.measure_window``: the window's excess over its ring's median, per channel) is the fraction
+(``compact_spots.measure_window`` with ``matte_window_px``: the window's excess over its ring's median,
+per channel) is the fraction
 ``T`` of the beam that passed, and
 
     alpha = 1 - T   (channel mean; clipped to [0, 1]),
@@ -65,7 +66,7 @@ def transmitted_spot(
     """The window at the expected place ``(row, col)`` (continuous) and what it holds."""
     row, col = (float(v) for v in np.asarray(expected, dtype=np.float64))
     centre = (int(np.floor(row)), int(np.floor(col)))
-    return centre, measure_window(image, centre, rules)
+    return centre, measure_window(image, centre, rules, window_px=rules.matte_window_px)
 
 
 def alpha_of(measure: WindowMeasure) -> float:

@@ -48,6 +48,10 @@ class SpotRules:
 
     window_px: float = 5.0
     ring_px: float = 2.0
+    #: The transmitted beam's window (``beam_matte``): small, as the direct spot is the lens's own (0.58 px
+    #: rms here) at a place calibration knows to 0.003 px, and glass sends the light it refracts a few
+    #: pixels away, which a 5 px window would count as passed.
+    matte_window_px: float = 2.5
     min_energy: float = 0.004
     min_contrast: float = 2.0
     max_rms_px: float = 1.6
@@ -123,11 +127,15 @@ def _gather(image: SpotImage, centre: tuple[int, int], offsets: IntArray) -> tup
     return rows[seen], cols[seen]
 
 
-def measure_window(image: SpotImage, centre: tuple[int, int], rules: SpotRules) -> WindowMeasure:
-    """The spot in the window about pixel ``centre`` (row, col); see the module docstring."""
-    offsets = stencil(rules.window_px)
+def measure_window(
+    image: SpotImage, centre: tuple[int, int], rules: SpotRules, *, window_px: float | None = None
+) -> WindowMeasure:
+    """The spot in the window about pixel ``centre`` (row, col), ``window_px`` (default
+    ``rules.window_px``) in radius; see the module docstring."""
+    radius = rules.window_px if window_px is None else window_px
+    offsets = stencil(radius)
     rows, cols = _gather(image, centre, offsets)
-    ring_rows, ring_cols = _gather(image, centre, ring_stencil(rules.window_px, rules.ring_px))
+    ring_rows, ring_cols = _gather(image, centre, ring_stencil(radius, rules.ring_px))
     values = np.asarray(image.values[rows, cols], dtype=np.float64)
     if ring_rows.size:
         background = np.median(np.asarray(image.values[ring_rows, ring_cols], dtype=np.float64), axis=0)

@@ -1,9 +1,13 @@
 """What the relighting window reads from a dataset (no Qt): the preview cache, and from the scan's rays the
 view's direction and which scan pixels see the object.
 
-A ray that passes farther than the calibration's ``sphere.object_radius`` from the centre misses the object
-and sees the environment past it (``foreground`` False there); with no object radius entered, every pixel
-counts as the object's.
+Where ``process`` measured the matte (``spots/``, docs/radiometry.md), it says which scan pixels see the
+object (``foreground``: alpha > 0) and by how much (``coverage``: alpha), and the pixels whose whole beam
+passed the object (alpha 0) show the environment at full resolution along their rays
+(``background_rays``), as ``dualstage render --background sharp`` does. Without a matte (a dataset
+processed before it existed), a ray that passes farther than the calibration's ``sphere.object_radius``
+from the centre misses the object and sees the environment past it (``foreground`` False there); with no
+object radius entered, every pixel counts as the object's.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from numpy.typing import NDArray
 from dualstage.instrument.dataset import Dataset
 from dualstage.instrument.dataset_verify import refuse_damaged
 from dualstage.instrument.preview_cache import load_preview
+from dualstage.instrument.spot_lighting import dataset_alpha, spots_state
 from dualstage.processing.fisheye import FisheyeCalibration
 from dualstage.processing.preview_transport import PreviewTransport
 
@@ -24,7 +29,9 @@ from dualstage.processing.preview_transport import PreviewTransport
 @dataclass(frozen=True)
 class PreviewData:
     """The renderer's inputs (``instrument.preview_cache.PreviewCache``) and the view's geometry:
-    ``view_direction`` (3,), the mean ray direction; ``foreground`` (R, C) bool."""
+    ``view_direction`` (3,), the mean ray direction; ``foreground`` (R, C) bool; ``coverage`` (R, C)
+    float32 0..1; ``background_rays`` (R, C, 3) unit ray directions, NaN where the object covers any of
+    the beam, or None without a matte; ``has_matte``: the dataset's ``spots/`` is current."""
 
     transport: PreviewTransport
     texels: NDArray[np.int32]
@@ -32,6 +39,9 @@ class PreviewData:
     fisheye: FisheyeCalibration
     view_direction: NDArray[np.float64]
     foreground: NDArray[np.bool_]
+    coverage: NDArray[np.float32]
+    background_rays: NDArray[np.float64] | None
+    has_matte: bool
 
 
 def ray_miss_distance(origins: NDArray[np.float64], directions: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -47,10 +57,36 @@ def load_preview_data(path: Path) -> PreviewData:
     refuse_damaged(Path(path), ("rays/",), quick=False)  # one small chunk each: checked whole
     dataset = Dataset.open(path)
     origins, directions = dataset.rays()
+    mean = directions.reshape(-1, 3).mean(axis=0)
+    view = mean / np.linalg.norm(mean)
+    unit = directions / np.linalg.norm(directions, axis=-1, keepdims=True)
+    if spots_state(dataset) == "current":
+        coverage = dataset_alpha(dataset)
+        passed = coverage == 0.0
+        rays = np.where(passed[..., None], unit, np.nan)
+        return PreviewData(
+            cache.transport,
+            cache.texels,
+            cache.solid_angle,
+            cache.fisheye,
+            view,
+            ~passed,
+            coverage,
+            rays,
+            True,
+        )
     radius = float(dataset.calibration.get("sphere", {}).get("object_radius", 0.0))
     foreground = (
         ray_miss_distance(origins, directions) < radius if radius > 0 else np.ones(origins.shape[:2], bool)
     )
-    mean = directions.reshape(-1, 3).mean(axis=0)
-    view = mean / np.linalg.norm(mean)
-    return PreviewData(cache.transport, cache.texels, cache.solid_angle, cache.fisheye, view, foreground)
+    return PreviewData(
+        cache.transport,
+        cache.texels,
+        cache.solid_angle,
+        cache.fisheye,
+        view,
+        foreground,
+        foreground.astype(np.float32),
+        None,
+        False,
+    )

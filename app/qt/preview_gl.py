@@ -9,8 +9,11 @@ freely (the arcball); the arrow keys turn it about the view's up and right axes,
 view axis (Shift: 1 degree instead of 5). When the pose has
 rested for ``PreviewView.refine_after_s``, ``exact_requested`` asks the window for the exact relight of
 that pose; ``show_exact`` puts it in place of the preview, through the same tone curve, if the pose is
-still the same. With the background off, scan pixels whose rays miss the object's bounding sphere (the
-environment seen past the object) are drawn black.
+still the same. With the background off, scan pixels are darkened by the share of their beam that passed
+the object (the matte; without one, those whose rays miss the object's bounding sphere are drawn black).
+With it on and ``background_rays`` given, the scan pixels whose whole beam passed the object show the
+environment at full resolution along their rays (``dualstage render --background sharp``), written into
+the preview's relit image before its tone curve.
 """
 
 from __future__ import annotations
@@ -69,7 +72,9 @@ def preview_format() -> QSurfaceFormat:
 
 class QtPreviewGl(QOpenGLWidget):
     """See the module docstring. ``make_renderer(ctx)`` builds the renderer in the widget's context;
-    ``foreground`` (R, C) is 1 where a scan pixel's ray meets the object's bounding sphere."""
+    ``foreground`` (R, C) is True where a scan pixel sees the object; ``coverage`` (R, C) how much of its
+    beam the object covers (default: ``foreground``); ``background_rays`` (R, C, 3) the unit directions of
+    the rays that see only the environment, NaN elsewhere (``models.preview_data``)."""
 
     exact_requested = Signal(int, object)  # revision, rotation (3, 3)
     frame_drawn = Signal(float)  # milliseconds of GPU work of the last preview frame
@@ -82,6 +87,9 @@ class QtPreviewGl(QOpenGLWidget):
         environment: EnvironmentMap,
         foreground: NDArray[np.bool_],
         parent: QWidget | None = None,
+        *,
+        coverage: NDArray[np.float32] | None = None,
+        background_rays: NDArray[np.float64] | None = None,
     ) -> None:
         super().__init__(parent)
         self.setObjectName("preview-gl")
@@ -93,6 +101,8 @@ class QtPreviewGl(QOpenGLWidget):
         self._environment = environment
         self._environment_dirty = True
         self.foreground = foreground
+        self.coverage = foreground.astype(np.float32) if coverage is None else coverage
+        self._sharp = None if background_rays is None else _SharpBackground(background_rays)
         self.renderer: GlPreviewRenderer | None = None
         self.ctx: moderngl.Context | None = None
         self.gl_error = ""
@@ -115,7 +125,7 @@ class QtPreviewGl(QOpenGLWidget):
             return
         self._mask_program = self.ctx.program(vertex_shader=MASK_VERTEX, fragment_shader=MASK_FRAGMENT)
         self._mask_draw = self.ctx.vertex_array(self._mask_program, [])
-        keep = np.ascontiguousarray(self.foreground[::-1].astype(np.float32))
+        keep = np.ascontiguousarray(self.coverage[::-1].astype(np.float32))
         self._keep = self.ctx.texture((keep.shape[1], keep.shape[0]), 1, keep.tobytes(), dtype="f4")
         self._keep.filter = (moderngl.NEAREST, moderngl.NEAREST)
 
@@ -148,6 +158,8 @@ class QtPreviewGl(QOpenGLWidget):
             renderer.relit_texture.write(np.ascontiguousarray(rgba).tobytes())
         else:
             renderer.draw(view.rotation, exposure_ev=view.exposure_ev)
+            if view.background and self._sharp is not None:
+                self._sharp.write(renderer, self._environment, view.rotation, view.exposure_ev)
         rect = self.viewport_rect()
         renderer.tonemap_to(fbo, rect, tonemap=view.tonemap)
         if not view.background:
@@ -234,3 +246,30 @@ class QtPreviewGl(QOpenGLWidget):
 def frames_per_second(milliseconds: float) -> float:
     """The rate the GPU's frame time allows."""
     return 1000.0 / milliseconds if milliseconds > 0 and math.isfinite(milliseconds) else 0.0
+
+
+class _SharpBackground:
+    """The environment at full resolution along the rays that see only it, written into the renderer's
+    relit image (RGBA float32, row 0 at the bottom) over the preview's blurred view of it."""
+
+    def __init__(self, rays: NDArray[np.float64]) -> None:
+        upright = rays[::-1]  # the texture's row 0 is the image's bottom
+        self.where = np.nonzero(np.all(np.isfinite(upright), axis=-1))
+        self.directions = np.ascontiguousarray(upright[self.where])
+
+    def write(
+        self,
+        renderer: GlPreviewRenderer,
+        environment: EnvironmentMap,
+        rotation: NDArray[np.float64],
+        exposure_ev: float,
+    ) -> None:
+        if self.directions.shape[0] == 0:
+            return
+        texture = renderer.relit_texture
+        rows, cols = texture.height, texture.width
+        rgba = np.frombuffer(texture.read(), dtype=np.float32).reshape(rows, cols, 4).copy()
+        # The posed map is the environment turned by ``rotation``: L'(d) = L(rotation^T d).
+        radiance = environment.radiance(self.directions @ np.asarray(rotation, dtype=np.float64))
+        rgba[self.where[0], self.where[1], :3] = radiance * 2.0**exposure_ev
+        texture.write(rgba.tobytes())

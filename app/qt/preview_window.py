@@ -127,7 +127,14 @@ class QtPreviewWindow(QMainWindow):
         def make_renderer(ctx: Any) -> GlPreviewRenderer:
             return GlPreviewRenderer(ctx, data.transport, data.texels, data.solid_angle, data.fisheye)
 
-        self.gl = QtPreviewGl(view, make_renderer, env, data.foreground)
+        self.gl = QtPreviewGl(
+            view,
+            make_renderer,
+            env,
+            data.foreground,
+            coverage=data.coverage,
+            background_rays=data.background_rays,
+        )
         self.gl.exact_requested.connect(self._exact_requested)
         self.gl.pose_changed.connect(self._pose_to_panel)
         self.setCentralWidget(self.gl)
@@ -420,7 +427,15 @@ class QtPreviewWindow(QMainWindow):
             log.warning("exact relight failed: %s", exc)
             self.mode_label.setText(f"exact relight failed: {exc}")
 
-        self.tasks.submit(lambda: relight_dataset(self.dataset, env), done, failed)
+        # With the matte, the exact image's background and mirror/glass spots are sharp, as render's
+        sharp = self.data is not None and self.data.has_matte
+
+        def exact() -> NDArray[np.float64]:
+            if sharp:
+                return relight_dataset(self.dataset, env, background="sharp", delta="sharp")
+            return relight_dataset(self.dataset, env)
+
+        self.tasks.submit(exact, done, failed)
         self._show_mode()
 
     # --- exports ------------------------------------------------------------------------------------
@@ -460,6 +475,12 @@ class QtPreviewWindow(QMainWindow):
         env, start, exposure = self.environment, self.view.rotation.copy(), self._export_exposure(path)
         self.export_progress.setRange(0, frames)
         progress = self._progress_relay()
+        # frames carry no matte: "none" is drawn sharp; a dataset without a matte, blurred
+        choice = self.still_background_combo.currentData()
+        sharp = self.data is not None and self.data.has_matte
+        spots = (
+            {"background": "blurred" if choice == "blurred" else "sharp", "delta": "sharp"} if sharp else {}
+        )
 
         def work() -> Path:
             with _logged_export(path):
@@ -471,6 +492,7 @@ class QtPreviewWindow(QMainWindow):
                     start=start,
                     exposure_ev=exposure,
                     progress=progress,
+                    spots=spots,
                 )
 
         self._export_started("turntable", path)

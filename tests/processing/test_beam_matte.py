@@ -57,7 +57,9 @@ def _edge_image(passed: float, *, hole: bool = False) -> SpotImage:
 def test_alpha_is_the_share_of_the_beam_that_did_not_reach_its_place(passed: float) -> None:
     centre, m = transmitted_spot(_edge_image(passed), (20.4, 20.6), SpotRules())
     assert centre == (20, 20)
-    assert alpha_of(m) == pytest.approx(1.0 - passed, abs=1e-6)
+    # The 2.5 px window about pixel (20, 20) misses the spot's tail beyond ~2.3 px of its centre:
+    # exp(-2.3^2 / (2 * 0.5^2)) = 2.5e-5 of it (a pixel-boxed Gaussian's tail is a little thinner).
+    assert alpha_of(m) == pytest.approx(1.0 - passed, abs=2.5e-5 * passed + 1e-9)
 
 
 def test_alpha_is_unknown_where_the_place_is_not_seen() -> None:

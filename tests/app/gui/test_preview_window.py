@@ -74,9 +74,14 @@ def _scan_pixels(gl):
     return out
 
 
-def _exact_display(window, rotation, **kwargs):
+def _exact(window, rotation):
+    """The exact relight the window shows: the dataset has its matte, so background and spots are sharp."""
     env = window.environment.rotated(rotation)
-    image = relight_dataset(window.dataset, env) * 2.0**window.view.exposure_ev
+    return relight_dataset(window.dataset, env, background="sharp", delta="sharp")
+
+
+def _exact_display(window, rotation, **kwargs):
+    image = _exact(window, rotation) * 2.0**window.view.exposure_ev
     return tonemap.to_display_8bit(np.maximum(image, 0.0), **kwargs)
 
 
@@ -216,7 +221,7 @@ def test_exposure_tone_curve_background_and_environment(qtbot, window, tmp_path)
     assert (_scan_pixels(gl).astype(int) <= base).all() and (_scan_pixels(gl).astype(int) < base).any()
     window.exposure_box.setValue(0.0)
     window.tonemap_combo.setCurrentIndex(window.tonemap_combo.findData("filmic"))
-    exact = relight_dataset(window.dataset, window.environment.rotated(window.view.rotation))
+    exact = _exact(window, window.view.rotation)
     filmic = np.round(tonemap.filmic_encode(np.maximum(exact, 0.0)) * 255)
     np.testing.assert_allclose(_scan_pixels(gl), filmic, atol=1)
     window.tonemap_combo.setCurrentIndex(window.tonemap_combo.findData("srgb"))
@@ -237,7 +242,8 @@ def test_exposure_tone_curve_background_and_environment(qtbot, window, tmp_path)
     np.testing.assert_allclose(
         _scan_pixels(gl),
         tonemap.to_display_8bit(
-            np.maximum(relight_dataset(window.dataset, studio), 0), exposure_ev=window.view.exposure_ev
+            np.maximum(relight_dataset(window.dataset, studio, background="sharp", delta="sharp"), 0),
+            exposure_ev=window.view.exposure_ev,
         ),
         atol=1,
     )
@@ -261,7 +267,7 @@ def test_exposure_tone_curve_background_and_environment(qtbot, window, tmp_path)
 def test_auto_exposure_sets_the_ev_from_the_exact_relight_as_shown(qtbot, window):
     gl = window.gl
     assert window.auto_exposure_button.isEnabled()  # the first pose is refined
-    exact = relight_dataset(window.dataset, window.environment.rotated(window.view.rotation))
+    exact = _exact(window, window.view.rotation)
     qtbot.mouseClick(window.auto_exposure_button, Qt.MouseButton.LeftButton)
     expected = tonemap.auto_exposure_ev(exact)
     assert expected != pytest.approx(0.0, abs=0.1)  # the default would not do
@@ -301,6 +307,11 @@ def test_exports_are_exact(qtbot, window, tmp_path):
         lambda: (tmp_path / "turn_02.exr").exists() and window.turntable_button.isEnabled(), timeout=60_000
     )
     assert "turn_%02d.exr written" in window.export_label.text()
+    # a turntable's frames carry no matte: with "none" chosen they are drawn sharp; the first is the pose
+    first = relight_dataset(window.dataset, posed, background="sharp", delta="sharp")
+    np.testing.assert_allclose(
+        read_envmap(tmp_path / "turn_00.exr"), np.maximum(first, 0), rtol=1e-5, atol=1e-7
+    )
 
 
 def test_closing_the_window_while_an_exact_relight_runs_is_silent(qtbot, dataset, monkeypatch, caplog):
@@ -377,3 +388,21 @@ def test_closing_the_window_during_an_export_asks_and_the_export_is_logged_when_
         release.set()
         tasks._pool.shutdown(wait=True)
     assert still.exists() and any(f"{still} written" in r.getMessage() for r in caplog.records)
+
+
+def test_the_preview_shows_the_background_sharp_where_the_whole_beam_passed(qtbot, window):
+    gl = window.gl
+    gl.exact = None  # the GPU preview's own frame, not the exact image
+    shown = _scan_pixels(gl)
+    rays = window.data.background_rays
+    passed = np.all(np.isfinite(rays), axis=-1)
+    assert passed.any() and not passed.all()
+    # the environment at full resolution along each ray, turned as the view turns it: L(R^T d)
+    sharp = window.environment.radiance(rays[passed] @ window.view.rotation) * 2.0**window.view.exposure_ev
+    np.testing.assert_allclose(shown[passed], tonemap.to_display_8bit(sharp[None])[0], atol=1)
+    # the preview's own view of the background is the fisheye's, blurred: visibly different
+    saved, gl._sharp = gl._sharp, None
+    blurred = _scan_pixels(gl)
+    gl._sharp = saved
+    assert np.abs(blurred[passed].astype(int) - shown[passed].astype(int)).max() > 2
+    assert np.all(window.data.coverage[~passed] > 0)  # the rest: the object covers some of the beam

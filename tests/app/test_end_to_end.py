@@ -48,7 +48,12 @@ def test_relit_scan_matches_the_ground_truth(tmp_path: Path, scene, env, rotatio
     )
     _dualstage("process", data)
     for rotate in rotations:
-        _dualstage("render", data, "--env", env, "--rotate", rotate, "--out", tmp_path / "relit.exr")
+        # the paper's pipeline, as the fisheye sees background and spots, against the truth at the stage's
+        # resolution (tests/app/test_end_to_end_sharp.py: the sharp ones against the full-resolution truth)
+        blurred = ("--background", "blurred", "--delta", "blurred")
+        _dualstage(
+            "render", data, "--env", env, "--rotate", rotate, *blurred, "--out", tmp_path / "relit.exr"
+        )
         _dualstage("truth", data, "--env", env, "--rotate", rotate, "--out", tmp_path / "truth.exr")
         relit = read_envmap(tmp_path / "relit.exr").astype(np.float64)
         truth = read_envmap(tmp_path / "truth.exr").astype(np.float64)

@@ -117,3 +117,42 @@ def test_a_diffuse_ball_keeps_its_relit_pixels_and_has_no_spots(tmp_path: Path) 
     sharp = relight_dataset(data, ENV, background="sharp", delta="sharp")
     covered = read_alpha_of(data) == 1.0
     np.testing.assert_array_equal(sharp[covered], blurred[covered])
+
+
+def _refused(capsys: pytest.CaptureFixture[str], argv: list[str], *words: str) -> None:
+    try:
+        status = main(argv)
+    except SystemExit as exc:  # argparse's usage errors
+        status = int(exc.code or 0)
+    assert status == 2
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if "error:" in line]
+    assert len(err) == 1 and err[0].startswith(f"dualstage {argv[0]}: error: "), err
+    for word in words:
+        assert word in err[0], err[0]
+
+
+def test_without_a_matte_render_says_so_and_refuses_what_needs_it(
+    mirror: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import shutil  # noqa: PLC0415
+
+    import zarr  # noqa: PLC0415
+
+    old = tmp_path / "old"
+    shutil.copytree(mirror, old)
+    del zarr.open_group(str(old), mode="r+")["spots"]  # as a dataset processed before the matte existed
+    out = tmp_path / "old.exr"
+    assert main(["render", str(old), "--env", ENV, "--out", str(out)]) == 0
+    note = capsys.readouterr().err
+    assert "no matte or spots" in note and f"dualstage process {old}" in note
+    np.testing.assert_allclose(
+        read_envmap(out), np.maximum(relight_dataset(old, ENV), 0), rtol=1e-6, atol=1e-9
+    )
+    _refused(
+        capsys, ["render", str(old), "--env", ENV, "--background", "sharp", "--out", str(out)], "process"
+    )
+    turn = str(tmp_path / "t.mp4")
+    _refused(
+        capsys, ["render", str(mirror), "--env", ENV, "--turntable", "2", "--alpha", "--out", turn], "matte"
+    )
+    _refused(capsys, ["render", str(mirror), "--env", ENV, "--background", "grey", "--out", str(out)], "grey")

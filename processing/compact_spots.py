@@ -35,7 +35,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import ndimage
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -172,26 +171,39 @@ def find_compact_spots(
     """The compact spots of one reflectance function, brightest first, at most ``rules.max_spots``.
 
     ``exclude``: a centre pixel (the expected place of the directly transmitted beam, which the matte
-    measures): no spot is taken whose window overlaps its window.
+    measures): no spot is taken whose window overlaps its window. Only local maxima among the brightest
+    pixels are tried, and only those bright enough to be the peak of a spot the rules would accept: a
+    Gaussian spot of ``min_energy`` and rms ``max_rms_px`` puts ``min_energy / (2 pi max_rms_px^2)`` of
+    the beam in its peak pixel.
     """
     luminance = np.where(image.measured, np.asarray(image.values, dtype=np.float64).mean(axis=2), 0.0)
-    peaks = (luminance > 0.0) & (luminance >= ndimage.maximum_filter(luminance, size=3, mode="constant"))
-    rows, cols = np.nonzero(peaks)
-    if rows.size == 0:
-        return []
-    order = np.argsort(luminance[rows, cols])[::-1][: rules.candidates]
+    flat = luminance.ravel()
+    tried = min(4 * rules.candidates, flat.size)
+    top = np.argpartition(flat, flat.size - tried)[flat.size - tried :]
+    top = top[np.argsort(flat[top])[::-1]]
+    peak_floor = rules.min_energy / (2.0 * math.pi * rules.max_rms_px**2)
+    omega = image.solid_angle.ravel()
+    w = luminance.shape[1]
     taken: list[CompactSpot] = []
     apart = 2.0 * rules.window_px
-    for k in order:
-        centre = (int(rows[k]), int(cols[k]))
+    measured_windows = 0
+    for index in top:
+        value = float(flat[index])
+        if value <= 0.0 or measured_windows == rules.candidates:
+            break
+        if value * float(omega[index]) < peak_floor:
+            continue
+        row, col = divmod(int(index), w)
+        if value < float(luminance[max(row - 1, 0) : row + 2, max(col - 1, 0) : col + 2].max()):
+            continue  # not a local maximum
+        centre = (row, col)
         blocked = [s.centre for s in taken] + ([exclude] if exclude is not None else [])
         if any(math.hypot(centre[0] - b[0], centre[1] - b[1]) <= apart for b in blocked):
             continue
+        measured_windows += 1
         m = measure_window(image, centre, rules)
         energy = float(m.energy.mean())
-        floor = float(np.mean(m.background)) * float(
-            image.solid_angle[centre] * stencil(rules.window_px).shape[0]
-        )
+        floor = float(np.mean(m.background)) * float(omega[index] * stencil(rules.window_px).shape[0])
         if energy < rules.min_energy or energy < rules.min_contrast * max(floor, 0.0):
             continue
         if not m.rms_px <= rules.max_rms_px:

@@ -18,6 +18,7 @@ array                      shape, dtype          meaning
 ``energy``                 (R, C, S, 3) float32  each spot's energy per channel (fraction of the beam)
 ``background``             (R, C, S, 3) float32  each spot's ring median, 1/sr
 ``spread``                 (R, C, S, 3) float32  its own covariance (rr, rc, cc) px^2, lens taken out
+``field_energy``           (R, C, 3) float32     the field's ``sum F dOmega`` per channel (its reflectance)
 =========================  ====================  ============================================================
 
 The attributes hold the rules (``SpotRules``), the lens's point-spread rms measured from the transmitted
@@ -65,6 +66,7 @@ def spot_arrays(rows: int, cols: int, spots: int) -> dict[str, tuple[tuple[int, 
         "energy": ((rows, cols, spots, 3), "float32"),
         "background": ((rows, cols, spots, 3), "float32"),
         "spread": ((rows, cols, spots, 3), "float32"),
+        "field_energy": ((rows, cols, 3), "float32"),
     }
 
 
@@ -75,6 +77,7 @@ def write_spots(dataset: Dataset, *, rules: SpotRules | None = None) -> None:
     calib = field_fisheye(dataset)
     field = field_array(store, "reflectance")
     texels = np.asarray(field_array(store, "texels")[:])
+    texel_omega = np.asarray(field_array(store, "solid_angle")[:], dtype=np.float32)  # as relighting sums
     omega = fisheye.solid_angle_map(calib)
     measured = measured_image_mask(dataset)
     refuse_damaged(dataset.path, ("rays/",), quick=True)
@@ -93,6 +96,8 @@ def write_spots(dataset: Dataset, *, rules: SpotRules | None = None) -> None:
     for r0 in range(0, rows, br):
         for c0 in range(0, cols, bc):
             block = np.asarray(field[r0 : r0 + br, c0 : c0 + bc], dtype=np.float32)
+            h, w = block.shape[:2]
+            out["field_energy"][r0 : r0 + h, c0 : c0 + w] = np.einsum("rcnk,n->rck", block, texel_omega)
             for i in range(block.shape[0]):
                 for j in range(block.shape[1]):
                     r, c = r0 + i, c0 + j

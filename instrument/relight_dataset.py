@@ -81,8 +81,8 @@ def relight_dataset(
     """The dataset's field relit under ``environment`` (a file, ``builtin:NAME`` or an ``EnvironmentMap``).
 
     ``background`` (``"blurred"``, ``"sharp"``, ``"none"``), ``background_at`` and ``delta``
-    (``"blurred"``, ``"sharp"``): what becomes of the transmitted beam and of mirror and glass spots
-    (``spot_lighting``; anything but blurred needs the ``spots/`` that ``process`` writes).
+    (``"blurred"``, ``"sharp"``, ``"seen"``): what becomes of the transmitted beam and of mirror and glass
+    spots (``spot_lighting``; anything but blurred needs the ``spots/`` that ``process`` writes).
 
     Returns
     -------

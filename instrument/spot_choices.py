@@ -7,7 +7,7 @@ from typing import Literal
 
 Background = Literal["sharp", "blurred", "none"]
 BackgroundAt = Literal["infinity", "wall"]
-Delta = Literal["sharp", "blurred"]
+Delta = Literal["sharp", "seen", "blurred"]
 BACKGROUNDS: tuple[Background, ...] = ("sharp", "blurred", "none")
 BACKGROUND_AT: tuple[BackgroundAt, ...] = ("infinity", "wall")
-DELTAS: tuple[Delta, ...] = ("sharp", "blurred")
+DELTAS: tuple[Delta, ...] = ("sharp", "seen", "blurred")

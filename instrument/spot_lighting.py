@@ -11,8 +11,11 @@
   lighting); ``"none"`` removes it, leaving the object over black: with ``alpha`` as the matte, the
   premultiplied image a compositor puts over its own background.
 - ``delta``: ``"sharp"`` relights each compact spot (mirror and glass paths) with the environment at full
-  resolution in its direction, filtered to its own spread (``processing.spot_relight``); ``"blurred"``
-  keeps the dot product's.
+  resolution in its direction, filtered to its own spread (``processing.spot_relight``), and a mirror
+  point whose reflected beam went where the stage does not see (a port, the wall the object hides) as
+  its neighbours predict (``processing.unseen_spots``): their reflectance times the environment in the
+  direction their spots continue to; ``"seen"`` does the first only (such points stay as dark as
+  measured); ``"blurred"`` keeps the dot product's.
 
 Where ``alpha`` is unknown (NaN: the transmitted spot's place is not measured) nothing of the background
 is changed and the pixel counts as covered. Where it is 0 (the whole beam passed; ``beam_matte.SNAP``) the
@@ -29,10 +32,12 @@ import numpy as np
 import zarr
 from numpy.typing import NDArray
 
+from dualstage.processing import fisheye
 from dualstage.processing.beam_matte import wall_exit
 from dualstage.processing.errors import InputError
 from dualstage.processing.fisheye import FisheyeCalibration
 from dualstage.processing.spot_relight import footprint_radiance, texel_index, window_light, window_texels
+from dualstage.processing.unseen_spots import UnseenLight, unseen_spots
 
 from .dataset import Dataset
 from .dataset_verify import reading, refuse_damaged
@@ -88,6 +93,7 @@ class SpotLighting:
     arrays: dict[str, NDArray[Any]]
     origins: FloatArray
     directions: FloatArray
+    unseen: UnseenLight | None
 
     @classmethod
     def load(
@@ -117,18 +123,30 @@ class SpotLighting:
         with reading(dataset.path, read):  # a changed byte: named when its chunk is read
             arrays: dict[str, NDArray[Any]] = {
                 name: np.asarray(zarr.open_array(store, path=f"spots/{name}", mode="r")[...])
-                for name in (*SPOT_ARRAYS, "background", "spread")
+                for name in (*SPOT_ARRAYS, "background", "spread", "field_energy")
             }
             texels = np.asarray(zarr.open_array(store, path="field/texels", mode="r")[:])
             origins, directions = (np.asarray(a, dtype=np.float64) for a in dataset.rays())
-        index = texel_index(calib.height, calib.width, texels, _texel_measured(dataset, texels))
+        measured = measured_image_mask(dataset)
+        index = texel_index(calib.height, calib.width, texels, measured[texels[:, 0], texels[:, 1]])
         rules = zarr.open_group(store, path="spots", mode="r").attrs.get("rules")
         if not isinstance(rules, dict) or not isinstance(rules.get("window_px"), int | float):
             raise InputError(f"{dataset.path}: spots: the rules it was measured with are missing")
         window = float(rules["window_px"])
         matte_window = float(rules.get("matte_window_px", window))
+        unseen = _unseen(calib, arrays, measured, window) if delta == "sharp" else None
         return cls(
-            calib, background, background_at, delta, window, matte_window, index, arrays, origins, directions
+            calib,
+            background,
+            background_at,
+            delta,
+            window,
+            matte_window,
+            index,
+            arrays,
+            origins,
+            directions,
+            unseen,
         )
 
     def correct(
@@ -143,7 +161,7 @@ class SpotLighting:
         ``where`` (rows, cols), relit under ``lighting`` ``(E, N, 3)`` of ``environments``."""
         pick = {name: values[where] for name, values in self.arrays.items()}
         points = block.shape[0]
-        if self.delta == "sharp":
+        if self.delta != "blurred":
             count = pick["count"].reshape(points)
             spots = pick["centre"].shape[2]
             used = np.arange(spots)[None, :] < count[:, None]  # (P, S)
@@ -158,6 +176,16 @@ class SpotLighting:
                     sharp = np.zeros((points, spots, 3))
                     sharp[used] = energy * footprint_radiance(env.radiance, self.calib, position, spread)
                     relit[e] += (sharp - light[e]).sum(axis=1)
+        if self.unseen is not None:
+            filled = self.unseen.filled[where].reshape(points)
+            if filled.any():
+                # The point is a mirror's: its reflectance (what it saw plus what it lost) times the
+                # environment where its light went, instead of a dot product that holds only a part of
+                # it and, in that part, the stage's own inter-reflections (the wall the beam lit).
+                total = self.unseen.reflectance[where].reshape(points, 3)[filled]
+                towards = self.unseen.direction[where].reshape(points, 3)[filled]
+                for e, env in enumerate(environments):
+                    relit[e, filled] = total * env.radiance(towards)
         if self.background == "blurred":
             return
         alpha = pick["alpha"].reshape(points).astype(np.float64)
@@ -188,6 +216,26 @@ class SpotLighting:
             relit[e] += share * env.radiance(towards)
 
 
-def _texel_measured(dataset: Dataset, texels: NDArray[np.integer]) -> NDArray[np.bool_]:
-    mask = measured_image_mask(dataset)
-    return np.asarray(mask[texels[:, 0], texels[:, 1]], dtype=bool)
+def _unseen(
+    calib: FisheyeCalibration, arrays: dict[str, NDArray[Any]], measured: NDArray[np.bool_], window_px: float
+) -> UnseenLight:
+    """``unseen_spots`` over the whole scan: a direction is hidden where a spot's window about its pixel
+    reaches a pixel the field did not measure (or leaves the image)."""
+
+    def hidden(directions: FloatArray) -> NDArray[np.bool_]:
+        rows, cols = fisheye.direction_to_pixel(calib, directions)
+        ok = np.isfinite(rows) & np.isfinite(cols)
+        centres = np.stack([np.where(ok, rows, 0.0), np.where(ok, cols, 0.0)], axis=-1)
+        windows = window_texels(seen_index, np.floor(centres).astype(np.intp), window_px)
+        return np.asarray(~ok | (windows < 0).any(axis=-1))
+
+    seen_index = np.where(measured, 0, -1).astype(np.intp)
+    position = arrays["position"].astype(np.float64)
+    used = np.arange(position.shape[2])[None, None, :] < arrays["count"][..., None]
+    towards = np.zeros((*position.shape[:3], 3))
+    towards[used] = fisheye.pixel_to_direction(calib, position[used][:, 0], position[used][:, 1])
+    seen = arrays["field_energy"].astype(np.float64)
+    energy = arrays["energy"].astype(np.float64)
+    return unseen_spots(
+        arrays["alpha"], seen, arrays["count"], directions=towards, energy=energy, hidden=hidden
+    )

@@ -29,9 +29,11 @@ IntArray = NDArray[np.intp]
 #: ``radiance(directions (M, 3)) -> (M, 3)``: an environment at its own resolution.
 Radiance = Callable[[FloatArray], FloatArray]
 
-#: Directions a filtered look-up averages: a Gaussian's stratified rings.
-FILTER_SAMPLES = 24
-RINGS = 3
+#: Directions a filtered look-up averages. A footprint that a sharp edge (the sun's) cuts needs many:
+#: 24 in three rings put an edge's share up to 0.066 off the Gaussian's, and the sun-and-sky map's glints
+#: 9-16 % off; 256 on a sunflower, 0.012 (tests/processing/test_spot_relight.py).
+FILTER_SAMPLES = 256
+GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
 
 
 def texel_index(
@@ -84,17 +86,17 @@ def window_light(
 
 @functools.lru_cache(maxsize=1)
 def _unit_gaussian(count: int) -> FloatArray:
-    """(count, 2) offsets of a 2-D Gaussian: ``RINGS`` rings at stratified radii, each of ``count / RINGS``
-    evenly spaced angles (turned by half a step from ring to ring), so the mean is exactly 0 (a linear
-    environment is looked up at the centre) and the covariance exactly isotropic, scaled to a per-axis
-    variance of exactly 1."""
-    per_ring = count // RINGS
-    level = (np.arange(RINGS) + 0.5) / RINGS
-    radius = np.sqrt(-2.0 * np.log1p(-level))  # Rayleigh of sigma 1: the radius of a 2-D unit Gaussian
-    ring, step = np.divmod(np.arange(RINGS * per_ring), per_ring)
-    angle = 2.0 * math.pi * (step + 0.5 * (ring % 2)) / per_ring
-    out = np.stack([radius[ring] * np.cos(angle), radius[ring] * np.sin(angle)], axis=1)
-    out /= np.sqrt((out**2).sum(axis=1).mean() / 2.0)
+    """(count, 2) offsets of a 2-D unit Gaussian: a sunflower (each point the golden angle on from the
+    last) at radii from the Rayleigh distribution's inverse CDF at stratified levels, as the beam's own
+    rays are laid out; then centred and whitened, so the mean is exactly 0 (a linear environment is
+    looked up at the centre) and the covariance exactly the identity."""
+    index = np.arange(count)
+    radius = np.sqrt(-2.0 * np.log1p(-(index + 0.5) / count))  # Rayleigh of sigma 1
+    angle = index * GOLDEN_ANGLE
+    out = np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=1)
+    out -= out.mean(axis=0)
+    values, vectors = np.linalg.eigh(out.T @ out / count)
+    out = np.asarray(out @ (vectors / np.sqrt(values)) @ vectors.T, dtype=np.float64)
     out.flags.writeable = False
     return out
 

@@ -13,8 +13,10 @@ passed the object: replaced by the environment at full resolution along the ray,
 (``--background-at infinity``, the default: the ray's direction, what a compositor's background plate
 is; ``wall``: where the ray meets the sphere wall, as the stage measures its lighting), kept as the
 fisheye saw it (the paper's blurred background), or removed (the object over black, premultiplied, with
-the matte as alpha). ``--delta sharp|blurred`` (default sharp): mirror reflections and refracted spots
-relit with the environment at full resolution in their direction, or as the fisheye saw them.
+the matte as alpha). ``--delta sharp|seen|blurred`` (default sharp): mirror reflections and refracted
+spots relit with the environment at full resolution in their direction, and a mirror's light that went
+where the stage does not see (a port, the wall the object hides) inferred from its neighbours; ``seen``:
+the spots sharp, nothing inferred; ``blurred``: as the fisheye saw them.
 ``--alpha`` writes the matte as the image's alpha (EXR: A channel; PNG: RGBA). A dataset processed before
 the matte existed has no ``spots/``: the defaults are then blurred, and the command says so.
 
@@ -83,8 +85,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument(
         "--delta",
         choices=DELTAS,
-        help="mirror and glass spots: sharp (the environment at full resolution in their direction, the "
-        "default) or blurred (as the fisheye saw them)",
+        help="mirror and glass spots: sharp (the environment at full resolution in their direction, and a "
+        "mirror's light lost into a port or the hidden wall inferred from its neighbours: the default), "
+        "seen (sharp, nothing inferred) or blurred (as the fisheye saw them)",
     )
     parser.add_argument(
         "--alpha",

@@ -73,6 +73,7 @@ def test_sharp_background_and_mirror_against_the_full_resolution_truth(mirror: P
     whole_before, whole_after = _l2(blurred, truth), _l2(sharp, truth)
     print(f"yaw {yaw}: background {before:.4f} -> {after:.4f}; image {whole_before:.4f} -> {whole_after:.4f}")
     assert after <= 0.01 < before
+    assert whole_after <= 0.03  # the bound for the mirror's whole image (measured 0.006 here)
     # Where the stage measures the reflected direction (the field holds the mirror's 0.9 of the beam: none
     # of it went into a port or onto the wall the ball hides), every pixel is within 10 %.
     seen = measured_directions(mirror) & ~background
@@ -83,6 +84,16 @@ def test_sharp_background_and_mirror_against_the_full_resolution_truth(mirror: P
         f"L2 {_l2(sharp[seen], truth[seen]):.4f}, worst {worst:.3f}"
     )
     assert worst <= 0.10
+    # Where it does not (the reflected beam went into the camera's port or onto the wall the ball hides),
+    # the light is inferred from the neighbours (unseen_spots); "seen" leaves those pixels as measured.
+    unseen = ~measured_directions(mirror) & ~background & (truth_coverage(mirror) == 1.0)
+    measured_only = relight_dataset(
+        mirror, ENV, rotation=rotation, background="sharp", delta="seen", background_at="wall"
+    )
+    inferred, as_seen = _l2(sharp[unseen], truth[unseen]), _l2(measured_only[unseen], truth[unseen])
+    print(f"  unseen mirror pixels {int(unseen.sum())}: seen {as_seen:.4f} -> inferred {inferred:.4f}")
+    assert unseen.sum() >= 4 and inferred <= 0.05 < as_seen
+    np.testing.assert_array_equal(measured_only[~unseen], sharp[~unseen])
 
 
 def measured_directions(dataset: Path) -> np.ndarray:

@@ -78,3 +78,31 @@ def test_an_environment_looked_up_at_a_spot_is_the_environment_there() -> None:
     at = fisheye.pixel_to_direction(calib, positions[:, 0], positions[:, 1])
     looked = footprint_radiance(sky, calib, positions, np.zeros((2, 3)))
     np.testing.assert_allclose(looked, sky(at), rtol=1e-12)
+
+
+def test_a_sharp_edge_across_the_footprint_takes_the_gaussians_share() -> None:
+    """The sun's edge across a glint: the filtered look-up of a step must be the Gaussian's own share,
+    Phi(offset / sigma), for any offset and angle of the edge, within a sunflower's discrepancy for a
+    straight edge, N^(-2/3) (0.025 at 256; measured 0.012). Three rings of 8 samples, the first filter,
+    missed it by 0.066 here (and by 16 % on a glint under the sun): its share jumps as the edge passes a
+    ring's samples."""
+    import math  # noqa: PLC0415
+
+    calib = FisheyeCalibration.centred(384)
+    centre = np.array([[150.0, 170.0]])
+    sigma = 0.6  # px, the size of a glint's footprint on the virtual stage
+    worst = 0.0
+    for angle in np.linspace(0.0, math.pi, 7, endpoint=False):
+        normal = np.array([math.cos(angle), math.sin(angle)])
+        for offset in np.linspace(-1.5, 1.5, 13):
+
+            def step(d: np.ndarray, normal: np.ndarray = normal, offset: float = offset) -> np.ndarray:
+                rows, cols = fisheye.direction_to_pixel(calib, d)
+                side = (rows - centre[0, 0]) * normal[0] + (cols - centre[0, 1]) * normal[1] > offset * sigma
+                return np.repeat(side[:, None].astype(np.float64), 3, axis=1)
+
+            got = footprint_radiance(step, calib, centre, np.array([[sigma**2, 0.0, sigma**2]]))[0, 0]
+            want = 0.5 * math.erfc(offset / math.sqrt(2.0))
+            worst = max(worst, abs(got - want))
+    print(f"worst edge share error: {worst:.4f}")
+    assert worst <= FILTER_SAMPLES ** (-2.0 / 3.0)

@@ -3,7 +3,9 @@
 Relights a processed dataset (``dualstage process``) under an environment map. ``--method exact`` (the
 default): every reflectance function summed against the environment resampled into the calibration's
 fisheye, energy kept (docs/radiometry.md). ``--method preview``: one frame of the real-time preview, the
-dataset's preview cache relit on the GPU through OpenGL in a headless EGL context (docs/preview.md).
+dataset's preview cache relit on the GPU through OpenGL in a headless EGL context (docs/preview.md), its
+background as ``--background`` says where the whole beam passed the object (mirror and glass spots and
+partly covered edges as the preview relights them, blurred).
 The image is the view along the scan rays, row 0 at the top; EXR is linear radiance in the map's units
 (times 2**EV with ``--exposure``, unscaled by default), PNG is 8-bit sRGB exposed automatically unless
 ``--exposure EV`` fixes it (the EV chosen is printed).
@@ -113,7 +115,26 @@ def run(args: argparse.Namespace) -> int:
     if args.method == "preview":
         from dualstage.app.preview.headless import render_preview  # noqa: PLC0415 (OpenGL: only when asked)
 
-        return render_image(args, render_preview, unit="frame", desc="preview", what="relit (preview)")
+        if args.delta not in (None, "blurred"):
+            raise InputError(
+                f"--delta {args.delta}: the preview relights mirror and glass spots blurred; "
+                "leave out --delta or use --method exact"
+            )
+        if args.background_at != "infinity":
+            raise InputError("--background-at wall: the preview draws the background at infinity only")
+        options, alpha, note = _spot_choices(args)
+        code = render_image(
+            args,
+            render_preview,
+            unit="frame",
+            desc="preview",
+            what="relit (preview)",
+            options={"background": options["background"]},
+            alpha=alpha,
+        )
+        if note:
+            print(note, file=sys.stderr)
+        return code
     from dualstage.instrument.relight_dataset import relight_dataset  # noqa: PLC0415 (dask: 1 s to load)
 
     options, alpha, note = _spot_choices(args)

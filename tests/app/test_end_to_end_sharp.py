@@ -167,3 +167,42 @@ def test_without_a_matte_render_says_so_and_refuses_what_needs_it(
         capsys, ["render", str(mirror), "--env", ENV, "--turntable", "2", "--alpha", "--out", turn], "matte"
     )
     _refused(capsys, ["render", str(mirror), "--env", ENV, "--background", "grey", "--out", str(out)], "grey")
+
+
+def test_the_preview_frame_draws_the_background_sharp_too(
+    mirror: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``render --method preview``: the GPU frame's background, where the whole beam passed, is the
+    environment along the ray at full resolution (as the relighting window's preview draws it)."""
+    from dualstage.app.preview.gl_context import (  # noqa: PLC0415
+        GlUnavailableError,
+        release_standalone,
+        standalone_context,
+    )
+
+    try:
+        release_standalone(standalone_context())
+    except GlUnavailableError as exc:
+        pytest.skip(str(exc))
+    truth = truth_dataset(mirror, ENV, resolution="full", at="infinity")
+    background = truth_coverage(mirror) == 0.0
+    frames = {}
+    for choice in ("sharp", "blurred", "none"):
+        out = tmp_path / f"{choice}.exr"
+        argv = ["render", str(mirror), "--env", ENV, "--method", "preview", "--background", choice]
+        assert main([*argv, "--out", str(out)]) == 0
+        frames[choice] = read_envmap(out)
+    sharp, blurred = (
+        _l2(frames["sharp"][background], truth[background]),
+        _l2(frames["blurred"][background], truth[background]),
+    )
+    with capsys.disabled():
+        print(f"preview background: blurred {blurred:.4f} -> sharp {sharp:.4f}")
+    assert sharp <= 0.01 < blurred
+    assert np.all(frames["none"][read_alpha_of(mirror) == 0.0] == 0.0)
+    np.testing.assert_array_equal(frames["none"][~background], frames["sharp"][~background])
+    capsys.readouterr()
+    out = str(tmp_path / "x.exr")
+    preview = ["render", str(mirror), "--env", ENV, "--method", "preview", "--out", out]
+    _refused(capsys, [*preview, "--delta", "sharp"], "--method exact")
+    _refused(capsys, [*preview, "--background-at", "wall"], "infinity")

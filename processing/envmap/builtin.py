@@ -134,24 +134,36 @@ def _sun_sky(
 def _softbox(
     shape: tuple[int, int], centre: FloatArray, width_deg: float, height_deg: float, sub: int = 4
 ) -> FloatArray:
-    """Fraction of each pixel inside a rectangle of angular width x height facing the sphere centre."""
+    """Fraction of each pixel inside a rectangle of angular width x height facing the sphere centre.
+
+    Only the pixels whose centre lies inside the rectangle grown by two pixels' angle on each side are
+    supersampled (a few per cent of a map): a sub-pixel point is within half a pixel's diagonal of its
+    pixel's centre, and the tangent-plane angles this test uses move by at most 1.2 times that for a box
+    up to 60 degrees tall, so every other pixel has no point inside and is 0, as the full sum gives."""
     # Seen from the centre looking at the box, image right is centre x z (right x up = -centre).
     right = np.cross(centre, [0.0, 0.0, 1.0])
     if np.linalg.norm(right) < 1e-9:  # a box straight overhead or below: any horizontal right will do
         right = np.array([1.0, 0.0, 0.0])
     right /= np.linalg.norm(right)
     up = np.cross(right, centre)
-    h, w = shape
-    rows, cols = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
-    d = _subpixel_directions(shape, rows.reshape(-1), cols.reshape(-1), sub)
-    depth = d @ centre
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inside = (
-            (depth > 0)
-            & (np.abs((d @ right) / depth) <= math.tan(math.radians(width_deg) / 2))
-            & (np.abs((d @ up) / depth) <= math.tan(math.radians(height_deg) / 2))
-        )
-    return np.asarray(inside.mean(axis=1).reshape(shape), dtype=np.float64)
+    h = shape[0]
+    half_width, half_height = math.radians(width_deg) / 2, math.radians(height_deg) / 2
+
+    def inside(d: FloatArray, grow: float) -> NDArray[np.bool_]:
+        depth = d @ centre
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.asarray(
+                (depth > 0)
+                & (np.abs((d @ right) / depth) <= math.tan(min(half_width + grow, 1.5)))
+                & (np.abs((d @ up) / depth) <= math.tan(min(half_height + grow, 1.5)))
+            )
+
+    margin = 2.0 * math.pi / h  # two pixels' angle of a lat-long row
+    near = inside(layouts.direction_map(layouts.LATLONG, shape), margin)
+    rows, cols = np.nonzero(near)
+    out = np.zeros(shape)
+    out[rows, cols] = inside(_subpixel_directions(shape, rows, cols, sub), 0.0).mean(axis=1)
+    return out
 
 
 def _studio(shape: tuple[int, int]) -> FloatArray:

@@ -21,12 +21,13 @@ from dualstage.processing.rotation import euler_to_matrix
 
 CAMERA = json.dumps({"camera": {"width": 192, "height": 192, "cx": 96.8, "cy": 95.4, "radius": 93.7}})
 PLAN = "rows = 16\ncols = 16\nblock = [8, 8]\nexposures = [2e-7, 0.0005, 0.004, 0.032]\ndark_frames = 2\n"
+SMALL_PLAN = "rows = 8\ncols = 8\nblock = [4, 4]\nexposures = [2e-7, 0.0005, 0.004, 0.032]\ndark_frames = 2\n"
 ENV = "builtin:sun-sky"
 
 
-def _scan(tmp_path: Path, scene: str) -> Path:
+def _scan(tmp_path: Path, scene: str, *, plan_text: str = PLAN) -> Path:
     plan = tmp_path / "plan.toml"
-    plan.write_text(PLAN)
+    plan.write_text(plan_text)
     data = tmp_path / scene
     args = ["scan", plan, "--scene", scene, "--seed", "2", "--option", f"overrides={CAMERA}", "--out", data]
     assert main([str(a) for a in args]) == 0
@@ -120,13 +121,15 @@ def test_the_command_line_writes_the_matte_and_the_object_alone(mirror: Path, tm
 
 
 def test_a_diffuse_ball_keeps_its_relit_pixels_and_has_no_spots(tmp_path: Path) -> None:
-    data = _scan(tmp_path, "diffuse-sphere")
+    # 8 x 8 is enough to see the spot detector leave a diffuse ball alone, in a quarter of the time
+    data = _scan(tmp_path, "diffuse-sphere", plan_text=SMALL_PLAN)
     import zarr  # noqa: PLC0415
 
     assert int(np.asarray(zarr.open_array(str(data), path="spots/count")[:]).sum()) == 0
     blurred = relight_dataset(data, ENV)
     sharp = relight_dataset(data, ENV, background="sharp", delta="sharp")
     covered = read_alpha_of(data) == 1.0
+    assert covered.sum() >= 16  # the ball fills the middle of the scan
     np.testing.assert_array_equal(sharp[covered], blurred[covered])
 
 

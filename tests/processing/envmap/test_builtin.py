@@ -120,3 +120,42 @@ def test_load_envmap_reads_files_and_infers_the_layout(tmp_path):
     assert envmap.load_envmap(tmp_path / "v.exr", layout="cube").layout == "cube-vertical"
     with pytest.raises(InputError, match=r"ll\.exr: the angular layout needs a square"):
         envmap.load_envmap(tmp_path / "ll.exr", layout="angular")
+
+
+@pytest.mark.parametrize(
+    ("elevation", "azimuth", "width", "height", "size"),
+    [
+        (30.0, 45.0, 40.0, 30.0, 64),
+        (75.0, -90.0, 60.0, 20.0, 96),
+        (5.0, 179.0, 30.0, 60.0, 80),
+        (90.0, 0, 20, 20, 48),
+    ],
+)
+def test_a_softbox_supersamples_only_near_it_and_gets_every_pixel_the_full_sum_gets(
+    elevation: float, azimuth: float, width: float, height: float, size: int
+) -> None:
+    """The softbox's coverage, computed near the box only, is bit for bit the 4 x 4 supersampled fraction
+    of every pixel of the map (a box by the pole, one across the seam, one overhead)."""
+    from dualstage.processing.envmap import layouts  # noqa: PLC0415
+    from dualstage.processing.envmap.builtin import _softbox, _subpixel_directions  # noqa: PLC0415
+
+    shape = layouts.layout_shape(layouts.LATLONG, size)
+    centre = direction(elevation, azimuth)
+    right = np.cross(centre, [0.0, 0.0, 1.0])
+    if np.linalg.norm(right) < 1e-9:
+        right = np.array([1.0, 0.0, 0.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, centre)
+    rows, cols = np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij")
+    d = _subpixel_directions(shape, rows.reshape(-1), cols.reshape(-1), 4)
+    depth = d @ centre
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inside = (
+            (depth > 0)
+            & (np.abs((d @ right) / depth) <= math.tan(math.radians(width) / 2))
+            & (np.abs((d @ up) / depth) <= math.tan(math.radians(height) / 2))
+        )
+    full = inside.mean(axis=1).reshape(shape)
+    got = _softbox(shape, centre, width, height)
+    assert full.any()
+    np.testing.assert_array_equal(got, full)

@@ -34,9 +34,7 @@ def _dualstage(*args: object) -> None:
         ("diffuse-sphere", "builtin:sun-sky", ("0,0,0", "70,0,0"), 0.03),
         ("glossy-sphere", "builtin:sun-sky", ("0,0,0", "70,0,0"), 0.03),
         ("sphere-on-plane", "builtin:sun-sky", ("0,0,0", "70,0,0"), 0.03),
-        # Only the unrotated map: turned by 70 degrees, the sun's glint lands in one scan pixel whose
-        # error dominates the image's (41 %; 3.4 % without that pixel; see the closing note of issue 4).
-        ("mirror-sphere", "builtin:sun-sky", ("0,0,0",), 0.05),
+        # The mirror sphere: tests/app/test_end_to_end_sharp.py, on its 16 x 16 scan (blurred and sharp).
     ],
 )
 def test_relit_scan_matches_the_ground_truth(tmp_path: Path, scene, env, rotations, bound) -> None:

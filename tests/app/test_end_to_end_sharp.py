@@ -97,6 +97,18 @@ def test_sharp_background_and_mirror_against_the_full_resolution_truth(mirror: P
     np.testing.assert_array_equal(measured_only[~unseen], sharp[~unseen])
 
 
+def test_the_papers_blurred_pipeline_matches_the_stages_own_truth(mirror: Path) -> None:
+    """The mirror relit as the paper does (background and spots through the fisheye's pixels) against the
+    truth at the stage's own resolution (tests/app/test_end_to_end.py does the other scenes). Only the
+    unrotated map: turned, the sun's glint lands in one scan pixel whose error dominates the image's (see
+    the closing note of issue 4)."""
+    truth = truth_dataset(mirror, ENV)
+    blurred = relight_dataset(mirror, ENV)
+    error = _l2(blurred, truth)
+    print(f"mirror, blurred, against the stage-resolution truth: relative L2 {error:.4f}")
+    assert error < 0.05
+
+
 def measured_directions(dataset: Path) -> np.ndarray:
     """(R, C): the field holds at least 95 % of the mirror's reflectance 0.9 (channel mean)."""
     import zarr  # noqa: PLC0415

@@ -48,7 +48,9 @@ def _measured(stage: dict, scene: str) -> dict:
     return run.calibration(source="test").to_dict()
 
 
-@pytest.mark.parametrize("seed", [0, 1])
+# One perturbed stage: test_calibration_procedure recovers three (seeds 0-2) parameter by parameter, and a
+# second relight here (24 s of the suite) checked the same chain from calibration to relit image.
+@pytest.mark.parametrize("seed", [0])
 def test_a_measured_calibration_relights_within_half_a_percentage_point_of_the_truth(tmp_path, seed):
     stage = _perturbed(seed)
     stage = {**stage, "camera": {**stage["camera"], **FULL_CAMERA}}

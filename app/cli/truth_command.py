@@ -18,11 +18,8 @@ from __future__ import annotations
 
 import argparse
 
-from dualstage.instrument.image_files import write_image
-from dualstage.processing import tonemap
-
 from .progress_bar import progress_bar
-from .relight_options import AUTO, add_relight_options, check_output, exposure_choice, rotation_matrix
+from .relight_options import add_relight_options, check_output, render_image
 
 RESOLUTIONS = ("stage", "full")
 
@@ -56,30 +53,18 @@ def run(args: argparse.Namespace) -> int:
     # dask: 1 s to load
     from dualstage.instrument.truth_dataset import truth_coverage, truth_dataset  # noqa: PLC0415
 
-    out = check_output(args.out)
-    rotation = rotation_matrix(args)
-    choice = exposure_choice(args)
-    auto = choice == AUTO
-    with progress_bar("rendering the truth", "row") as progress:
-        image = truth_dataset(
-            args.dataset,
-            args.env,
-            rotation=rotation,
-            exposure_ev=0.0 if auto else float(choice),
-            progress=progress,
-            resolution=args.resolution,
-            background=not args.alpha,
-        )
+    check_output(args.out)  # before the coverage's minutes: a bad --out is refused at once
     alpha = None
     if args.alpha:
         with progress_bar("measuring the beam coverage", "row") as progress:
             alpha = truth_coverage(args.dataset, progress=progress)
-    exposure = ""
-    if auto:
-        ev = tonemap.auto_exposure_ev(image)
-        image = image * 2.0**ev
-        exposure = f" at {ev:+.2f} EV (auto{'' if args.exposure == AUTO else '; --exposure EV fixes it'})"
-    note = write_image(out, image, alpha=alpha)
-    what = f"ground truth ({args.resolution} resolution{', alpha = beam coverage' if args.alpha else ''})"
-    print(f"{out}: {image.shape[1]} x {image.shape[0]} {what} under {args.env}{exposure}{note}")
-    return 0
+    what = f"ground truth ({args.resolution} resolution)"  # render_image names the alpha (the coverage)
+    return render_image(
+        args,
+        truth_dataset,
+        unit="row",
+        desc="rendering the truth",
+        what=what,
+        options={"resolution": args.resolution, "background": not args.alpha},
+        alpha=alpha,
+    )

@@ -60,25 +60,21 @@ def load_preview_data(path: Path) -> PreviewData:
     mean = directions.reshape(-1, 3).mean(axis=0)
     view = mean / np.linalg.norm(mean)
     unit = directions / np.linalg.norm(directions, axis=-1, keepdims=True)
-    if spots_state(dataset) == "current":
+    has_matte = spots_state(dataset) == "current"
+    rays: NDArray[np.float64] | None = None
+    if has_matte:
         coverage = dataset_alpha(dataset)
         passed = coverage == 0.0
+        foreground = ~passed
         rays = np.where(passed[..., None], unit, np.nan)
-        return PreviewData(
-            cache.transport,
-            cache.texels,
-            cache.solid_angle,
-            cache.fisheye,
-            view,
-            ~passed,
-            coverage,
-            rays,
-            True,
+    else:
+        radius = float(dataset.calibration.get("sphere", {}).get("object_radius", 0.0))
+        foreground = (
+            ray_miss_distance(origins, directions) < radius
+            if radius > 0
+            else np.ones(origins.shape[:2], bool)
         )
-    radius = float(dataset.calibration.get("sphere", {}).get("object_radius", 0.0))
-    foreground = (
-        ray_miss_distance(origins, directions) < radius if radius > 0 else np.ones(origins.shape[:2], bool)
-    )
+        coverage = foreground.astype(np.float32)
     return PreviewData(
         cache.transport,
         cache.texels,
@@ -86,7 +82,7 @@ def load_preview_data(path: Path) -> PreviewData:
         cache.fisheye,
         view,
         foreground,
-        foreground.astype(np.float32),
-        None,
-        False,
+        coverage,
+        rays,
+        has_matte,
     )
